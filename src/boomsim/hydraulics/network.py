@@ -1,0 +1,344 @@
+"""The hydraulic network of the arm: N cylinders, each behind its own programmable valve, one shared supply.
+
+Nodes: head of cylinder i = 2i, rod = 2i + 1, supply line = 2N; the tank is a fixed pressure.
+
+Integration (once per MuJoCo step dt). The pressure equations (eq. 2) are stiff: with beta ~ 1e9 Pa over
+litre-sized volumes and orifice conductances near zero drop, chamber time constants are well below 1 ms, so an
+explicit step at the MuJoCo step would blow up. Each node is advanced by backward Euler written in
+conservative form on its "compressible volume" W = V (1 + (p - p_t) / beta):
+
+    V_k (1 + (p_k - p_t)/beta) - V_{k-1} (1 + (p_{k-1} - p_t)/beta) = dt * sum(Q_in(p_k))
+
+with V_k the chamber volume at the stroke MuJoCo reports now. Expanding, this is V/beta dp/dt = Q_in - dV/dt
+(eq. 2) to first order in p/beta, and it makes "flow in = volume change + compression" hold exactly at every
+step (tested). All node pressures are solved together by Newton's method (the valve and leakage flows couple
+head, rod and supply; the supply couples the cylinders), with a backtracking line search and a projection on
+the cavitation floor: a chamber that would fall below it is held there and the missing volume is supplied as
+counted make-up flow ("cavitation"), so the flow balance is kept. Backward Euler is L-stable, so the step needs
+no substeps for the pressures; the mechanical coupling is explicit (the force from p_k acts over the next
+MuJoCo step), which is stable for w_h dt well below 2 (checked when a model is built).
+
+Energy is accounted per step from the converged pressures (gauge pressures g = p - p_t, as in the paper):
+pump energy g_s Q_pump dt, relief loss g_s Q_relief dt, throttling loss dp_v Q_v dt per cartridge, leakage and
+make-up losses, friction loss F_f dx and mechanical work F dx on the arm (F and dx from MuJoCo's motion over the
+step). The stored compression energy is sum V g^2 / (2 beta) (`stored_energy`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CINT, CP_LCLOSED, chamber_volumes,
+                                         friction_force)
+from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK
+from boomsim.hydraulics.orifice import orifice_flow
+from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
+from boomsim.hydraulics.valve import VP_K, VP_PTR, opening_step
+
+# Per-cylinder energy accumulators, e[i, :] (J unless noted); the supply's are in row N.
+(E_THROTTLE1, E_THROTTLE2, E_THROTTLE3, E_THROTTLE4, E_THROTTLE5, E_LEAK, E_FRICTION, E_WORK, E_CAVITATION,
+ E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS) = range(13)
+(E_PUMP, E_LS, E_RELIEF, E_PUMP_VOLUME, E_RELIEF_VOLUME, E_SUPPLY_VOLUME, E_NEWTON_MAX) = range(7)
+E_SIZE = 13
+
+# Per-cylinder outputs, o[i, :]; supply outputs in row N.
+(O_FORCE, O_X, O_V, O_P1, O_P2, O_Q1, O_Q2, O_Q3, O_Q4, O_Q5, O_QHEAD, O_QROD, O_FRICTION, O_QCAV1,
+ O_QCAV2) = range(15)
+(O_PS, O_QPUMP, O_QRELIEF, O_QSUPPLY, O_PLS, O_ITERATIONS) = range(6)
+O_SIZE = 15
+
+STATUS_OK, STATUS_NOT_CONVERGED, STATUS_DIVERGED = 0, 1, 2
+
+_TOL_P = 1e-3        # Pa: Newton stops when no pressure moves by more than this
+_MAX_IT = 60
+
+
+@njit(cache=True)
+def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac, want_jac):
+    """Residuals r (m^3/s) of all nodes at pressures y, and their Jacobian when want_jac."""
+    beta, pt = fl[FL_BETA], fl[FL_PTANK]
+    n = 2 * n_cyl + 1
+    s = 2 * n_cyl
+    for j in range(n):
+        r[j] = (vol_new[j] * (1.0 + (y[j] - pt) / beta) - w_old[j]) / dt
+    if want_jac:
+        jac[:, :] = 0.0
+        for j in range(n):
+            jac[j, j] = vol_new[j] / (beta * dt)
+    for i in range(n_cyl):
+        h, rd = 2 * i, 2 * i + 1
+        # cartridge c: flow from node a to node b (-1 = tank)
+        for c in range(5):
+            if c == 0:
+                a, b = h, -1
+            elif c == 1:
+                a, b = s, h
+            elif c == 2:
+                a, b = h, rd
+            elif c == 3:
+                a, b = s, rd
+            else:
+                a, b = rd, -1
+            pa = y[a]
+            pb = pt if b < 0 else y[b]
+            q, dq = orifice_flow(vlv[i, c, VP_K], xv[i, c], pa - pb, vlv[i, c, VP_PTR])
+            r[a] += q
+            if b >= 0:
+                r[b] -= q
+            if want_jac:
+                jac[a, a] += dq
+                if b >= 0:
+                    jac[a, b] -= dq
+                    jac[b, b] += dq
+                    jac[b, a] -= dq
+        c_int, c_ext = cyl[i, CP_CINT], cyl[i, CP_CEXT]
+        q = c_int * (y[h] - y[rd])
+        r[h] += q
+        r[rd] -= q
+        r[h] += c_ext * (y[h] - pt)
+        r[rd] += c_ext * (y[rd] - pt)
+        if want_jac:
+            jac[h, h] += c_int + c_ext
+            jac[rd, rd] += c_int + c_ext
+            jac[h, rd] -= c_int
+            jac[rd, h] -= c_int
+    if int(sup[SP_KIND]) != KIND_IDEAL:
+        qp, dqp = pump_flow(sup, y[s], p_ls)
+        qr, dqr = relief_flow(sup, y[s])
+        r[s] += -qp + qr
+        if want_jac:
+            jac[s, s] += -dqp + dqr
+
+
+@njit(cache=True)
+def hydraulic_step(dt, lengths, velocities, volts, p, vol, xv, xvd, mech, cyl, vlv, sup, fl, e, o, force_out):
+    """Advance the network by one plant step dt [s] (module doc). Returns a STATUS_* code.
+
+    lengths, velocities: (N,) cylinder pin-to-pin length [m] and its rate [m/s], from MuJoCo's tendons.
+    volts: (N, 5) cartridge commands [V], held over the step.
+    State, updated in place: p (2N+1,) node pressures [Pa], vol (2N+1,) node volumes at the last step [m^3],
+    xv, xvd (N, 5) poppet openings [1] and rates [1/s], mech (N, 3) = last stroke [m], last net force [N],
+    last friction force [N].
+    Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), sup (SP_SIZE,), fl (FL_SIZE,).
+    Outputs: e (N+1, E_SIZE) accumulated energies, o (N+1, O_SIZE) this step's signals, force_out (N,) [N].
+    """
+    n_cyl = lengths.shape[0]
+    n = 2 * n_cyl + 1
+    s = 2 * n_cyl
+    beta, pt, pcav = fl[FL_BETA], fl[FL_PTANK], fl[FL_PCAV]
+    ideal = int(sup[SP_KIND]) == KIND_IDEAL
+
+    # load-sensing signal: highest chamber pressure fed from the supply at the previous step
+    p_ls = pt
+    for i in range(n_cyl):
+        if xv[i, 1] > 0.0:
+            p_ls = max(p_ls, p[2 * i])
+        if xv[i, 3] > 0.0:
+            p_ls = max(p_ls, p[2 * i + 1])
+
+    for i in range(n_cyl):
+        for c in range(5):
+            xv[i, c], xvd[i, c] = opening_step(vlv[i, c], volts[i, c], xv[i, c], xvd[i, c])
+
+    vol_new = np.empty(n)
+    w_old = np.empty(n)
+    for i in range(n_cyl):
+        x = lengths[i] - cyl[i, CP_LCLOSED]
+        v1, v2, clamped = chamber_volumes(cyl[i], x)
+        vol_new[2 * i], vol_new[2 * i + 1] = v1, v2
+        if clamped:
+            e[i, E_VMIN_STEPS] += 1.0
+    vol_new[s] = sup[SP_VOL]
+    for j in range(n):
+        w_old[j] = vol[j] * (1.0 + (p[j] - pt) / beta)
+
+    y = p.copy()
+    r = np.empty(n)
+    jac = np.empty((n, n))
+    r_try = np.empty(n)
+    held = np.zeros(n, dtype=np.bool_)
+    scale = np.empty(n)
+    for j in range(n):
+        scale[j] = beta * dt / vol_new[j]
+    status = STATUS_NOT_CONVERGED
+    it = 0
+    while it < _MAX_IT:
+        it += 1
+        _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac, True)
+        for j in range(n):
+            held[j] = (ideal and j == s) or (j != s and y[j] <= pcav and r[j] > 0.0)
+            if held[j]:
+                jac[j, :] = 0.0
+                jac[j, j] = 1.0
+        rhs = np.empty(n)
+        merit0 = 0.0
+        for j in range(n):
+            if held[j]:
+                rhs[j] = 0.0
+            else:
+                rhs[j] = -r[j]
+                merit0 += (r[j] * scale[j]) ** 2
+        d = np.linalg.solve(jac, rhs)
+        dmax = 0.0
+        for j in range(n):
+            dmax = max(dmax, abs(d[j]))
+        if not math.isfinite(dmax):
+            status = STATUS_DIVERGED
+            break
+        if dmax < _TOL_P:
+            status = STATUS_OK
+            break
+        alpha = 1.0
+        while True:
+            y_try = np.empty(n)
+            for j in range(n):
+                y_try[j] = max(y[j] + alpha * d[j], pcav) if j != s else y[j] + alpha * d[j]
+            _assemble(y_try, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r_try, jac, False)
+            merit = 0.0
+            for j in range(n):
+                if not held[j] and not (j != s and y_try[j] <= pcav and r_try[j] > 0.0):
+                    merit += (r_try[j] * scale[j]) ** 2
+            if merit <= (1.0 - 1e-4 * alpha) * merit0 or alpha < 1e-4:
+                break
+            alpha *= 0.5
+        y[:] = y_try
+
+    # converged pressures: final flows, outputs, energy
+    _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac, False)
+    p_ls_now = 0.0
+    q_supply = 0.0
+    for i in range(n_cyl):
+        h, rd = 2 * i, 2 * i + 1
+        p1, p2, ps = y[h], y[rd], y[s]
+        qs = np.empty(5)
+        for c in range(5):
+            if c == 0:
+                pa, pb = p1, pt
+            elif c == 1:
+                pa, pb = ps, p1
+            elif c == 2:
+                pa, pb = p1, p2
+            elif c == 3:
+                pa, pb = ps, p2
+            else:
+                pa, pb = p2, pt
+            q, _ = orifice_flow(vlv[i, c, VP_K], xv[i, c], pa - pb, vlv[i, c, VP_PTR])
+            qs[c] = q
+            o[i, O_Q1 + c] = q
+            e[i, E_THROTTLE1 + c] += q * (pa - pb) * dt
+        q_int = cyl[i, CP_CINT] * (p1 - p2)
+        e[i, E_LEAK] += (q_int * (p1 - p2) + cyl[i, CP_CEXT] * ((p1 - pt) ** 2 + (p2 - pt) ** 2)) * dt
+        e[i, E_REGEN_VOLUME] += abs(qs[2]) * dt
+        for k in range(2):
+            j = h + k
+            q_cav = r[j] if (y[j] <= pcav and r[j] > 0.0) else 0.0
+            o[i, O_QCAV1 + k] = q_cav
+            if q_cav > 0.0:
+                e[i, E_CAVITATION] += (pt - y[j]) * q_cav * dt
+                e[i, E_CAVITATION_VOLUME] += q_cav * dt
+                e[i, E_CAVITATION_STEPS] += 1.0
+        q_supply += qs[1] + qs[3]
+        if xv[i, 1] > 0.0:
+            p_ls_now = max(p_ls_now, p1)
+        if xv[i, 3] > 0.0:
+            p_ls_now = max(p_ls_now, p2)
+
+        # mechanics: work of the force applied over the last MuJoCo step, then the new force
+        x = lengths[i] - cyl[i, CP_LCLOSED]
+        dx = x - mech[i, 0]
+        e[i, E_WORK] += mech[i, 1] * dx
+        e[i, E_FRICTION] += mech[i, 2] * dx
+        f_fric = friction_force(cyl[i], velocities[i])
+        f_net = (p1 - pt) * cyl[i, CP_A1] - (p2 - pt) * cyl[i, CP_A2] - f_fric
+        mech[i, 0], mech[i, 1], mech[i, 2] = x, f_net, f_fric
+        force_out[i] = f_net
+        o[i, O_FORCE], o[i, O_X], o[i, O_V], o[i, O_P1], o[i, O_P2] = f_net, x, velocities[i], p1, p2
+        o[i, O_QHEAD] = qs[1] - qs[0] - qs[2]          # Q_1 of eq. 3
+        o[i, O_QROD] = -qs[2] - qs[3] + qs[4]          # Q_2 of eq. 3
+        o[i, O_FRICTION] = f_fric
+
+    ps = y[s]
+    if ideal:
+        qp, qr = q_supply, 0.0
+    else:
+        qp = pump_flow(sup, ps, p_ls)[0]
+        qr = relief_flow(sup, ps)[0]
+    e[n_cyl, E_PUMP] += (ps - pt) * qp * dt
+    e[n_cyl, E_RELIEF] += (ps - pt) * qr * dt
+    e[n_cyl, E_PUMP_VOLUME] += qp * dt
+    e[n_cyl, E_RELIEF_VOLUME] += qr * dt
+    e[n_cyl, E_SUPPLY_VOLUME] += q_supply * dt
+    if q_supply > 0.0 and p_ls_now > 0.0:
+        e[n_cyl, E_LS] += (p_ls_now + sup[SP_LSMARGIN] - pt) * q_supply * dt
+    e[n_cyl, E_NEWTON_MAX] = max(e[n_cyl, E_NEWTON_MAX], float(it))
+    o[n_cyl, O_PS], o[n_cyl, O_QPUMP], o[n_cyl, O_QRELIEF] = ps, qp, qr
+    o[n_cyl, O_QSUPPLY], o[n_cyl, O_PLS], o[n_cyl, O_ITERATIONS] = q_supply, p_ls_now, float(it)
+
+    for j in range(n):
+        if not math.isfinite(y[j]) or y[j] > fl[FL_PGUARD]:
+            status = STATUS_DIVERGED
+    p[:] = y
+    vol[:] = vol_new
+    return status
+
+
+def stored_energy(p: np.ndarray, vol: np.ndarray, bulk_modulus: float, tank_pressure: float) -> float:
+    """Compression energy [J] stored in all nodes: sum V g^2 / (2 beta), g = p - p_t."""
+    g = p - tank_pressure
+    return float(np.sum(vol * g * g) / (2.0 * bulk_modulus))
+
+
+class HydraulicNetwork:
+    """N cylinders behind programmable valves on one supply: parameters, explicit state, one step method.
+
+    Inputs per step: cylinder lengths and rates (from MuJoCo tendons) and the (N, 5) cartridge commands [V].
+    Outputs: rod forces (N,) [N] and the signals in `outputs` (rows per cylinder, O_* columns; supply row N).
+    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `x_valve`, `xdot_valve`, `mech`; accumulated
+    energies in `energy` (E_* columns).
+    """
+
+    def __init__(self, cylinders, valves, supply, fluid, dt: float):
+        """cylinders: list of N `Cylinder`; valves: list of N lists of five `CartridgeValve`; supply: `Supply`;
+        fluid: `Fluid`; dt: plant step [s]."""
+        self.n = len(cylinders)
+        self.cylinders, self.valves, self.supply, self.fluid, self.dt = cylinders, valves, supply, fluid, dt
+        self.cyl = np.array([c.kernel_row() for c in cylinders])
+        self.vlv = np.array([[v.kernel_row(dt, fluid.density, fluid.kinematic_viscosity, fluid.critical_reynolds)
+                              for v in row] for row in valves])
+        self.sup = supply.kernel_row()
+        self.fl = fluid.kernel_row()
+        n_nodes = 2 * self.n + 1
+        self.p = np.full(n_nodes, fluid.tank_pressure)
+        self.vol = np.zeros(n_nodes)
+        self.x_valve = np.zeros((self.n, 5))
+        self.xdot_valve = np.zeros((self.n, 5))
+        self.mech = np.zeros((self.n, 3))
+        self.energy = np.zeros((self.n + 1, E_SIZE))
+        self.outputs = np.zeros((self.n + 1, O_SIZE))
+        self.force = np.zeros(self.n)
+
+    def reset(self, lengths, p_head, p_rod, p_supply=None) -> None:
+        """Set the initial state: cylinder lengths [m], chamber pressures [Pa], supply pressure [Pa]."""
+        lengths = np.asarray(lengths, dtype=float)
+        for i, c in enumerate(self.cylinders):
+            x = lengths[i] - c.closed_length
+            self.vol[2 * i], self.vol[2 * i + 1] = c.volumes(x)
+            self.p[2 * i], self.p[2 * i + 1] = p_head[i], p_rod[i]
+            self.mech[i] = (x, 0.0, 0.0)
+        self.vol[2 * self.n] = self.supply.volume
+        self.p[2 * self.n] = self.supply.pressure if p_supply is None else p_supply
+        self.x_valve[:] = 0.0
+        self.xdot_valve[:] = 0.0
+        self.energy[:] = 0.0
+
+    def step(self, lengths, velocities, volts) -> int:
+        """One plant step (see `hydraulic_step`); returns a STATUS_* code and leaves forces in `force`."""
+        return hydraulic_step(self.dt, lengths, velocities, volts, self.p, self.vol, self.x_valve,
+                              self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup, self.fl, self.energy,
+                              self.outputs, self.force)
+
+    def stored_energy(self) -> float:
+        return stored_energy(self.p, self.vol, self.fluid.bulk_modulus, self.fluid.tank_pressure)

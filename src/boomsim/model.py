@@ -1,0 +1,174 @@
+"""Building the MuJoCo models: the arm from its URDF, and the one-cylinder test bench.
+
+Each cylinder becomes a spatial tendon between two sites (its base and rod-end pins), so MuJoCo gives the
+cylinder length (`ten_length`), its rate (`ten_velocity`) and the moment arm dx_L/dq of eq. 1 (the tendon
+Jacobian) for free. A tendon actuator with unit gain carries the hydraulic force; the stroke end stops are the
+tendon's length limits [closed_length, closed_length + stroke].
+
+Known pitfall handled here: a URDF joint `effort` becomes the joint's `actfrcrange` in MuJoCo, which would
+silently clip the tendon actuators' forces; it is switched off (tested).
+
+This module and `cosim` are the only ones that touch raw MuJoCo indices; everything else uses names.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from boomsim.errors import InputError
+from boomsim.hydraulics.cylinder import Cylinder
+
+ARM_JOINTS = ("swing", "boom", "stick")
+
+
+def assets_dir() -> Path:
+    """The `assets/` folder: inside the installed package, or at the repository root in a checkout."""
+    here = Path(__file__).resolve().parent
+    for candidate in (here / "assets", here.parent.parent / "assets"):
+        if candidate.is_dir():
+            return candidate
+    raise InputError("assets", f"no assets folder found beside {here}")
+
+
+@dataclass
+class PlantModel:
+    """A compiled MuJoCo model with the names boomsim needs.
+
+    cylinders: names in actuation order (== joint names for the arm); joints: the joint driven by each.
+    """
+
+    model: mujoco.MjModel
+    cylinders: tuple[str, ...]
+    joints: tuple[str, ...]
+    qpos_adr: np.ndarray
+    dof_adr: np.ndarray
+    tendon_ids: np.ndarray
+    actuator_ids: np.ndarray
+    site_ids: np.ndarray                 # (N, 2): base, rod-end site of each cylinder
+    urdf_path: Path | None = None
+    payload_body: int = -1
+    extra: dict = field(default_factory=dict)
+
+
+def _finish(spec: mujoco.MjSpec, names, joints, cylinders: dict[str, Cylinder], dt: float, where: str,
+            urdf_path=None) -> PlantModel:
+    for name in names:
+        cyl = cylinders[name]
+        tendon = spec.add_tendon(name=f"{name}_cyl", limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+                                 range=[cyl.closed_length, cyl.closed_length + cyl.stroke])
+        tendon.wrap_site(f"{name}_cyl_base")
+        tendon.wrap_site(f"{name}_cyl_rod")
+        spec.add_actuator(name=f"{name}_cyl", target=f"{name}_cyl", trntype=mujoco.mjtTrn.mjTRN_TENDON,
+                          ctrllimited=mujoco.mjtLimited.mjLIMITED_FALSE)
+    spec.option.timestep = dt
+    # No contacts are modelled (visual geometry only); end stops are tendon limits.
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    try:
+        model = spec.compile()
+    except Exception as exc:  # MuJoCo's compiler errors are plain exceptions with a message
+        raise InputError(where, f"MuJoCo could not compile the model: {str(exc).splitlines()[0]}") from None
+    qpos_adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
+    dof_adr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
+    tendon_ids = np.array([model.tendon(f"{n}_cyl").id for n in names])
+    actuator_ids = np.array([model.actuator(f"{n}_cyl").id for n in names])
+    site_ids = np.array([[model.site(f"{n}_cyl_base").id, model.site(f"{n}_cyl_rod").id] for n in names])
+    return PlantModel(model, tuple(names), tuple(joints), qpos_adr, dof_adr, tendon_ids, actuator_ids, site_ids,
+                      urdf_path)
+
+
+def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float, dt: float) -> PlantModel:
+    """The three-DOF arm from its URDF with cylinders as tendons and the payload at the stick tip.
+
+    The URDF must have revolute joints swing, boom and stick, a link `payload_mount`, and for each joint two
+    fixed marker links `<joint>_cyl_base` and `<joint>_cyl_rod` at the cylinder pins.
+    """
+    urdf_path = Path(urdf_path)
+    where = f"urdf {urdf_path.name}"
+    if not urdf_path.is_file():
+        raise InputError("plant.urdf", f"file not found: {urdf_path}")
+    try:
+        spec = mujoco.MjSpec.from_file(str(urdf_path))
+    except Exception as exc:
+        raise InputError(where, f"not a loadable URDF: {str(exc).splitlines()[0]}") from None
+    body_names = {b.name for b in spec.bodies}
+    for joint in ARM_JOINTS:
+        j = spec.joint(joint)
+        if j is None:
+            raise InputError(where, f"missing revolute joint {joint!r}; required joints: {', '.join(ARM_JOINTS)}")
+        j.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE       # see module doc: would clip the cylinders
+        for end in ("base", "rod"):
+            marker = f"{joint}_cyl_{end}"
+            if marker not in body_names:
+                raise InputError(where, f"missing cylinder attachment link {marker!r}")
+            spec.body(marker).add_site(name=marker, size=[0.02, 0.02, 0.02])
+    if "payload_mount" not in body_names:
+        raise InputError(where, "missing link 'payload_mount'")
+    # Dumbbell payload: a point-like mass (10 cm sphere inertia) on the mount; mass 0 is left out.
+    if payload_kg > 0.0:
+        body = spec.body("payload_mount").add_body(name="payload", pos=[0.0, 0.0, -0.06])
+        body.mass = payload_kg
+        body.inertia = [0.4 * payload_kg * 0.05 ** 2] * 3
+        body.explicitinertial = True
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.06, 0, 0], rgba=[0.2, 0.2, 0.25, 1.0])
+    pm = _finish(spec, ARM_JOINTS, ARM_JOINTS, cylinders, dt, where, urdf_path)
+    pm.payload_body = pm.model.body("payload").id if payload_kg > 0.0 else -1
+    return pm
+
+
+def build_bench(cylinder: Cylinder, mass: float, viscous_friction: float, x0: float, dt: float) -> PlantModel:
+    """One cylinder pushing a 1-D mass [kg] on a slide joint with viscous friction [N s/m], no gravity.
+
+    The slide coordinate is the stroke offset from x0 [m]: cylinder length = closed_length + x0 + q.
+    """
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    spec.option.gravity = [0.0, 0.0, 0.0]
+    world = spec.worldbody
+    world.add_site(name="bench_cyl_base", pos=[0.0, 0.0, 0.0], size=[0.02, 0, 0])
+    carriage = world.add_body(name="mass", pos=[cylinder.closed_length + x0, 0.0, 0.0])
+    carriage.add_joint(name="bench", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[1.0, 0.0, 0.0],
+                       damping=[viscous_friction, 0.0, 0.0])
+    carriage.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.05, 0.05, 0.05], mass=mass)
+    carriage.add_site(name="bench_cyl_rod", size=[0.02, 0, 0])
+    return _finish(spec, ("bench",), ("bench",), {"bench": cylinder}, dt, "bench")
+
+
+def effective_masses(pm: PlantModel, data: mujoco.MjData) -> np.ndarray:
+    """Mass [kg] each cylinder sees at the current pose: 1 / (J M^-1 J^T), J the tendon Jacobian."""
+    m = pm.model
+    mujoco.mj_forward(m, data)
+    out = np.empty(len(pm.cylinders))
+    jac = np.zeros((m.ntendon, m.nv))
+    mujoco.mju_sparse2dense(jac, data.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+    for i, tid in enumerate(pm.tendon_ids):
+        j = jac[tid].copy()
+        minv_j = np.zeros(m.nv)
+        mujoco.mj_solveM(m, data, minv_j.reshape(1, -1), j.reshape(1, -1))
+        out[i] = 1.0 / float(j @ minv_j)
+    return out
+
+
+def check_step_size(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder], bulk_modulus: float,
+                    dt: float) -> None:
+    """Reject a plant step too coarse for the explicit hydraulic-mechanical coupling (see network doc).
+
+    The hydraulic natural frequency w_h (Merritt) is taken at its worst over the stroke (either end) and the
+    friction slope at its steepest (zero velocity); both must satisfy w_h dt <= 1 and c dt / M <= 1.
+    """
+    masses = effective_masses(pm, data)
+    for name, mass in zip(pm.cylinders, masses):
+        cyl = cylinders[name]
+        w_h = max(cyl.natural_frequency(0.0, mass, bulk_modulus), cyl.natural_frequency(cyl.stroke, mass, bulk_modulus))
+        if w_h * dt > 1.0:
+            raise InputError("plant.dt", f"got {dt:g} s; allowed: <= {1.0 / w_h:.3g} s for the {name} cylinder "
+                             f"(hydraulic natural frequency {w_h:.4g} rad/s with {mass:.4g} kg)")
+        slope = cyl.viscous_friction + cyl.coulomb_friction / (0.1 * cyl.breakaway_velocity) + \
+            2.331643981597124 * (cyl.breakaway_friction - cyl.coulomb_friction) / (math.sqrt(2) * cyl.breakaway_velocity)
+        if slope * dt / mass > 1.0:
+            raise InputError("plant.dt", f"got {dt:g} s; allowed: <= {mass / slope:.3g} s for the {name} cylinder's "
+                             f"friction (slope {slope:.4g} N s/m on {mass:.4g} kg)")

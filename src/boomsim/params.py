@@ -1,0 +1,113 @@
+"""Declared, validated parameters.
+
+Every physical parameter of boomsim is a field of a frozen dataclass declared with `param(...)`: a unit, a
+closed or open range and a one-line description (Drake's named vectors and Hopsan's
+`addInputVariable(name, description, unit, default)` are the models). `build(cls, table, where)` turns a
+TOML table into such a record, rejecting unknown keys, missing keys, wrong types and out-of-range values with
+one-line `InputError`s that name the field and the allowed range.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from typing import Any, Mapping
+
+from boomsim.errors import InputError
+
+_MISSING = dataclasses.MISSING
+
+
+def param(unit: str, lo: float | None = None, hi: float | None = None, *, doc: str,
+          default: Any = _MISSING, lo_open: bool = False, hi_open: bool = False,
+          choices: tuple | None = None) -> Any:
+    """Declare a parameter field: unit, allowed range [lo, hi] (open ends with lo_open/hi_open), description."""
+    meta = dict(unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, doc=doc, choices=choices)
+    if default is _MISSING:
+        return dataclasses.field(metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def describe_range(meta: Mapping[str, Any]) -> str:
+    """Human text for a field's allowed values, e.g. 'a number in (0, 1e10] Pa'."""
+    if meta.get("choices"):
+        return "one of " + ", ".join(repr(c) for c in meta["choices"])
+    lo, hi = meta.get("lo"), meta.get("hi")
+    left = "(" if (lo is None or meta.get("lo_open")) else "["
+    right = ")" if (hi is None or meta.get("hi_open")) else "]"
+    lo_s = "-inf" if lo is None else f"{lo:g}"
+    hi_s = "inf" if hi is None else f"{hi:g}"
+    unit = meta.get("unit") or ""
+    return f"a number in {left}{lo_s}, {hi_s}{right}" + (f" {unit}" if unit and unit != "1" else "")
+
+
+def check_value(value: Any, meta: Mapping[str, Any], where: str, typ: Any = float) -> Any:
+    """Validate one value against a field's declared type and range; return it converted."""
+    if meta.get("choices"):
+        if value not in meta["choices"]:
+            raise InputError(where, f"got {value!r}; allowed: {describe_range(meta)}")
+        return value
+    if typ is bool:
+        if not isinstance(value, bool):
+            raise InputError(where, f"got {value!r}; allowed: true or false")
+        return value
+    if typ is str:
+        if not isinstance(value, str):
+            raise InputError(where, f"got {value!r}; allowed: a string")
+        return value
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise InputError(where, f"got {value!r}; allowed: {describe_range(meta)}")
+    if typ is int and not float(value).is_integer():
+        raise InputError(where, f"got {value!r}; allowed: a whole number, {describe_range(meta)}")
+    x = float(value)
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad = not math.isfinite(x)
+    if lo is not None:
+        bad |= x <= lo if meta.get("lo_open") else x < lo
+    if hi is not None:
+        bad |= x >= hi if meta.get("hi_open") else x > hi
+    if bad:
+        raise InputError(where, f"got {value!r}; allowed: {describe_range(meta)}")
+    return int(x) if typ is int else x
+
+
+def build(cls: type, table: Mapping[str, Any] | None, where: str, **fixed: Any) -> Any:
+    """Build the dataclass `cls` from a TOML table, validating every field (see module doc)."""
+    table = dict(table or {})
+    if not isinstance(table, dict):
+        raise InputError(where, f"expected a table, got {type(table).__name__}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in table:
+        if key not in names or key in fixed:
+            allowed = ", ".join(sorted(names - set(fixed)))
+            raise InputError(f"{where}.{key}" if where else key, f"unknown field; allowed fields: {allowed}")
+    values = dict(fixed)
+    for f in dataclasses.fields(cls):
+        if f.name in fixed:
+            continue
+        sub = f"{where}.{f.name}" if where else f.name
+        if f.name not in table:
+            if f.default is _MISSING and f.default_factory is _MISSING:
+                raise InputError(sub, f"missing; required: {describe_range(f.metadata)}")
+            continue
+        typ = hints[f.name]
+        if dataclasses.is_dataclass(typ):
+            values[f.name] = build(typ, table[f.name], sub)
+        else:
+            values[f.name] = check_value(table[f.name], f.metadata, sub, typ if typ in (int, bool, str) else float)
+    try:
+        obj = cls(**values)
+    except InputError:
+        raise
+    check = getattr(obj, "check", None)
+    if check is not None:
+        check(where)
+    return obj
+
+
+def table_doc(cls: type) -> list[tuple[str, str, str, str]]:
+    """(name, unit, allowed range, description) per field: for README tables and `--help` text."""
+    return [(f.name, f.metadata.get("unit", ""), describe_range(f.metadata), f.metadata.get("doc", ""))
+            for f in dataclasses.fields(cls)]
