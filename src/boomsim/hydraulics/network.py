@@ -9,18 +9,24 @@ conservative form on its "compressible volume" W = V (1 + (p - p_t) / beta):
 
     V_k (1 + (p_k - p_t)/beta) - V_{k-1} (1 + (p_{k-1} - p_t)/beta) = dt * sum(Q_in(p_k))
 
-with V_k the chamber volume at the stroke MuJoCo reports now. Expanding, this is V/beta dp/dt = Q_in - dV/dt
+with V_k the chamber volume at the stroke predicted for the end of the coming MuJoCo step, x + v dt (the
+force from p_k acts over exactly that step, so the work the fluid does on the piston and the work MuJoCo
+receives are the same integral; evaluating V at the present stroke instead makes a trapped, ringing chamber
+gain energy from the coupling, found the hard way). Expanding, this is V/beta dp/dt = Q_in - dV/dt
 (eq. 2) to first order in p/beta, and it makes "flow in = volume change + compression" hold exactly at every
 step (tested). All node pressures are solved together by Newton's method (the valve and leakage flows couple
 head, rod and supply; the supply couples the cylinders), with a backtracking line search and a projection on
-the cavitation floor: a chamber that would fall below it is held there and the missing volume is supplied as
-counted make-up flow ("cavitation"), so the flow balance is kept. Backward Euler is L-stable, so the step needs
+the cavitation floor. The state of each node is its liquid content M (compressible volume, m^3), so mass is
+conserved exactly: a chamber that would fall below the floor is held there and the shortfall
+V (1 + (p_cav - p_t)/beta) - M is a vapour void, which must be filled (by inflow or compression) before the
+pressure can rise again. Voids are counted and reported ("cavitation"); no oil is created. Backward Euler is L-stable, so the step needs
 no substeps for the pressures; the mechanical coupling is explicit (the force from p_k acts over the next
-MuJoCo step), which is stable for w_h dt well below 2 (checked when a model is built).
+MuJoCo step, at pressures of the predicted stroke, which makes the hydraulic spring act implicitly in
+position); it is kept to w_h dt <= 1 (checked when a model is built).
 
 Energy is accounted per step from the converged pressures (gauge pressures g = p - p_t, as in the paper):
 pump energy g_s Q_pump dt, relief loss g_s Q_relief dt, throttling loss dp_v Q_v dt per cartridge, leakage and
-make-up losses, friction loss F_f dx and mechanical work F dx on the arm (F and dx from MuJoCo's motion over the
+void (vacuum) work, friction loss F_f dx and mechanical work F dx on the arm (F and dx from MuJoCo's motion over the
 step). The stored compression energy is sum V g^2 / (2 beta) (`stored_energy`).
 """
 
@@ -40,13 +46,14 @@ from boomsim.hydraulics.valve import VP_K, VP_PTR, opening_step
 
 # Per-cylinder energy accumulators, e[i, :] (J unless noted); the supply's are in row N.
 (E_THROTTLE1, E_THROTTLE2, E_THROTTLE3, E_THROTTLE4, E_THROTTLE5, E_LEAK, E_FRICTION, E_WORK, E_CAVITATION,
- E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS) = range(13)
-(E_PUMP, E_LS, E_RELIEF, E_PUMP_VOLUME, E_RELIEF_VOLUME, E_SUPPLY_VOLUME, E_NEWTON_MAX) = range(7)
-E_SIZE = 13
+ E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS, E_PISTON) = range(14)
+(E_PUMP, E_LS, E_RELIEF, E_PUMP_VOLUME, E_RELIEF_VOLUME, E_SUPPLY_VOLUME, E_NEWTON_MAX, E_P_MAX, E_P_MIN,
+ E_NOT_CONVERGED) = range(10)
+E_SIZE = 14
 
 # Per-cylinder outputs, o[i, :]; supply outputs in row N.
-(O_FORCE, O_X, O_V, O_P1, O_P2, O_Q1, O_Q2, O_Q3, O_Q4, O_Q5, O_QHEAD, O_QROD, O_FRICTION, O_QCAV1,
- O_QCAV2) = range(15)
+(O_FORCE, O_X, O_V, O_P1, O_P2, O_Q1, O_Q2, O_Q3, O_Q4, O_Q5, O_QHEAD, O_QROD, O_FRICTION, O_VOID1,
+ O_VOID2) = range(15)
 (O_PS, O_QPUMP, O_QRELIEF, O_QSUPPLY, O_PLS, O_ITERATIONS) = range(6)
 O_SIZE = 15
 
@@ -114,12 +121,13 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac,
 
 
 @njit(cache=True)
-def hydraulic_step(dt, lengths, velocities, volts, p, vol, xv, xvd, mech, cyl, vlv, sup, fl, e, o, force_out):
+def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, cyl, vlv, sup, fl, e, o, force_out):
     """Advance the network by one plant step dt [s] (module doc). Returns a STATUS_* code.
 
     lengths, velocities: (N,) cylinder pin-to-pin length [m] and its rate [m/s], from MuJoCo's tendons.
     volts: (N, 5) cartridge commands [V], held over the step.
     State, updated in place: p (2N+1,) node pressures [Pa], vol (2N+1,) node volumes at the last step [m^3],
+    liq (2N+1,) liquid content M of each node [m^3] (module doc),
     xv, xvd (N, 5) poppet openings [1] and rates [1/s], mech (N, 3) = last stroke [m], last net force [N],
     last friction force [N].
     Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), sup (SP_SIZE,), fl (FL_SIZE,).
@@ -146,14 +154,16 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, xv, xvd, mech, cyl, v
     vol_new = np.empty(n)
     w_old = np.empty(n)
     for i in range(n_cyl):
-        x = lengths[i] - cyl[i, CP_LCLOSED]
+        # volumes at the stroke predicted for the end of the coming MuJoCo step: the force from these
+        # pressures acts over that same step, so hydraulics and mechanics exchange work consistently
+        x = lengths[i] - cyl[i, CP_LCLOSED] + velocities[i] * dt
         v1, v2, clamped = chamber_volumes(cyl[i], x)
         vol_new[2 * i], vol_new[2 * i + 1] = v1, v2
         if clamped:
             e[i, E_VMIN_STEPS] += 1.0
     vol_new[s] = sup[SP_VOL]
     for j in range(n):
-        w_old[j] = vol[j] * (1.0 + (p[j] - pt) / beta)
+        w_old[j] = liq[j]
 
     y = p.copy()
     r = np.empty(n)
@@ -234,11 +244,10 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, xv, xvd, mech, cyl, v
         e[i, E_REGEN_VOLUME] += abs(qs[2]) * dt
         for k in range(2):
             j = h + k
-            q_cav = r[j] if (y[j] <= pcav and r[j] > 0.0) else 0.0
-            o[i, O_QCAV1 + k] = q_cav
-            if q_cav > 0.0:
-                e[i, E_CAVITATION] += (pt - y[j]) * q_cav * dt
-                e[i, E_CAVITATION_VOLUME] += q_cav * dt
+            void = dt * r[j] if (y[j] <= pcav and r[j] > 0.0) else 0.0
+            o[i, O_VOID1 + k] = void
+            if void > 0.0:
+                e[i, E_CAVITATION_VOLUME] = max(e[i, E_CAVITATION_VOLUME], void)
                 e[i, E_CAVITATION_STEPS] += 1.0
         q_supply += qs[1] + qs[3]
         if xv[i, 1] > 0.0:
@@ -277,9 +286,23 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, xv, xvd, mech, cyl, v
     o[n_cyl, O_PS], o[n_cyl, O_QPUMP], o[n_cyl, O_QRELIEF] = ps, qp, qr
     o[n_cyl, O_QSUPPLY], o[n_cyl, O_PLS], o[n_cyl, O_ITERATIONS] = q_supply, p_ls_now, float(it)
 
+    if status == STATUS_NOT_CONVERGED:
+        e[n_cyl, E_NOT_CONVERGED] += 1.0
     for j in range(n):
         if not math.isfinite(y[j]) or y[j] > fl[FL_PGUARD]:
             status = STATUS_DIVERGED
+        if j != s or not ideal:
+            e[n_cyl, E_P_MAX] = max(e[n_cyl, E_P_MAX], y[j])
+            e[n_cyl, E_P_MIN] = min(e[n_cyl, E_P_MIN], y[j])
+    for j in range(n):
+        # M_k = M_{k-1} + dt Q_in(p_k) = V_k (1 + g_k/beta) - dt r_j (exact, clamped nodes included)
+        m_new = vol_new[j] * (1.0 + (y[j] - pt) / beta) - dt * r[j]
+        if j != s:
+            e[j // 2, E_PISTON] += (y[j] - pt) * (vol_new[j] - vol[j])     # g_k dV_k: work done on the piston
+        if j != s and y[j] <= pcav and r[j] > 0.0:
+            # a voided chamber: g_cav (dM - dV) is the piston's vacuum work on the void (returned on collapse)
+            e[j // 2, E_CAVITATION] += (y[j] - pt) * ((m_new - liq[j]) - (vol_new[j] - vol[j]))
+        liq[j] = m_new
     p[:] = y
     vol[:] = vol_new
     return status
@@ -296,7 +319,7 @@ class HydraulicNetwork:
 
     Inputs per step: cylinder lengths and rates (from MuJoCo tendons) and the (N, 5) cartridge commands [V].
     Outputs: rod forces (N,) [N] and the signals in `outputs` (rows per cylinder, O_* columns; supply row N).
-    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `x_valve`, `xdot_valve`, `mech`; accumulated
+    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `liquid`, `x_valve`, `xdot_valve`, `mech`; accumulated
     energies in `energy` (E_* columns).
     """
 
@@ -313,6 +336,7 @@ class HydraulicNetwork:
         n_nodes = 2 * self.n + 1
         self.p = np.full(n_nodes, fluid.tank_pressure)
         self.vol = np.zeros(n_nodes)
+        self.liquid = np.zeros(n_nodes)
         self.x_valve = np.zeros((self.n, 5))
         self.xdot_valve = np.zeros((self.n, 5))
         self.mech = np.zeros((self.n, 3))
@@ -330,15 +354,25 @@ class HydraulicNetwork:
             self.mech[i] = (x, 0.0, 0.0)
         self.vol[2 * self.n] = self.supply.volume
         self.p[2 * self.n] = self.supply.pressure if p_supply is None else p_supply
+        self.liquid[:] = self.vol * (1.0 + (self.p - self.fluid.tank_pressure) / self.fluid.bulk_modulus)
         self.x_valve[:] = 0.0
         self.xdot_valve[:] = 0.0
         self.energy[:] = 0.0
+        self.energy[self.n, E_P_MAX] = -np.inf
+        self.energy[self.n, E_P_MIN] = np.inf
 
-    def step(self, lengths, velocities, volts) -> int:
-        """One plant step (see `hydraulic_step`); returns a STATUS_* code and leaves forces in `force`."""
-        return hydraulic_step(self.dt, lengths, velocities, volts, self.p, self.vol, self.x_valve,
+    def step(self, lengths, velocities, volts, force_out=None) -> int:
+        """One plant step (see `hydraulic_step`); returns a STATUS_* code. Forces go to `force_out`
+        (e.g. MuJoCo's `data.ctrl`) or, by default, to `self.force`."""
+        return hydraulic_step(self.dt, lengths, velocities, volts, self.p, self.vol, self.liquid, self.x_valve,
                               self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup, self.fl, self.energy,
-                              self.outputs, self.force)
+                              self.outputs, self.force if force_out is None else force_out)
+
+    def kernel_args(self):
+        """(state..., parameters..., outputs) in `hydraulic_step`'s order after the inputs: the lean fast
+        path for a loop that calls the compiled step directly."""
+        return (self.p, self.vol, self.liquid, self.x_valve, self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup,
+                self.fl, self.energy, self.outputs)
 
     def stored_energy(self) -> float:
         return stored_energy(self.p, self.vol, self.fluid.bulk_modulus, self.fluid.tank_pressure)

@@ -1,0 +1,312 @@
+"""Scenario files: TOML parsed once into typed, validated records.
+
+A scenario names the plant (the arm, or the one-cylinder bench), its run settings, its sensors and its
+controller. Everything is checked here, at the edge: an unknown key, a missing required key, a wrong type or an
+out-of-range value raises a one-line `InputError` naming the field and the allowed values. `--set a.b=value`
+overrides are applied to the raw table before validation, so they are checked the same way.
+
+The arm's hydraulic parameters come from the model's `hydraulics.toml`; a scenario's `[hydraulics]` table is
+merged over it key by key (this is how a scenario makes the plant differ from the controllers' nominal values).
+See README.md, "Scenario files", for every field.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from boomsim.errors import InputError
+from boomsim.hydraulics.cylinder import Cylinder
+from boomsim.hydraulics.fluid import Fluid
+from boomsim.hydraulics.supply import Supply
+from boomsim.hydraulics.valve import CartridgeValve
+from boomsim.model import ARM_JOINTS, assets_dir
+from boomsim.params import build, check_value, param
+
+SCENARIO_KINDS = ("arm", "bench")
+
+
+@dataclass(frozen=True, kw_only=True)
+class HydraulicParams:
+    """Everything hydraulic about a plant: fluid, supply, per-cylinder geometry and valves."""
+
+    fluid: Fluid
+    supply: Supply
+    cylinders: dict[str, Cylinder]
+    valves: dict[str, tuple[CartridgeValve, ...]]   # five cartridges per cylinder, valve 1..5
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sensors:
+    """Sensor imperfections (the controller sees only these readings)."""
+
+    angle_noise: float = param("rad", 0.0, 1.0, doc="encoder noise standard deviation", default=0.0)
+    angle_resolution: float = param("rad", 0.0, 1.0, doc="encoder quantisation step (0 = none)", default=0.0)
+    pressure_noise: float = param("Pa", 0.0, 1e7, doc="pressure transducer noise standard deviation", default=0.0)
+    pressure_resolution: float = param("Pa", 0.0, 1e7, doc="pressure quantisation step (0 = none)", default=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RunSettings:
+    duration: float = param("s", 0.0, 1e5, lo_open=True, doc="simulated time")
+    seed: int = param("1", 0, 2**63 - 1, doc="seed of the run's one random generator", default=0)
+    dt: float = param("s", 1e-6, 1e-2, doc="plant (MuJoCo and hydraulics) step", default=1e-3)
+    control_rate: float = param("Hz", 1.0, 1e6, doc="controller sampling rate (commands held between samples)",
+                                default=1000.0)
+    record_rate: float = param("Hz", 0.0, 1e6, doc="signals.parquet rate (0 = the control rate)", default=0.0)
+    visual_rate: float = param("Hz", 1.0, 1000.0, doc="rate of 3D poses in the recording", default=50.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ArmSetup:
+    payload: float = param("kg", 0.0, 200.0, doc="payload at the stick tip (the rig: 0-45 kg)", default=0.0)
+    p_rod: float = param("Pa", 0.0, 1e8, lo_open=True, doc="initial rod-end pressure, absolute", default=1.0e6)
+
+
+@dataclass(frozen=True, kw_only=True)
+class BenchSetup:
+    """The cylinder test bench: one cylinder, a 1-D mass, an ideal pressure source, fixed orifices."""
+
+    mass: float = param("kg", 0.0, 1e6, lo_open=True, doc="moving mass")
+    viscous_friction: float = param("N s/m", 0.0, 1e8, doc="viscous friction on the mass")
+    source_pressure: float = param("Pa", 0.0, 1e8, lo_open=True, doc="supply source pressure, absolute")
+    x0: float = param("m", 0.0, 10.0, doc="initial stroke")
+    v0: float = param("m/s", -100.0, 100.0, doc="initial velocity")
+    p_head0: float = param("Pa", 0.0, 1e8, lo_open=True, doc="initial head pressure, absolute")
+    p_rod0: float = param("Pa", 0.0, 1e8, lo_open=True, doc="initial rod pressure, absolute")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scenario:
+    name: str
+    description: str
+    kind: str
+    source: Path
+    run: RunSettings
+    sensors: Sensors
+    hydraulics: HydraulicParams
+    controller: str
+    controller_params: dict[str, Any]
+    urdf: Path | None = None
+    arm: ArmSetup | None = None
+    initial_q: dict[str, float] = field(default_factory=dict)
+    initial_p_head: dict[str, float | None] = field(default_factory=dict)   # None: solve for static hold
+    bench: BenchSetup | None = None
+    bench_open: tuple[bool, ...] = ()          # which of the bench's five orifices are open
+
+    @property
+    def cylinder_names(self) -> tuple[str, ...]:
+        return ARM_JOINTS if self.kind == "arm" else ("bench",)
+
+
+def read_toml(path: Path, where: str) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(where, f"file not found: {path}")
+    try:
+        return tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(str(path), f"not valid TOML: {exc}") from None
+    except UnicodeDecodeError:
+        raise InputError(str(path), "not a text file") from None
+
+
+def apply_override(raw: dict, assignment: str) -> None:
+    """Apply one `--set dotted.key=value` (value in TOML syntax; a bare word is taken as a string)."""
+    if "=" not in assignment:
+        raise InputError("--set", f"got {assignment!r}; expected key=value, e.g. plant.payload=22.7")
+    key, text = assignment.split("=", 1)
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise InputError("--set", f"got {assignment!r}; the key is empty")
+    try:
+        value = tomllib.loads(f"v = {text.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text.strip()
+    node = raw
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+        if not isinstance(node, dict):
+            raise InputError(f"--set {key}", f"{p!r} is not a table")
+    node[parts[-1]] = value
+
+
+def merge(base: dict, over: dict) -> dict:
+    """Deep merge of TOML tables: `over` wins key by key."""
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, dict) and isinstance(out.get(k), dict):
+            out[k] = merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def _table(raw: dict, key: str, where: str) -> dict:
+    value = raw.get(key, {})
+    if not isinstance(value, dict):
+        raise InputError(f"{where}{key}", f"expected a table, got {value!r}")
+    return value
+
+
+def _reject_unknown(raw: dict, allowed: set[str], where: str) -> None:
+    for k in raw:
+        if k not in allowed:
+            raise InputError(f"{where}{k}", f"unknown field; allowed fields: {', '.join(sorted(allowed))}")
+
+
+def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
+                          require_all: bool = False) -> HydraulicParams:
+    """Validate a hydraulics table: [fluid], [supply], [valves] (+ [valves.v1]..[valves.v5]), [cylinders.<name>]."""
+    _reject_unknown(table, {"fluid", "supply", "valves", "cylinders"}, f"{where}.")
+    fluid_t = _table(table, "fluid", f"{where}.")
+    if require_all:
+        _require_all(Fluid, fluid_t, f"{where}.fluid")
+    fluid = build(Fluid, fluid_t, f"{where}.fluid")
+    supply = build(Supply, _table(table, "supply", f"{where}."), f"{where}.supply")
+    valves_t = dict(_table(table, "valves", f"{where}."))
+    per_valve = {k: valves_t.pop(k) for k in [k for k in valves_t if k in ("v1", "v2", "v3", "v4", "v5")]}
+    valves = tuple(build(CartridgeValve, merge(valves_t, per_valve.get(f"v{i + 1}", {})), f"{where}.valves")
+                   for i in range(5))
+    cyl_t = _table(table, "cylinders", f"{where}.")
+    _reject_unknown(cyl_t, set(names), f"{where}.cylinders.")
+    cylinders = {}
+    for n in names:
+        if n not in cyl_t:
+            raise InputError(f"{where}.cylinders.{n}", "missing; every cylinder needs its table")
+        if require_all:
+            _require_all(Cylinder, cyl_t[n], f"{where}.cylinders.{n}")
+        cylinders[n] = build(Cylinder, cyl_t[n], f"{where}.cylinders.{n}")
+    return HydraulicParams(fluid=fluid, supply=supply, cylinders=cylinders, valves={n: valves for n in names})
+
+
+def _require_all(cls, table: dict, where: str) -> None:
+    if not isinstance(table, dict):
+        raise InputError(where, f"expected a table, got {table!r}")
+    for f in dataclasses.fields(cls):
+        if f.name not in table:
+            raise InputError(f"{where}.{f.name}", "missing; the bench sets every parameter explicitly")
+
+
+def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Scenario:
+    """Read, override and validate a scenario file (module doc)."""
+    path = Path(path)
+    raw = read_toml(path, "scenario")
+    for assignment in overrides:
+        apply_override(raw, assignment)
+    return scenario_from_table(raw, path)
+
+
+def scenario_from_table(raw: dict, source: Path) -> Scenario:
+    top = {"name", "description", "kind", "run", "plant", "hydraulics", "sensors", "control", "bench"}
+    _reject_unknown(raw, top, "")
+    if "name" not in raw:
+        raise InputError("name", "missing; required: a string")
+    name = check_value(raw["name"], {}, "name", str)
+    description = check_value(raw.get("description", ""), {}, "description", str)
+    kind = check_value(raw.get("kind", "arm"), {"choices": SCENARIO_KINDS}, "kind")
+    if "run" not in raw:
+        raise InputError("run", "missing; required: a table with at least duration (s)")
+    run = build(RunSettings, _table(raw, "run", ""), "run")
+    sensors = build(Sensors, _table(raw, "sensors", ""), "sensors")
+    control = dict(_table(raw, "control", ""))
+    controller = check_value(control.pop("controller", "scripted"), {}, "control.controller", str)
+    ctrl_params = control.pop(controller, {}) if isinstance(control.get(controller, {}), dict) else None
+    if ctrl_params is None:
+        raise InputError(f"control.{controller}", "expected a table of the controller's parameters")
+    if control:
+        key = next(iter(control))
+        raise InputError(f"control.{key}", f"unknown field; allowed: controller, and a [control.{controller}] table")
+    common = dict(name=name, description=description, kind=kind, source=source, run=run, sensors=sensors,
+                  controller=controller, controller_params=ctrl_params)
+    if kind == "bench":
+        if "plant" in raw or "hydraulics" in raw:
+            raise InputError("plant" if "plant" in raw else "hydraulics",
+                             "a bench scenario sets everything in its [bench] table")
+        return _bench_scenario(raw, common)
+    if "bench" in raw:
+        raise InputError("bench", "only for kind = \"bench\"")
+    return _arm_scenario(raw, common)
+
+
+def _arm_scenario(raw: dict, common: dict) -> Scenario:
+    plant = dict(_table(raw, "plant", ""))
+    model = plant.pop("model", "purdue_arm")
+    urdf_text = plant.pop("urdf", None)
+    initial = dict(_table(plant, "initial", "plant."))
+    plant.pop("initial", None)
+    if urdf_text is not None:
+        urdf = (common["source"].parent / check_value(urdf_text, {}, "plant.urdf", str)).resolve()
+        hyd_base_path = urdf.with_name("hydraulics.toml")
+    else:
+        folder = assets_dir() / check_value(model, {}, "plant.model", str)
+        if not folder.is_dir():
+            models = sorted(p.name for p in assets_dir().iterdir() if p.is_dir())
+            raise InputError("plant.model", f"got {model!r}; allowed: one of {', '.join(models)}")
+        urdf = folder / f"{folder.name}.urdf"
+        hyd_base_path = folder / "hydraulics.toml"
+    arm = build(ArmSetup, plant, "plant")
+    hyd_base = read_toml(hyd_base_path, "plant hydraulics") if hyd_base_path.is_file() else {}
+    hydraulics = hydraulics_from_table(merge(hyd_base, _table(raw, "hydraulics", "")), ARM_JOINTS, "hydraulics")
+    _reject_unknown(initial, {"q", "p_head"}, "plant.initial.")
+    q_t = _table(initial, "q", "plant.initial.")
+    _reject_unknown(q_t, set(ARM_JOINTS), "plant.initial.q.")
+    initial_q = {j: check_value(q_t.get(j, 0.0), {"lo": -6.3, "hi": 6.3, "unit": "rad"}, f"plant.initial.q.{j}")
+                 for j in ARM_JOINTS}
+    ph = initial.get("p_head", "hold")
+    if ph == "hold":
+        initial_p_head = {j: None for j in ARM_JOINTS}
+    else:
+        ph_t = ph if isinstance(ph, dict) else {j: ph for j in ARM_JOINTS}
+        _reject_unknown(ph_t, set(ARM_JOINTS), "plant.initial.p_head.")
+        meta = {"lo": 0.0, "hi": 1e8, "lo_open": True, "unit": "Pa"}
+        initial_p_head = {j: (None if ph_t.get(j, "hold") == "hold"
+                              else check_value(ph_t[j], meta, f"plant.initial.p_head.{j}")) for j in ARM_JOINTS}
+    return Scenario(**common, urdf=urdf, arm=arm, hydraulics=hydraulics, initial_q=initial_q,
+                    initial_p_head=initial_p_head)
+
+
+def _bench_scenario(raw: dict, common: dict) -> Scenario:
+    bench_t = dict(_table(raw, "bench", ""))
+    if not bench_t:
+        raise InputError("bench", "missing; a bench scenario needs a [bench] table")
+    sub = {k: bench_t.pop(k) for k in ("cylinder", "fluid", "orifices") if k in bench_t}
+    for k in ("cylinder", "fluid", "orifices"):
+        if k not in sub:
+            raise InputError(f"bench.{k}", "missing; the bench sets every parameter explicitly")
+    _require_all(BenchSetup, bench_t, "bench")
+    bench = build(BenchSetup, bench_t, "bench")
+    orifices = sub["orifices"]
+    if not isinstance(orifices, dict):
+        raise InputError("bench.orifices", "expected a table v1..v5")
+    _reject_unknown(orifices, {"v1", "v2", "v3", "v4", "v5"}, "bench.orifices.")
+    from boomsim.hydraulics.orifice import Orifice
+    fluid_t = sub["fluid"]
+    valves = []
+    for i in range(5):
+        o_t = orifices.get(f"v{i + 1}", {"area": 0.0})
+        _require_all(Orifice, o_t, f"bench.orifices.v{i + 1}")
+        valves.append(o_t)
+    table = {"fluid": fluid_t,
+             "supply": {"kind": "ideal", "pressure": bench.source_pressure},
+             "cylinders": {"bench": sub["cylinder"]}}
+    hyd = hydraulics_from_table(table, ("bench",), "bench", require_all=True)
+    cartridges, open_mask = [], []
+    for i, o_t in enumerate(valves):
+        orifice = build(Orifice, o_t, f"bench.orifices.v{i + 1}")
+        k = orifice.coefficient(hyd.fluid.density)
+        # A fixed orifice is an always-open ideal cartridge of the same flow coefficient (K sqrt(1 Pa) at 1 Pa).
+        # (a closed orifice keeps a nominal size and is never commanded open)
+        cartridges.append(CartridgeValve(rated_flow=k if k > 0.0 else 1e-9, rated_pressure_drop=1.0, order=0,
+                                         deadband=0.0, command_max=1.0,
+                                         discharge_coefficient=orifice.discharge_coefficient))
+        open_mask.append(orifice.area > 0.0)
+    hyd = dataclasses.replace(hyd, valves={"bench": tuple(cartridges)})
+    ctrl = common["controller_params"]
+    if common["controller"] != "scripted" or ctrl:
+        raise InputError("control", "the bench's orifices are fixed: it takes no controller settings")
+    return Scenario(**common, hydraulics=hyd, bench=bench, bench_open=tuple(open_mask))
