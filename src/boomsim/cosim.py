@@ -298,6 +298,9 @@ class Simulation:
         try:
             for k in range(n_steps + 1):
                 t = k * dt
+                # mj_step1 brings tendon lengths/rates (and sites) up to the present state; forces set before
+                # mj_step2 then act over the coming step (MuJoCo's documented control split)
+                mujoco.mj_step1(m, d)
                 code = hydraulic_step(dt, ten_len, ten_vel, volts, *kargs, d_ctrl)
                 if code != STATUS_OK:
                     if code == STATUS_DIVERGED:
@@ -335,7 +338,7 @@ class Simulation:
                     vis_row += 1
                 if k == n_steps:
                     break
-                mujoco.mj_step(m, d)
+                mujoco.mj_step2(m, d)
         except KeyboardInterrupt:
             status, message = "interrupted", f"interrupted by the user at t = {k * dt:.4f} s"
         wall = time.perf_counter() - wall0
@@ -362,7 +365,9 @@ def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
     work = float(np.sum(e[:n, E_WORK]))
     stored = net.stored_energy() - stored0
     total_losses = sum(losses.values())
-    residual = (supply - work - total_losses - stored) / supply if supply > 0 else 0.0
+    # fraction of the supply energy; of the largest term when the pump delivered (almost) nothing
+    scale = max(supply, abs(work), total_losses, abs(stored))
+    residual = (supply - work - total_losses - stored) / scale if scale > 0 else 0.0
     return dict(supply_cp_J=supply, supply_ls_J=float(e[n, E_LS]), work_J=work, losses_J=total_losses,
                 stored_change_J=stored, balance_residual=residual, **{f"loss_{k}": v for k, v in losses.items()})
 

@@ -160,7 +160,7 @@ def _reject_unknown(raw: dict, allowed: set[str], where: str) -> None:
 
 
 def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
-                          require_all: bool = False) -> HydraulicParams:
+                          require_all: bool = False, with_valves: bool = True) -> HydraulicParams:
     """Validate a hydraulics table: [fluid], [supply], [valves] (+ [valves.v1]..[valves.v5]), [cylinders.<name>]."""
     _reject_unknown(table, {"fluid", "supply", "valves", "cylinders"}, f"{where}.")
     fluid_t = _table(table, "fluid", f"{where}.")
@@ -168,10 +168,12 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
         _require_all(Fluid, fluid_t, f"{where}.fluid")
     fluid = build(Fluid, fluid_t, f"{where}.fluid")
     supply = build(Supply, _table(table, "supply", f"{where}."), f"{where}.supply")
-    valves_t = dict(_table(table, "valves", f"{where}."))
-    per_valve = {k: valves_t.pop(k) for k in [k for k in valves_t if k in ("v1", "v2", "v3", "v4", "v5")]}
-    valves = tuple(build(CartridgeValve, merge(valves_t, per_valve.get(f"v{i + 1}", {})), f"{where}.valves")
-                   for i in range(5))
+    valves = ()
+    if with_valves:
+        valves_t = dict(_table(table, "valves", f"{where}."))
+        per_valve = {k: valves_t.pop(k) for k in [k for k in valves_t if k in ("v1", "v2", "v3", "v4", "v5")]}
+        valves = tuple(build(CartridgeValve, merge(valves_t, per_valve.get(f"v{i + 1}", {})), f"{where}.valves")
+                       for i in range(5))
     cyl_t = _table(table, "cylinders", f"{where}.")
     _reject_unknown(cyl_t, set(names), f"{where}.cylinders.")
     cylinders = {}
@@ -288,13 +290,16 @@ def _bench_scenario(raw: dict, common: dict) -> Scenario:
     fluid_t = sub["fluid"]
     valves = []
     for i in range(5):
-        o_t = orifices.get(f"v{i + 1}", {"area": 0.0})
-        _require_all(Orifice, o_t, f"bench.orifices.v{i + 1}")
+        o_t = orifices.get(f"v{i + 1}")            # an orifice not listed is closed
+        if o_t is None:
+            o_t = {"area": 0.0}
+        else:
+            _require_all(Orifice, o_t, f"bench.orifices.v{i + 1}")
         valves.append(o_t)
     table = {"fluid": fluid_t,
              "supply": {"kind": "ideal", "pressure": bench.source_pressure},
              "cylinders": {"bench": sub["cylinder"]}}
-    hyd = hydraulics_from_table(table, ("bench",), "bench", require_all=True)
+    hyd = hydraulics_from_table(table, ("bench",), "bench", require_all=True, with_valves=False)
     cartridges, open_mask = [], []
     for i, o_t in enumerate(valves):
         orifice = build(Orifice, o_t, f"bench.orifices.v{i + 1}")
