@@ -4,22 +4,20 @@ Nodes: head of cylinder i = 2i, rod = 2i + 1, supply line = 2N; the tank is a fi
 
 Integration (once per MuJoCo step dt). The pressure equations (eq. 2) are stiff: with beta ~ 1e9 Pa over
 litre-sized volumes and orifice conductances near zero drop, chamber time constants are well below 1 ms, so an
-explicit step at the MuJoCo step would blow up. Each node is advanced by backward Euler written in
-conservative form on its "compressible volume" W = V (1 + (p - p_t) / beta):
+explicit step at the MuJoCo step would blow up. Each node is advanced by backward Euler of eq. 2 itself,
 
-    V_k (1 + (p_k - p_t)/beta) - V_{k-1} (1 + (p_{k-1} - p_t)/beta) = dt * sum(Q_in(p_k))
+    dt * sum(Q_in(p_k)) = (V_k - V_{k-1}) + V_k (p_k - p_{k-1}) / beta - (void_k - void_{k-1})
+
+("flow in = volume change + compression", exactly, every step; tested)
 
 with V_k the chamber volume at the present stroke. "Present" matters: the caller must pass lengths from
 `mj_step1` (MuJoCo's tendon lengths after a full `mj_step` belong to the start of the step just taken, and
 that one-step lag makes a trapped, ringing chamber gain energy: measured, +12% amplitude over 17 cycles on the
-bench). Expanding, this is V/beta dp/dt = Q_in - dV/dt
-(eq. 2) to first order in p/beta, and it makes "flow in = volume change + compression" hold exactly at every
-step (tested). All node pressures are solved together by Newton's method (the valve and leakage flows couple
+bench). All node pressures are solved together by Newton's method (the valve and leakage flows couple
 head, rod and supply; the supply couples the cylinders), with a backtracking line search and a projection on
-the cavitation floor. The state of each node is its liquid content M (compressible volume, m^3), so mass is
-conserved exactly: a chamber that would fall below the floor is held there and the shortfall
-V (1 + (p_cav - p_t)/beta) - M is a vapour void, which must be filled (by inflow or compression) before the
-pressure can rise again. Voids are counted and reported ("cavitation"); no oil is created. Backward Euler is L-stable, so the step needs
+the cavitation floor: a chamber that would fall below the floor is held there and the volume the liquid no
+longer fills becomes a vapour void (state `void`), which must be filled again (by inflow or compression)
+before the pressure can rise. Voids are counted and reported ("cavitation"); no oil is created. Backward Euler is L-stable, so the step needs
 no substeps for the pressures. The mechanical coupling is explicit: the force from p_k acts over the next
 MuJoCo step, which with MuJoCo's semi-implicit Euler makes the hydraulic spring a symplectic-Euler
 oscillator: no numerical damping (the bench rings with constant amplitude), stable for w_h dt < 2, kept to
@@ -65,13 +63,13 @@ _MAX_IT = 60
 
 
 @njit(cache=True)
-def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac, want_jac):
+def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old, dt, p_ls, r, jac, want_jac):
     """Residuals r (m^3/s) of all nodes at pressures y, and their Jacobian when want_jac."""
     beta, pt = fl[FL_BETA], fl[FL_PTANK]
     n = 2 * n_cyl + 1
     s = 2 * n_cyl
     for j in range(n):
-        r[j] = (vol_new[j] * (1.0 + (y[j] - pt) / beta) - w_old[j]) / dt
+        r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (y[j] - p_old[j]) / beta + void_old[j]) / dt
     if want_jac:
         jac[:, :] = 0.0
         for j in range(n):
@@ -122,13 +120,13 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac,
 
 
 @njit(cache=True)
-def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, cyl, vlv, sup, fl, e, o, force_out):
+def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, force_out):
     """Advance the network by one plant step dt [s] (module doc). Returns a STATUS_* code.
 
     lengths, velocities: (N,) cylinder pin-to-pin length [m] and its rate [m/s], from MuJoCo's tendons.
     volts: (N, 5) cartridge commands [V], held over the step.
     State, updated in place: p (2N+1,) node pressures [Pa], vol (2N+1,) node volumes at the last step [m^3],
-    liq (2N+1,) liquid content M of each node [m^3] (module doc),
+    void (2N+1,) vapour void volume of each node [m^3] (module doc),
     xv, xvd (N, 5) poppet openings [1] and rates [1/s], mech (N, 3) = last stroke [m], last net force [N],
     last friction force [N].
     Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), sup (SP_SIZE,), fl (FL_SIZE,).
@@ -153,7 +151,6 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, c
             xv[i, c], xvd[i, c] = opening_step(vlv[i, c], volts[i, c], xv[i, c], xvd[i, c])
 
     vol_new = np.empty(n)
-    w_old = np.empty(n)
     for i in range(n_cyl):
         x = lengths[i] - cyl[i, CP_LCLOSED]
         v1, v2, clamped = chamber_volumes(cyl[i], x)
@@ -161,8 +158,6 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, c
         if clamped:
             e[i, E_VMIN_STEPS] += 1.0
     vol_new[s] = sup[SP_VOL]
-    for j in range(n):
-        w_old[j] = liq[j]
 
     y = p.copy()
     r = np.empty(n)
@@ -176,7 +171,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, c
     it = 0
     while it < _MAX_IT:
         it += 1
-        _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac, True)
+        _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r, jac, True)
         for j in range(n):
             held[j] = (ideal and j == s) or (j != s and y[j] <= pcav and r[j] > 0.0)
             if held[j]:
@@ -205,7 +200,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, c
             y_try = np.empty(n)
             for j in range(n):
                 y_try[j] = max(y[j] + alpha * d[j], pcav) if j != s else y[j] + alpha * d[j]
-            _assemble(y_try, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r_try, jac, False)
+            _assemble(y_try, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r_try, jac, False)
             merit = 0.0
             for j in range(n):
                 if not held[j] and not (j != s and y_try[j] <= pcav and r_try[j] > 0.0):
@@ -216,7 +211,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, c
         y[:] = y_try
 
     # converged pressures: final flows, outputs, energy
-    _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, w_old, dt, p_ls, r, jac, False)
+    _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r, jac, False)
     p_ls_now = 0.0
     q_supply = 0.0
     for i in range(n_cyl):
@@ -243,10 +238,10 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, c
         e[i, E_REGEN_VOLUME] += abs(qs[2]) * dt
         for k in range(2):
             j = h + k
-            void = dt * r[j] if (y[j] <= pcav and r[j] > 0.0) else 0.0
-            o[i, O_VOID1 + k] = void
-            if void > 0.0:
-                e[i, E_CAVITATION_VOLUME] = max(e[i, E_CAVITATION_VOLUME], void)
+            v_void = dt * r[j] if (y[j] <= pcav and r[j] > 0.0) else 0.0
+            o[i, O_VOID1 + k] = v_void
+            if v_void > 0.0:
+                e[i, E_CAVITATION_VOLUME] = max(e[i, E_CAVITATION_VOLUME], v_void)
                 e[i, E_CAVITATION_STEPS] += 1.0
         q_supply += qs[1] + qs[3]
         if xv[i, 1] > 0.0:
@@ -294,14 +289,12 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, liq, xv, xvd, mech, c
             e[n_cyl, E_P_MAX] = max(e[n_cyl, E_P_MAX], y[j])
             e[n_cyl, E_P_MIN] = min(e[n_cyl, E_P_MIN], y[j])
     for j in range(n):
-        # M_k = M_{k-1} + dt Q_in(p_k) = V_k (1 + g_k/beta) - dt r_j (exact, clamped nodes included)
-        m_new = vol_new[j] * (1.0 + (y[j] - pt) / beta) - dt * r[j]
+        void_new = dt * r[j] if (j != s and y[j] <= pcav and r[j] > 0.0) else 0.0
         if j != s:
             e[j // 2, E_PISTON] += (y[j] - pt) * (vol_new[j] - vol[j])     # g_k dV_k: work done on the piston
-        if j != s and y[j] <= pcav and r[j] > 0.0:
-            # a voided chamber: g_cav (dM - dV) is the piston's vacuum work on the void (returned on collapse)
-            e[j // 2, E_CAVITATION] += (y[j] - pt) * ((m_new - liq[j]) - (vol_new[j] - vol[j]))
-        liq[j] = m_new
+            # -g dvoid: work of a void growing against (or collapsing under) the chamber pressure
+            e[j // 2, E_CAVITATION] -= (y[j] - pt) * (void_new - void[j])
+        void[j] = void_new
     p[:] = y
     vol[:] = vol_new
     return status
@@ -318,7 +311,7 @@ class HydraulicNetwork:
 
     Inputs per step: cylinder lengths and rates (from MuJoCo tendons) and the (N, 5) cartridge commands [V].
     Outputs: rod forces (N,) [N] and the signals in `outputs` (rows per cylinder, O_* columns; supply row N).
-    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `liquid`, `x_valve`, `xdot_valve`, `mech`; accumulated
+    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `void`, `x_valve`, `xdot_valve`, `mech`; accumulated
     energies in `energy` (E_* columns).
     """
 
@@ -335,7 +328,7 @@ class HydraulicNetwork:
         n_nodes = 2 * self.n + 1
         self.p = np.full(n_nodes, fluid.tank_pressure)
         self.vol = np.zeros(n_nodes)
-        self.liquid = np.zeros(n_nodes)
+        self.void = np.zeros(n_nodes)
         self.x_valve = np.zeros((self.n, 5))
         self.xdot_valve = np.zeros((self.n, 5))
         self.mech = np.zeros((self.n, 3))
@@ -353,7 +346,7 @@ class HydraulicNetwork:
             self.mech[i] = (x, 0.0, 0.0)
         self.vol[2 * self.n] = self.supply.volume
         self.p[2 * self.n] = self.supply.pressure if p_supply is None else p_supply
-        self.liquid[:] = self.vol * (1.0 + (self.p - self.fluid.tank_pressure) / self.fluid.bulk_modulus)
+        self.void[:] = 0.0
         self.x_valve[:] = 0.0
         self.xdot_valve[:] = 0.0
         self.energy[:] = 0.0
@@ -363,14 +356,14 @@ class HydraulicNetwork:
     def step(self, lengths, velocities, volts, force_out=None) -> int:
         """One plant step (see `hydraulic_step`); returns a STATUS_* code. Forces go to `force_out`
         (e.g. MuJoCo's `data.ctrl`) or, by default, to `self.force`."""
-        return hydraulic_step(self.dt, lengths, velocities, volts, self.p, self.vol, self.liquid, self.x_valve,
+        return hydraulic_step(self.dt, lengths, velocities, volts, self.p, self.vol, self.void, self.x_valve,
                               self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup, self.fl, self.energy,
                               self.outputs, self.force if force_out is None else force_out)
 
     def kernel_args(self):
         """(state..., parameters..., outputs) in `hydraulic_step`'s order after the inputs: the lean fast
         path for a loop that calls the compiled step directly."""
-        return (self.p, self.vol, self.liquid, self.x_valve, self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup,
+        return (self.p, self.vol, self.void, self.x_valve, self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup,
                 self.fl, self.energy, self.outputs)
 
     def stored_energy(self) -> float:

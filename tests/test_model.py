@@ -1,0 +1,80 @@
+"""The arm asset and model building: kinematics, tendons as cylinders, no silent force clipping."""
+
+import mujoco
+import numpy as np
+import pytest
+import yourdfpy
+
+from boomsim.cosim import Plant
+from boomsim.model import ARM_JOINTS, assets_dir
+from boomsim.scenario import load_scenario
+
+from conftest import SCENARIOS
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return Plant(load_scenario(SCENARIOS / "open_loop_boom_raise_lower.toml"))
+
+
+def test_yourdfpy_kinematics_match_mujoco_sites(plant):
+    urdf = yourdfpy.URDF.load(str(assets_dir() / "purdue_arm" / "purdue_arm.urdf"), load_meshes=False,
+                              build_collision_scene_graph=False)
+    m, d = plant.model, plant.data
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        q = {j: rng.uniform(*m.jnt_range[m.joint(j).id]) for j in ARM_JOINTS}
+        urdf.update_cfg(q)
+        for j, adr in zip(ARM_JOINTS, plant.pm.qpos_adr):
+            d.qpos[adr] = q[j]
+        mujoco.mj_forward(m, d)
+        for j in ARM_JOINTS:
+            for end in ("base", "rod"):
+                name = f"{j}_cyl_{end}"
+                expected = urdf.get_transform(name, "base_link")[:3, 3]
+                np.testing.assert_allclose(d.site(name).xpos, expected, atol=1e-12)
+
+
+def test_tendon_moment_is_the_stroke_derivative_and_forces_are_not_clipped(plant):
+    m, d = plant.model, plant.data
+    d.qpos[:] = [0.1, 0.2, -1.5]
+    mujoco.mj_forward(m, d)
+    jac = np.zeros((m.ntendon, m.nv))
+    mujoco.mju_sparse2dense(jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+    h = 1e-6
+    for i, j in enumerate(ARM_JOINTS):
+        dof = plant.pm.dof_adr[i]
+        d.qpos[dof] += h
+        mujoco.mj_forward(m, d)
+        up = d.ten_length[i]
+        d.qpos[dof] -= 2 * h
+        mujoco.mj_forward(m, d)
+        down = d.ten_length[i]
+        d.qpos[dof] += h
+        assert jac[i, dof] == pytest.approx((up - down) / (2 * h), rel=1e-6)
+    # 60 kN is far above the URDF's 4000 "effort": MuJoCo must pass it unclipped
+    d.ctrl[:] = [6e4, -6e4, 6e4]
+    mujoco.mj_forward(m, d)
+    np.testing.assert_array_equal(d.actuator_force, d.ctrl)
+    np.testing.assert_allclose(d.qfrc_actuator, jac.T @ d.ctrl, rtol=1e-12)
+
+
+def test_cylinder_end_stops_engage_inside_the_joint_limits(plant):
+    """Each cylinder's stroke, not the URDF joint limit, bounds the joint."""
+    m, d = plant.model, plant.data
+    for i, j in enumerate(ARM_JOINTS):
+        cyl = plant.scenario.hydraulics.cylinders[j]
+        lengths = []
+        for q in m.jnt_range[m.joint(j).id]:
+            d.qpos[:] = [0.0, 0.0, -1.6]
+            d.qpos[plant.pm.qpos_adr[i]] = q
+            mujoco.mj_forward(m, d)
+            lengths.append(d.ten_length[i])
+        assert min(lengths) < cyl.closed_length and max(lengths) > cyl.closed_length + cyl.stroke, j
+
+
+def test_mass_check_reports_too_coarse_a_step():
+    from boomsim.errors import InputError
+    with pytest.raises(InputError, match="plant.dt"):
+        Plant(load_scenario(SCENARIOS / "bench_natural_frequency.toml", ["run.dt=0.01", "run.control_rate=100.0",
+                                                                          "run.record_rate=100.0"]))

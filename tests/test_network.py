@@ -1,0 +1,78 @@
+"""The hydraulic network step alone, with prescribed strokes (no MuJoCo): conservation, relief, pump."""
+
+import math
+
+import numpy as np
+import pytest
+
+from boomsim.hydraulics.cylinder import Cylinder
+from boomsim.hydraulics.fluid import Fluid
+from boomsim.hydraulics.network import O_PS, O_Q1, STATUS_OK, HydraulicNetwork
+from boomsim.hydraulics.supply import Supply
+from boomsim.hydraulics.valve import CartridgeValve
+
+DT = 1e-3
+FLUID = Fluid(bulk_modulus=1e9)
+
+
+def _network(supply, leak=0.0, n=1):
+    cyl = Cylinder(stroke=0.25, closed_length=0.5, internal_leakage=leak, external_leakage=leak / 10)
+    valve = CartridgeValve(rated_flow=3e-4, rated_pressure_drop=1e6, order=1, bandwidth=30.0)
+    net = HydraulicNetwork([cyl] * n, [[valve] * 5] * n, supply, FLUID, DT)
+    net.reset([0.6] * n, [2e6] * n, [1e6] * n)
+    return net, cyl
+
+
+def test_flow_in_equals_volume_change_plus_compression_every_step():
+    """Eq. 2 in integral form, per chamber and per step: dt Q_in = dV + d(V g)/beta (to rounding)."""
+    supply = Supply(kind="pressure_compensated", pressure=7e6, max_flow=5e-4, relief_pressure=7.6e6)
+    net, cyl = _network(supply, leak=1e-13)
+    pt, beta = FLUID.tank_pressure, FLUID.bulk_modulus
+    worst = 0.0
+    for k in range(2000):
+        t = k * DT
+        length = 0.6 + 0.05 * math.sin(2 * math.pi * 1.5 * t)
+        rate = 0.05 * 2 * math.pi * 1.5 * math.cos(2 * math.pi * 1.5 * t)
+        volts = np.array([[3.0 * (t > 1.0), 6.0 * (t < 1.0), 2.0, 5.0 * (t > 1.0), 6.0 * (t < 1.0)]])
+        p_old, v_old, void_old = net.p.copy(), net.vol.copy(), net.void.copy()
+        assert net.step(np.array([length]), np.array([rate]), volts) == STATUS_OK
+        q = net.outputs[0, O_Q1:O_Q1 + 5]
+        p1, p2 = net.p[0], net.p[1]
+        q_int = cyl.internal_leakage * (p1 - p2)
+        q_in_head = q[1] - q[0] - q[2] - q_int - cyl.external_leakage * (p1 - pt)
+        q_in_rod = q[2] + q[3] - q[4] + q_int - cyl.external_leakage * (p2 - pt)
+        for j, q_in in ((0, q_in_head), (1, q_in_rod)):
+            storage = (net.vol[j] - v_old[j]) + net.vol[j] * (net.p[j] - p_old[j]) / beta \
+                - (net.void[j] - void_old[j])
+            worst = max(worst, abs(DT * q_in - storage) / net.vol[j])
+    assert worst < 1e-9, worst        # Newton stops at 1e-3 Pa: 1e-12 of volume; rounding far below
+
+
+def test_relief_caps_supply_pressure():
+    """Fixed pump into shut valves: all of Q_max goes over the relief, p_s = p_crack + override."""
+    supply = Supply(kind="fixed_displacement", pressure=7e6, max_flow=5e-4, relief_pressure=7.6e6,
+                    relief_override=4e5)
+    net, _ = _network(supply)
+    for _ in range(3000):
+        net.step(np.array([0.6]), np.array([0.0]), np.zeros((1, 5)))
+    assert net.outputs[1, O_PS] == pytest.approx(7.6e6 + 4e5, rel=1e-9)
+
+
+def test_shared_supply_sags_when_demand_exceeds_pump_flow():
+    """Three cylinders on one supply: a demand above Q_max pulls p_s down for all of them."""
+    # 4 V on valves 2 and 1 in series passes ~2.3e-4 m^3/s at 7 MPa: one cylinder fits under Q_max, three do not
+    supply = Supply(kind="pressure_compensated", pressure=7e6, max_flow=5e-4, relief_pressure=7.6e6)
+    net, _ = _network(supply, n=3)
+    lengths, rates = np.full(3, 0.6), np.zeros(3)
+    one = np.zeros((3, 5))
+    one[0, 1] = one[0, 0] = 4.0                # one cylinder: supply -> head -> tank
+    for _ in range(300):
+        net.step(lengths, rates, one)
+    p_one = net.outputs[3, O_PS]
+    everyone = np.zeros((3, 5))
+    everyone[:, 1] = everyone[:, 0] = 4.0
+    for _ in range(300):
+        net.step(lengths, rates, everyone)
+    p_all = net.outputs[3, O_PS]
+    assert p_one > 6.8e6                  # within the compensator band
+    assert p_all < p_one - 1e6            # the pump saturated: everyone sees the lower supply pressure

@@ -1,0 +1,111 @@
+"""The co-simulated plant against physics: analytic steady states, natural frequency, hold, stops, energy."""
+
+import math
+
+import mujoco
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from boomsim.cosim import Simulation
+from boomsim.hydraulics.orifice import flow_coefficient
+from boomsim.model import ARM_JOINTS
+from boomsim.scenario import load_scenario
+
+from conftest import SCENARIOS
+
+
+def run(name, *overrides):
+    return Simulation(load_scenario(SCENARIOS / f"{name}.toml", list(overrides))).run()
+
+
+def test_bench_orifice_steady_state_matches_analytic_solution():
+    """Source -> orifice -> head, rod -> orifice -> tank, viscous load: the quasi-static velocity solves
+    A1 v = K2 sqrt(Ps - P1), A2 v = K5 sqrt(P2 - Pt), (P1 - Pt) A1 - (P2 - Pt) A2 = b v."""
+    r = run("bench_orifice_flow")
+    s = r.scenario
+    cyl, b, rho = s.hydraulics.cylinders["bench"], s.bench.viscous_friction, s.hydraulics.fluid.density
+    k2, k5 = flow_coefficient(0.61, 4e-6, rho), flow_coefficient(0.61, 6e-6, rho)
+    ps, pt = s.bench.source_pressure, s.hydraulics.fluid.tank_pressure
+
+    def force_balance(v):
+        p1 = ps - (cyl.head_area * v / k2) ** 2
+        p2 = pt + (cyl.rod_area * v / k5) ** 2
+        return (p1 - pt) * cyl.head_area - (p2 - pt) * cyl.rod_area - b * v
+
+    v = brentq(force_balance, 1e-6, 1.0)
+    assert r.column("bench.v_m_s")[-1] == pytest.approx(v, rel=1e-4)
+    assert r.column("bench.p_head_Pa")[-1] == pytest.approx(ps - (cyl.head_area * v / k2) ** 2, rel=1e-4)
+
+
+def test_bench_rings_at_the_hydraulic_natural_frequency():
+    r = run("bench_natural_frequency")
+    s = r.scenario
+    t, v, x = r.column("time_s"), r.column("bench.v_m_s"), r.column("bench.x_m")
+    crossings = t[np.nonzero(np.diff(np.sign(v)))[0]]
+    w_measured = math.pi / np.mean(np.diff(crossings))
+    cyl = s.hydraulics.cylinders["bench"]
+    w_merritt = cyl.natural_frequency(float(np.mean(x)), s.bench.mass, s.hydraulics.fluid.bulk_modulus)
+    assert w_measured == pytest.approx(w_merritt, rel=2e-3)
+    # the explicit coupling adds no numerical damping: amplitude constant over ~17 cycles
+    n = len(x) // 10
+    assert np.ptp(x[-n:]) == pytest.approx(np.ptp(x[:n]), rel=2e-3)
+
+
+def test_closed_valves_hold_the_payload():
+    """All cartridges shut, 100 lb at the tip: without leakage the arm holds (only oil compression);
+    with the modelled seal leakage it sags slowly, in the direction gravity pulls."""
+    tight = run("valves_closed_hold", *[f"hydraulics.cylinders.{j}.internal_leakage=0.0" for j in ARM_JOINTS])
+    leaky = run("valves_closed_hold")
+    for j in ARM_JOINTS:
+        q = tight.column(f"{j}.q_rad")
+        assert np.max(np.abs(q - q[0])) < 1e-5, j
+    q_boom = leaky.column("boom.q_rad")
+    sag = q_boom[-1] - q_boom[0]
+    assert -2e-3 < sag < -1e-5                    # boom sags (down is negative), by < 2 mrad in 10 s
+    assert leaky.summary["energy"]["loss_leakage_J"] > 0
+
+
+def test_end_stops_hold_the_stroke():
+    r = run("open_loop_boom_raise_lower")
+    x = r.column("boom.x_m")
+    stroke = r.scenario.hydraulics.cylinders["boom"].stroke
+    assert r.summary["joints"]["boom"]["end_stop_time_s"] > 0.5          # the script drives into the stop
+    assert -0.005 < x.min() and x.max() < stroke + 0.005                   # soft stop: < 5 mm overshoot
+
+
+@pytest.mark.parametrize("name", ["open_loop_boom_raise_lower", "open_loop_boom_raise_lower_no_payload",
+                                  "open_loop_regeneration", "bench_orifice_flow"])
+def test_energy_balance_closes(name):
+    """supply = work + losses + stored change within 1% (see cosim.energy_terms)."""
+    e = run(name).summary["energy"]
+    assert abs(e["balance_residual"]) < 0.01, e
+
+
+def test_regeneration_needs_no_pump_flow():
+    r = run("open_loop_regeneration")
+    e = r.summary["energy"]
+    assert e["pump_volume_m3"] < 1e-9 and e["regen_volume_m3"] > 1e-4
+    assert r.summary["joints"]["boom"]["q_min_rad"] < 0.0                   # the boom came down
+
+
+def test_step_size_convergence():
+    """Pressures at dt and dt/4: RMS difference over the run < 1% of the supply pressure; pointwise < 1% in
+    the motion segments between events (valve steps, the end-stop impact at ~2.1 s and the stop of the
+    descending boom at ~5.6 s are pressure spikes whose peaks the two steps place differently)."""
+    coarse = run("open_loop_boom_raise_lower", "run.dt=0.001")
+    fine = run("open_loop_boom_raise_lower", "run.dt=0.00025", "run.record_rate=1000.0")
+    t = coarse.column("time_s")
+    ps = 6.895e6
+    away = ((t > 0.6) & (t < 2.0)) | ((t > 2.6) & (t < 3.4)) | ((t > 3.7) & (t < 5.4))
+    for c in ("boom.p_head_Pa", "boom.p_rod_Pa", "supply.p_Pa"):
+        d = np.abs(coarse.column(c) - fine.column(c))
+        assert np.sqrt(np.mean(d ** 2)) < 0.01 * ps, c
+        assert np.max(d[away]) < 0.01 * ps, c
+    assert np.max(np.abs(coarse.column("boom.q_rad") - fine.column("boom.q_rad"))) < 1e-3
+
+
+def test_same_seed_same_numbers():
+    a = run("open_loop_boom_raise_lower", "sensors.pressure_noise=1e4", "run.duration=1.0")
+    b = run("open_loop_boom_raise_lower", "sensors.pressure_noise=1e4", "run.duration=1.0")
+    assert np.array_equal(a.signals, b.signals)

@@ -1,0 +1,59 @@
+"""Supply (pump, relief) and cylinder (eq. 2 volumes, friction) component equations."""
+
+import math
+
+import pytest
+
+from boomsim.hydraulics.cylinder import Cylinder, friction_force
+from boomsim.hydraulics.supply import Supply, pump_flow, relief_flow
+
+
+def test_pressure_compensated_pump_law():
+    s = Supply(kind="pressure_compensated", pressure=7e6, max_flow=6e-4, regulation_band=2e5, relief_pressure=8e6)
+    row = s.kernel_row()
+    assert pump_flow(row, 6.7e6, 0.0)[0] == 6e-4                    # below the band: full flow
+    assert pump_flow(row, 6.9e6, 0.0)[0] == pytest.approx(3e-4)     # half way down the band
+    assert pump_flow(row, 7.1e6, 0.0)[0] == 0.0
+
+
+def test_load_sensing_pump_tracks_highest_pressure_plus_margin():
+    s = Supply(kind="load_sensing", pressure=7e6, max_flow=6e-4, regulation_band=1e5, relief_pressure=8e6,
+               ls_margin=5e5, ls_standby=1.5e6)
+    row = s.kernel_row()
+    assert pump_flow(row, 3.5e6, 3.0e6)[0] == 0.0                   # at p_LS + margin: no flow
+    assert pump_flow(row, 3.45e6, 3.0e6)[0] == pytest.approx(3e-4)
+    assert pump_flow(row, 1.45e6, 0.0)[0] == pytest.approx(3e-4)    # stand-by pressure
+
+
+def test_relief_passes_full_flow_at_override():
+    s = Supply(kind="fixed_displacement", pressure=7e6, max_flow=6e-4, relief_pressure=7.6e6, relief_override=5e5)
+    row = s.kernel_row()
+    assert relief_flow(row, 7.5e6)[0] == 0.0
+    assert relief_flow(row, 8.1e6)[0] == pytest.approx(6e-4)
+
+
+def test_chamber_volumes_eq_2_include_hoses():
+    c = Cylinder(stroke=0.254, closed_length=0.48, hose_length_head=1.0, hose_length_rod=2.0)
+    hose = math.pi * 0.01905 ** 2 / 4
+    v1, v2 = c.volumes(0.1)
+    assert v1 == pytest.approx(2e-5 + hose + 2.027e-3 * 0.1)
+    assert v2 == pytest.approx(2e-5 + 2 * hose + 1.069e-3 * 0.154)
+
+
+def test_friction_is_odd_with_a_stribeck_peak():
+    c = Cylinder(stroke=0.3, closed_length=0.5, viscous_friction=1000.0, coulomb_friction=100.0,
+                 breakaway_friction=150.0, breakaway_velocity=0.01)
+    row = c.kernel_row()
+    assert friction_force(row, 0.0) == 0.0
+    assert friction_force(row, -0.02) == -friction_force(row, 0.02)
+    peak = max(friction_force(row, v) for v in [i * 1e-4 for i in range(1, 400)])
+    assert peak == pytest.approx(150.0 + 1000.0 * 0.01, rel=0.05)           # breakaway near v_brk
+    assert friction_force(row, 0.5) == pytest.approx(100.0 + 500.0, rel=1e-3)  # Coulomb + viscous
+
+
+def test_natural_frequency_formula():
+    c = Cylinder(stroke=0.5, closed_length=0.5, hose_length_head=0.0, hose_length_rod=0.0,
+                 dead_volume_head=1e-4, dead_volume_rod=1e-4)
+    v1, v2 = 1e-4 + 2.027e-3 * 0.25, 1e-4 + 1.069e-3 * 0.25
+    w = math.sqrt(1e9 / 200.0 * (2.027e-3 ** 2 / v1 + 1.069e-3 ** 2 / v2))
+    assert c.natural_frequency(0.25, 200.0, 1e9) == pytest.approx(w)
