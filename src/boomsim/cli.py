@@ -56,8 +56,11 @@ def _dispatch(args) -> int:
     out = args.out or Path("runs") / scenario.name
     # Ctrl-C: finish the current step, keep what was recorded, write the files, exit 1
     result = sim.run(progress=not args.quiet)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)       # do not lose the files to a second Ctrl-C
-    paths = write_run(out, result, recording=not args.no_recording)
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)      # do not lose the files to a second Ctrl-C
+    try:
+        paths = write_run(out, result, recording=not args.no_recording)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     s = result.summary
     e = s["energy"]
     line = (f"{s['scenario']}: {s['status']} at {s['sim_time_s']:.3f} s in {s['wall_time_s']:.2f} s wall; "

@@ -212,7 +212,7 @@ def nominal_hydraulics(scenario: Scenario):
     """The controllers' nominal parameters: the model's own file without the scenario's [hydraulics] changes."""
     if scenario.kind != "arm":
         return scenario.hydraulics
-    base = read_toml(scenario.urdf.with_name("hydraulics.toml"), "plant hydraulics")
+    base = read_toml(scenario.hydraulics_file, "plant.hydraulics")
     return hydraulics_from_table(merge(base, {}), scenario.cylinder_names, "nominal hydraulics")
 
 
@@ -305,8 +305,13 @@ class Simulation:
                 if code != STATUS_OK:
                     if code == STATUS_DIVERGED:
                         status = "diverged"
-                        message = (f"hydraulics diverged at t = {t:.4f} s: pressures {np.array2string(p, precision=4)}"
-                                   f" Pa (limit {net.fluid.divergence_pressure:g} Pa)")
+                        worst = int(np.argmax(np.where(np.isfinite(p), p, np.inf)))
+                        node = "supply" if worst == 2 * n else f"{plant.names[worst // 2]} {('head', 'rod')[worst % 2]}"
+                        message = (f"hydraulics diverged at t = {t:.4f} s: {node} pressure {p[worst]:.4g} Pa "
+                                   f"(limit fluid.divergence_pressure = {net.fluid.divergence_pressure:g} Pa)")
+                        _record_row(buf[row], t, qpos, qvel, qadr, dadr, net.outputs, net.x_valve, volts, net.energy,
+                                    ls_margin, pt, tele)
+                        row += 1
                         break
                     n_not_converged += 1
                 if k % self.n_ctrl == 0:

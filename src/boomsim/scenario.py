@@ -97,6 +97,7 @@ class Scenario:
     initial_p_head: dict[str, float | None] = field(default_factory=dict)   # None: solve for static hold
     bench: BenchSetup | None = None
     bench_open: tuple[bool, ...] = ()          # which of the bench's five orifices are open
+    hydraulics_file: Path | None = None        # the arm's nominal hydraulic parameters
 
     @property
     def cylinder_names(self) -> tuple[str, ...]:
@@ -186,6 +187,14 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
     return HydraulicParams(fluid=fluid, supply=supply, cylinders=cylinders, valves={n: valves for n in names})
 
 
+def _check_limits(hyd: HydraulicParams, where: str) -> None:
+    top = hyd.supply.pressure if hyd.supply.kind == "ideal" else max(hyd.supply.pressure, hyd.supply.relief_pressure)
+    if hyd.fluid.divergence_pressure <= top:
+        raise InputError(f"{where}.fluid.divergence_pressure",
+                         f"got {hyd.fluid.divergence_pressure:g}; allowed: above the supply's highest setting "
+                         f"{top:g} Pa (it marks pressures far past relief)")
+
+
 def _require_all(cls, table: dict, where: str) -> None:
     if not isinstance(table, dict):
         raise InputError(where, f"expected a table, got {table!r}")
@@ -217,6 +226,10 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
     sensors = build(Sensors, _table(raw, "sensors", ""), "sensors")
     control = dict(_table(raw, "control", ""))
     controller = check_value(control.pop("controller", "scripted"), {}, "control.controller", str)
+    from controllers import REGISTRY
+    if controller not in REGISTRY and ":" not in controller:
+        raise InputError("control.controller",
+                         f"got {controller!r}; allowed: one of {', '.join(sorted(REGISTRY))} or 'module:Class'")
     ctrl_params = control.pop(controller, {}) if isinstance(control.get(controller, {}), dict) else None
     if ctrl_params is None:
         raise InputError(f"control.{controller}", "expected a table of the controller's parameters")
@@ -239,6 +252,7 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
     plant = dict(_table(raw, "plant", ""))
     model = plant.pop("model", "purdue_arm")
     urdf_text = plant.pop("urdf", None)
+    hyd_text = plant.pop("hydraulics", None)
     initial = dict(_table(plant, "initial", "plant."))
     plant.pop("initial", None)
     if urdf_text is not None:
@@ -251,9 +265,15 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
             raise InputError("plant.model", f"got {model!r}; allowed: one of {', '.join(models)}")
         urdf = folder / f"{folder.name}.urdf"
         hyd_base_path = folder / "hydraulics.toml"
+    if hyd_text is not None:
+        hyd_base_path = (common["source"].parent / check_value(hyd_text, {}, "plant.hydraulics", str)).resolve()
     arm = build(ArmSetup, plant, "plant")
-    hyd_base = read_toml(hyd_base_path, "plant hydraulics") if hyd_base_path.is_file() else {}
+    if not hyd_base_path.is_file():
+        raise InputError("plant.hydraulics", f"file not found: {hyd_base_path} (the arm's hydraulic parameters; "
+                         "default: hydraulics.toml beside the URDF)")
+    hyd_base = read_toml(hyd_base_path, "plant.hydraulics")
     hydraulics = hydraulics_from_table(merge(hyd_base, _table(raw, "hydraulics", "")), ARM_JOINTS, "hydraulics")
+    _check_limits(hydraulics, "hydraulics")
     _reject_unknown(initial, {"q", "p_head"}, "plant.initial.")
     q_t = _table(initial, "q", "plant.initial.")
     _reject_unknown(q_t, set(ARM_JOINTS), "plant.initial.q.")
@@ -269,7 +289,7 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
         initial_p_head = {j: (None if ph_t.get(j, "hold") == "hold"
                               else check_value(ph_t[j], meta, f"plant.initial.p_head.{j}")) for j in ARM_JOINTS}
     return Scenario(**common, urdf=urdf, arm=arm, hydraulics=hydraulics, initial_q=initial_q,
-                    initial_p_head=initial_p_head)
+                    initial_p_head=initial_p_head, hydraulics_file=hyd_base_path)
 
 
 def _bench_scenario(raw: dict, common: dict) -> Scenario:
@@ -311,6 +331,7 @@ def _bench_scenario(raw: dict, common: dict) -> Scenario:
                                          discharge_coefficient=orifice.discharge_coefficient))
         open_mask.append(orifice.area > 0.0)
     hyd = dataclasses.replace(hyd, valves={"bench": tuple(cartridges)})
+    _check_limits(hyd, "bench")
     ctrl = common["controller_params"]
     if common["controller"] != "scripted" or ctrl:
         raise InputError("control", "the bench's orifices are fixed: it takes no controller settings")

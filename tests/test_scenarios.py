@@ -1,0 +1,24 @@
+"""Every shipped scenario loads and runs briefly: no NaN, no MuJoCo warning, no solver failure."""
+
+import numpy as np
+import pytest
+
+from boomsim.cosim import Simulation
+from boomsim.scenario import load_scenario
+
+from conftest import SCENARIOS
+
+FILES = sorted(SCENARIOS.glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
+def test_scenario_runs_clean(path):
+    s = load_scenario(path)
+    short = min(s.run.duration, 1.0)
+    sim = Simulation(load_scenario(path, [f"run.duration={short}"]))
+    r = sim.run()
+    assert r.summary["status"] == "completed", r.summary.get("message")
+    assert np.all(np.isfinite(r.signals))
+    assert all(w.number == 0 for w in sim.plant.data.warning)
+    assert r.summary["guards"]["newton_not_converged_steps"] == 0
+    assert r.summary["guards"]["min_volume_steps"] == 0
