@@ -12,6 +12,20 @@ each cylinder's programmable valve), which the plant holds until the next sample
         def step(self, t: float, sensors: SensorReadings, volts: np.ndarray) -> None: ...
         def telemetry(self, out: np.ndarray) -> None: ...  # fill len(telemetry_names) values
 
+Speed: a controller may also offer a compiled form, which the co-simulation's compiled loop calls directly
+at every sample without returning to Python (ours all do; a pure-Python controller works, at the cost of one
+Python round trip per sample). The compiled form is a C-callable kernel over flat float64 buffers, the way
+a rig's embedded controller is called:
+
+        kernel: a `Kernel` wrapping a numba @cfunc of signature KERNEL_SIGNATURE:
+                f(t, sensors*, n, state*, n, params*, n, volts*, n, tele*, n)
+                sensors = [q (N), p_head (N), p_rod (N), p_supply] (the SensorReadings layout),
+                volts = (N, 5) row-major, tele = len(telemetry_names)
+        kernel_state: float64 array, its mutable state (reset by `reset`)
+        kernel_params: float64 array, its read-only parameters
+
+(C function pointers, unlike jitted functions passed as arguments, keep the compiled loop cacheable.)
+
 A scenario names a controller from `controllers.REGISTRY` or by import path (`"mypackage.module:MyController"`);
 it is built as `Cls(params, info)` with the scenario's `[control.<name>]` table as `params`.
 """
@@ -22,7 +36,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
+import numba.experimental.function_type  # noqa: F401  (typeof for Kernel)
 import numpy as np
+from numba import carray, cfunc, njit, types
+from numba.core.extending import intrinsic
 
 
 @dataclass(frozen=True)
@@ -47,16 +64,47 @@ class SensorReadings:
 
     t [s]; q (N,) joint encoder angles [rad] (bench: position [m]); p_head, p_rod (N,) chamber pressures [Pa],
     p_supply [Pa] supply pressure transducer. All absolute pressures, with the scenario's noise and quantisation.
+    They are views of one flat buffer `values` = [q, p_head, p_rod, p_supply], the layout kernels receive.
     """
 
-    __slots__ = ("t", "q", "p_head", "p_rod", "p_supply")
+    __slots__ = ("t", "values", "q", "p_head", "p_rod")
 
     def __init__(self, n: int):
         self.t = 0.0
-        self.q = np.zeros(n)
-        self.p_head = np.zeros(n)
-        self.p_rod = np.zeros(n)
-        self.p_supply = 0.0
+        self.values = np.zeros(3 * n + 1)
+        self.q = self.values[:n]
+        self.p_head = self.values[n:2 * n]
+        self.p_rod = self.values[2 * n:3 * n]
+
+    @property
+    def p_supply(self) -> float:
+        return float(self.values[-1])
+
+
+_PTR = types.CPointer(types.float64)
+#: C signature of a compiled controller kernel (see module doc).
+KERNEL_SIGNATURE = types.void(types.float64, _PTR, types.int64, _PTR, types.int64, _PTR, types.int64, _PTR,
+                              types.int64, _PTR, types.int64)
+
+
+class Kernel(types.WrapperAddressProtocol):
+    """A compiled controller kernel: a numba @cfunc(KERNEL_SIGNATURE), as a first-class function."""
+
+    def __init__(self, cfunc):
+        self.cfunc = cfunc
+
+    def __wrapper_address__(self) -> int:
+        return self.cfunc.address
+
+    def signature(self):
+        return KERNEL_SIGNATURE
+
+    def __call__(self, t: float, sensors: np.ndarray, state: np.ndarray, params: np.ndarray, volts: np.ndarray,
+                 tele: np.ndarray) -> None:
+        """Call from Python (tests, the Python-level `step`): arrays must be C-contiguous float64."""
+        ptr = lambda a: a.ctypes.data  # noqa: E731
+        self.cfunc.ctypes(t, ptr(sensors), sensors.size, ptr(state), state.size, ptr(params), params.size,
+                          ptr(volts), volts.size, ptr(tele), tele.size)
 
 
 class Controller(Protocol):
@@ -68,3 +116,27 @@ class Controller(Protocol):
     def step(self, t: float, sensors: SensorReadings, volts: np.ndarray) -> None: ...
 
     def telemetry(self, out: np.ndarray) -> None: ...
+
+
+@intrinsic
+def _data_pointer(typingctx, arr):
+    """The data pointer of a C-contiguous float64 array, as a double* (for calling kernels from numba)."""
+    def codegen(context, builder, signature, args):
+        return context.make_array(signature.args[0])(context, builder, args[0]).data
+    return types.CPointer(types.float64)(arr), codegen
+
+
+@njit(cache=True)
+def call_kernel(kernel, t, sensors, state, params, volts, tele):
+    """Call a compiled controller kernel from compiled code (the co-simulation loop)."""
+    kernel(t, _data_pointer(sensors), sensors.size, _data_pointer(state), state.size, _data_pointer(params),
+           params.size, _data_pointer(volts), volts.size, _data_pointer(tele), tele.size)
+
+
+@cfunc(KERNEL_SIGNATURE, cache=True)
+def _no_op(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+    pass
+
+
+#: stands in for the kernel of a pure-Python controller (the loop then returns to Python at each sample)
+NO_KERNEL = Kernel(_no_op)

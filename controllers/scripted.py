@@ -12,9 +12,10 @@ A cylinder not listed keeps all five cartridges closed (0 V).
 from __future__ import annotations
 
 import numpy as np
+from numba import carray, cfunc, njit
 
 from boomsim.errors import InputError
-from controllers.base import PlantInfo, SensorReadings
+from controllers.base import KERNEL_SIGNATURE, Kernel, PlantInfo, SensorReadings
 
 
 class ScriptedValves:
@@ -58,28 +59,56 @@ class ScriptedValves:
                 times.append(float(t))
                 volts.append([float(x) for x in v])
             self._schedules.append((np.array(times), np.array(volts)))
-        self._n = n
-        self._cursor = np.zeros(n, dtype=int)
+        # compiled form (controllers.base): flat params [n, k_max, linear, counts (n), times (n k_max),
+        # table (n k_max 5)], state = one cursor per cylinder
+        k_max = max(len(times) for times, _ in self._schedules)
+        times = np.full((n, k_max), np.inf)
+        table = np.zeros((n, k_max, 5))
+        counts = np.zeros(n)
+        for i, (tt, vv) in enumerate(self._schedules):
+            times[i, :len(tt)], table[i, :len(tt)], counts[i] = tt, vv, len(tt)
+        self.kernel_params = np.concatenate([[n, k_max, float(self.interpolation == "linear")], counts,
+                                             times.ravel(), table.ravel()])
+        self.kernel_state = np.zeros(n)
+        self.kernel = SCRIPTED_KERNEL
 
     def reset(self, info: PlantInfo) -> None:
-        self._cursor[:] = 0
+        self.kernel_state[:] = 0.0
 
     def step(self, t: float, sensors: SensorReadings, volts: np.ndarray) -> None:
-        for i, (times, table) in enumerate(self._schedules):
-            k = self._cursor[i]
-            while k + 1 < len(times) and times[k + 1] <= t:
-                k += 1
-            self._cursor[i] = k
-            if t < times[0]:
-                volts[i, :] = 0.0
-            elif self.interpolation == "linear" and k + 1 < len(times):
-                a = (t - times[k]) / (times[k + 1] - times[k])
-                volts[i, :] = (1.0 - a) * table[k] + a * table[k + 1]
-            else:
-                volts[i, :] = table[k]
+        self.kernel(t, sensors.values, self.kernel_state, self.kernel_params, volts, np.zeros(0))
 
     def telemetry(self, out: np.ndarray) -> None:
         pass
+
+
+@njit(cache=True)
+def scripted_step(t, cursor, params, volts):
+    """Schedule lookup: advance each cylinder's cursor to the last point at or before t."""
+    n, k_max, linear = int(params[0]), int(params[1]), params[2] > 0.0
+    counts = params[3:3 + n]
+    times = params[3 + n:3 + n + n * k_max].reshape(n, k_max)
+    table = params[3 + n + n * k_max:].reshape(n, k_max, 5)
+    for i in range(n):
+        k = int(cursor[i])
+        while k + 1 < counts[i] and times[i, k + 1] <= t:
+            k += 1
+        cursor[i] = k
+        if t < times[i, 0]:
+            volts[i, :] = 0.0
+        elif linear and k + 1 < counts[i]:
+            a = (t - times[i, k]) / (times[i, k + 1] - times[i, k])
+            volts[i, :] = (1.0 - a) * table[i, k] + a * table[i, k + 1]
+        else:
+            volts[i, :] = table[i, k]
+
+
+@cfunc(KERNEL_SIGNATURE, cache=True)
+def _scripted_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+    scripted_step(t, carray(state, (nst,)), carray(params, (npar,)), carray(volts, (nv // 5, 5)))
+
+
+SCRIPTED_KERNEL = Kernel(_scripted_cfunc)
 
 
 class ConstantValves:
@@ -89,13 +118,23 @@ class ConstantValves:
     telemetry_names: tuple[str, ...] = ()
 
     def __init__(self, params: dict, info: PlantInfo):
-        self._volts = np.asarray(params["volts"], dtype=float).reshape(len(info.cylinders), 5)
+        self.kernel_params = np.asarray(params["volts"], dtype=float).reshape(len(info.cylinders), 5).ravel().copy()
+        self.kernel_state = np.zeros(0)
+        self.kernel = CONSTANT_KERNEL
 
     def reset(self, info: PlantInfo) -> None:
         pass
 
     def step(self, t: float, sensors: SensorReadings, volts: np.ndarray) -> None:
-        volts[:, :] = self._volts
+        volts[:, :] = self.kernel_params.reshape(volts.shape)
 
     def telemetry(self, out: np.ndarray) -> None:
         pass
+
+
+@cfunc(KERNEL_SIGNATURE, cache=True)
+def _constant_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+    carray(volts, (nv,))[:] = carray(params, (npar,))
+
+
+CONSTANT_KERNEL = Kernel(_constant_cfunc)

@@ -3,12 +3,18 @@
 This is the one module that wires the blocks together (and, with `model`, the only one that touches raw
 MuJoCo indices). Per plant step k (dt = scenario `run.dt`, which is also MuJoCo's timestep):
 
-    1. hydraulics: cylinder lengths/rates from MuJoCo's tendons and the held valve commands advance the
-       pressures over the last step (implicit, see `hydraulics.network`); the rod forces go into `data.ctrl`
-    2. on a control sample (every `run.dt * n` s): sensors are read (with noise and quantisation) and the
+    1. mj_step1: MuJoCo brings positions, tendon lengths and rates up to the present state
+    2. hydraulics: cylinder lengths/rates and the held valve commands advance the pressures over the last
+       step (implicit, see `hydraulics.network`); the rod forces go into `data.ctrl`
+    3. on a control sample (every `1 / run.control_rate` s): sensors are read (noise, quantisation) and the
        controller writes new valve commands, held until the next sample
-    3. on a recording sample: one row of every signal is written to a preallocated buffer
-    4. mujoco.mj_step
+    4. on a recording sample: one row of every signal goes into a preallocated buffer (and 3D poses at
+       `run.visual_rate`)
+    5. mj_step2: MuJoCo applies the forces and integrates
+
+The loop itself is compiled (numba, `_advance`) and calls MuJoCo's C functions directly (`boomsim.mjc`): a
+Python-level loop costs more per step than MuJoCo does. It returns to Python every 0.5 s of simulated time
+(MuJoCo warnings, progress bar, Ctrl-C), and at every sample of a controller that has no compiled kernel.
 
 A run stops early, keeping what it recorded, when the hydraulics diverge (NaN, pressure past
 `fluid.divergence_pressure`), MuJoCo reports an unstable acceleration, or the user presses Ctrl-C.
@@ -31,11 +37,12 @@ from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_CAVI
                                         E_RELIEF_VOLUME,
                                         E_RELIEF, E_THROTTLE1, E_VMIN_STEPS, E_WORK, O_FORCE, O_P1, O_P2, O_PLS,
                                         O_PS, O_Q1, O_QHEAD, O_QPUMP, O_QRELIEF, O_QROD, O_QSUPPLY, O_V, O_X,
-                                        STATUS_DIVERGED, STATUS_OK, HydraulicNetwork, hydraulic_step)
+                                        STATUS_DIVERGED, HydraulicNetwork, hydraulic_step)
 from boomsim.hydraulics.supply import SP_LSMARGIN
+from boomsim.mjc import mj_step1, mj_step2
 from boomsim.model import build_arm, build_bench, check_step_size
 from boomsim.scenario import Scenario, hydraulics_from_table, merge, read_toml
-from controllers.base import PlantInfo, SensorReadings
+from controllers.base import NO_KERNEL, PlantInfo, SensorReadings, call_kernel
 
 #: Per-cylinder signal columns, prefixed "<cylinder>." (units in the name).
 CYLINDER_SIGNALS = (
@@ -117,22 +124,21 @@ def _record_row(row, t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_ta
 
 
 @njit(cache=True)
-def _sense(out_q, out_ph, out_pr, qpos, qadr, p, noise, std_q, res_q, std_p, res_p):
-    """Sensor readings with Gaussian noise and quantisation; returns the supply pressure reading."""
-    n = out_q.shape[0]
+def _sense(values, qpos, qadr, p, noise, std_q, res_q, std_p, res_p):
+    """Sensor readings with Gaussian noise and quantisation into `values` = [q (N), p_head (N), p_rod (N),
+    p_supply] (the SensorReadings layout)."""
+    n = qadr.shape[0]
     for i in range(n):
-        out_q[i] = qpos[qadr[i]] + std_q * noise[i]
-        out_ph[i] = p[2 * i] + std_p * noise[n + i]
-        out_pr[i] = p[2 * i + 1] + std_p * noise[2 * n + i]
-        if res_q > 0.0:
-            out_q[i] = res_q * np.round(out_q[i] / res_q)
-        if res_p > 0.0:
-            out_ph[i] = res_p * np.round(out_ph[i] / res_p)
-            out_pr[i] = res_p * np.round(out_pr[i] / res_p)
-    ps = p[2 * n] + std_p * noise[3 * n]
+        values[i] = qpos[qadr[i]] + std_q * noise[i]
+        values[n + i] = p[2 * i] + std_p * noise[n + i]
+        values[2 * n + i] = p[2 * i + 1] + std_p * noise[2 * n + i]
+    values[3 * n] = p[2 * n] + std_p * noise[3 * n]
+    if res_q > 0.0:
+        for i in range(n):
+            values[i] = res_q * np.round(values[i] / res_q)
     if res_p > 0.0:
-        ps = res_p * np.round(ps / res_p)
-    return ps
+        for j in range(n, 3 * n + 1):
+            values[j] = res_p * np.round(values[j] / res_p)
 
 
 def _whole_ratio(period: float, dt: float, where: str, what: str) -> int:
@@ -265,8 +271,7 @@ class Simulation:
         n_steps = int(round(s.run.duration / dt))
         tele_names = tuple(getattr(ctrl, "telemetry_names", ()))
         columns = signal_names(plant.names, tele_names)
-        n_rows = n_steps // self.n_rec + 1
-        buf = np.full((n_rows, len(columns)), np.nan)
+        buf = np.full((n_steps // self.n_rec + 1, len(columns)), np.nan)
         n_vis_rows = n_steps // self.n_vis + 1
         vis_t = np.zeros(n_vis_rows)
         vis_q = np.zeros((n_vis_rows, m.nq))
@@ -275,84 +280,129 @@ class Simulation:
         volts = np.zeros((n, 5))
         sensors = SensorReadings(n)
         sens = s.sensors
-        noise_block = 4096
-        noise = self.rng.standard_normal((noise_block, 3 * n + 1))
-        qadr = plant.pm.qpos_adr.astype(np.int64)
-        dadr = plant.pm.dof_adr.astype(np.int64)
-        ten_len, ten_vel, qpos, qvel, d_ctrl = d.ten_length, d.ten_velocity, d.qpos, d.qvel, d.ctrl
-        p = net.p
-        ls_margin = float(net.sup[SP_LSMARGIN])
-        pt = net.fluid.tank_pressure
-        kargs = net.kernel_args()
+        noise = self.rng.standard_normal((4096, 3 * n + 1))
+        counters = np.zeros(3, dtype=np.int64)          # recorded rows, 3D rows, noise rows used
+        compiled = hasattr(ctrl, "kernel")
+        kernel = ctrl.kernel if compiled else NO_KERNEL
+        kstate = ctrl.kernel_state if compiled else np.zeros(0)
+        kparams = ctrl.kernel_params if compiled else np.zeros(0)
+        hyd = net.kernel_args()
+        plant_io = (d.ten_length, d.ten_velocity, d.qpos, d.qvel, d.ctrl, d.site_xpos,
+                    plant.pm.qpos_adr.astype(np.int64), plant.pm.dof_adr.astype(np.int64))
+        sense = (sensors.values, float(sens.angle_noise), float(sens.angle_resolution), float(sens.pressure_noise),
+                 float(sens.pressure_resolution))
+        rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
+        rates = (n_steps, self.n_ctrl, self.n_rec, self.n_vis)
         warn_badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
         status, message = "completed", ""
-        n_not_converged = 0
-        row = vis_row = noise_row = 0
         bar = None
         if progress:
             from tqdm import tqdm
             bar = tqdm(total=round(s.run.duration, 6), unit="sim s", disable=None, mininterval=0.5,
                        bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]")
+        # back to Python every 0.5 s of simulated time (a few ms of wall time): warnings, progress, Ctrl-C;
+        # each return costs an argument dispatch of ~20 us, so not more often
+        chunk = max(1, int(round(0.5 / dt)))
         wall0 = time.perf_counter()
-        k = 0
+        k, resume = 0, False
         try:
-            for k in range(n_steps + 1):
-                t = k * dt
-                # mj_step1 brings tendon lengths/rates (and sites) up to the present state; forces set before
-                # mj_step2 then act over the coming step (MuJoCo's documented control split)
-                mujoco.mj_step1(m, d)
-                code = hydraulic_step(dt, ten_len, ten_vel, volts, *kargs, d_ctrl)
-                if code != STATUS_OK:
-                    if code == STATUS_DIVERGED:
-                        status = "diverged"
-                        worst = int(np.argmax(np.where(np.isfinite(p), p, np.inf)))
-                        node = "supply" if worst == 2 * n else f"{plant.names[worst // 2]} {('head', 'rod')[worst % 2]}"
-                        message = (f"hydraulics diverged at t = {t:.4f} s: {node} pressure {p[worst]:.4g} Pa "
-                                   f"(limit fluid.divergence_pressure = {net.fluid.divergence_pressure:g} Pa)")
-                        _record_row(buf[row], t, qpos, qvel, qadr, dadr, net.outputs, net.x_valve, volts, net.energy,
-                                    ls_margin, pt, tele)
-                        row += 1
-                        break
-                    n_not_converged += 1
-                if k % self.n_ctrl == 0:
-                    if noise_row == noise_block:
-                        noise = self.rng.standard_normal((noise_block, 3 * n + 1))
-                        noise_row = 0
-                    sensors.t = t
-                    sensors.p_supply = _sense(sensors.q, sensors.p_head, sensors.p_rod, qpos, qadr, p,
-                                              noise[noise_row], sens.angle_noise, sens.angle_resolution,
-                                              sens.pressure_noise, sens.pressure_resolution)
-                    noise_row += 1
-                    ctrl.step(t, sensors, volts)
+            while True:
+                k, code = _advance(k, min(k + chunk, n_steps), resume, mj_step1, mj_step2, m._address, d._address, dt,
+                                   rates,
+                                   plant_io, hyd, sense, noise, counters, kernel, kstate, kparams, compiled,
+                                   volts, tele, rec)
+                resume = False
+                if code == _CODE_CONTROL:               # a Python controller's sample (sensors are filled)
+                    sensors.t = k * dt
+                    ctrl.step(sensors.t, sensors, volts)
                     if tele_names:
                         ctrl.telemetry(tele)
-                if k % self.n_rec == 0:
-                    _record_row(buf[row], t, qpos, qvel, qadr, dadr, net.outputs, net.x_valve, volts, net.energy,
-                                ls_margin, pt, tele)
-                    row += 1
-                    if d.warning[warn_badqacc].number > 0 or not math.isfinite(qpos[0]):
-                        status = "diverged"
-                        message = f"MuJoCo reported an unstable acceleration by t = {t:.4f} s"
+                    resume = True
+                elif code == _CODE_NOISE:
+                    noise[:] = self.rng.standard_normal(noise.shape)
+                    counters[2] = 0
+                elif code == _CODE_CHUNK:
+                    if d.warning[warn_badqacc].number > 0:
+                        status, message = "diverged", f"MuJoCo reported an unstable acceleration by t = {k * dt:.4f} s"
                         break
-                    if bar is not None and row % 200 == 0:
-                        bar.update(round(t - bar.n, 6))
-                if k % self.n_vis == 0:
-                    vis_t[vis_row] = t
-                    vis_q[vis_row] = qpos
-                    vis_sites[vis_row] = d.site_xpos
-                    vis_row += 1
-                if k == n_steps:
+                    if bar is not None:
+                        bar.update(round(k * dt - bar.n, 6))
+                elif code == _CODE_DIVERGED:
+                    p = net.p
+                    worst = int(np.argmax(np.where(np.isfinite(p), p, np.inf)))
+                    node = "supply" if worst == 2 * n else f"{plant.names[worst // 2]} {('head', 'rod')[worst % 2]}"
+                    status = "diverged"
+                    message = (f"hydraulics diverged at t = {k * dt:.4f} s: {node} pressure {p[worst]:.4g} Pa "
+                               f"(limit fluid.divergence_pressure = {net.fluid.divergence_pressure:g} Pa)")
                     break
-                mujoco.mj_step2(m, d)
+                elif code == _CODE_NAN:
+                    status, message = "diverged", f"joint state became non-finite at t = {k * dt:.4f} s"
+                    break
+                else:                                   # _CODE_END
+                    break
         except KeyboardInterrupt:
             status, message = "interrupted", f"interrupted by the user at t = {k * dt:.4f} s"
         wall = time.perf_counter() - wall0
         if bar is not None:
             bar.close()
-        buf = buf[:row]
-        result = RunResult(columns, buf, vis_t[:vis_row], vis_q[:vis_row], vis_sites[:vis_row], {}, s, plant)
-        result.summary = summarize(result, status, message, wall, n_not_converged, self.controller)
+        rows, vis_rows = int(counters[0]), int(counters[1])
+        result = RunResult(columns, buf[:rows], vis_t[:vis_rows], vis_q[:vis_rows], vis_sites[:vis_rows], {}, s,
+                           plant)
+        result.summary = summarize(result, status, message, wall, self.controller)
         return result
+
+
+_CODE_END, _CODE_CHUNK, _CODE_CONTROL, _CODE_NOISE, _CODE_DIVERGED, _CODE_NAN = range(6)
+
+
+@njit(cache=True)
+def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, sense, noise, counters, kernel,
+             kstate, kparams, compiled, volts, tele, rec):
+    """Run plant steps k .. k_stop (see module doc) without returning to Python, except for a Python
+    controller's sample (_CODE_CONTROL, resumed with resume=True), an exhausted noise block, the end of the
+    chunk, the end of the run or a failure. Returns (k, code)."""
+    n_steps, n_ctrl, n_rec, n_vis = rates
+    ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
+    p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
+    values, std_q, res_q, std_p, res_p = sense
+    buf, vis_t, vis_q, vis_sites, ls_margin, p_tank = rec
+    while True:
+        t = k * dt
+        if not resume:
+            if k % n_ctrl == 0 and counters[2] >= noise.shape[0]:
+                return k, _CODE_NOISE
+            step1(mp, dp)
+            code = hydraulic_step(dt, ten_len, ten_vel, volts, p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o,
+                                  work, jac, force)
+            if code == STATUS_DIVERGED:
+                _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
+                counters[0] += 1
+                return k, _CODE_DIVERGED
+            if k % n_ctrl == 0:
+                _sense(values, qpos, qadr, p, noise[counters[2]], std_q, res_q, std_p, res_p)
+                counters[2] += 1
+                if not compiled:
+                    return k, _CODE_CONTROL
+                call_kernel(kernel, t, values, kstate, kparams, volts, tele)
+        resume = False
+        if k % n_rec == 0:
+            _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
+            counters[0] += 1
+            for j in range(qpos.shape[0]):
+                if not math.isfinite(qpos[j]):
+                    return k, _CODE_NAN
+        if k % n_vis == 0:
+            r = counters[1]
+            vis_t[r] = t
+            vis_q[r, :] = qpos
+            vis_sites[r, :, :] = site_xpos
+            counters[1] += 1
+        if k >= n_steps:
+            return k, _CODE_END
+        step2(mp, dp)
+        k += 1
+        if k >= k_stop:
+            return k, _CODE_CHUNK
 
 
 def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
@@ -377,7 +427,7 @@ def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
                 stored_change_J=stored, balance_residual=residual, **{f"loss_{k}": v for k, v in losses.items()})
 
 
-def summarize(result: RunResult, status: str, message: str, wall: float, n_not_converged: int, controller) -> dict:
+def summarize(result: RunResult, status: str, message: str, wall: float, controller) -> dict:
     s, plant = result.scenario, result.plant
     net = plant.net
     e, n = net.energy, net.n

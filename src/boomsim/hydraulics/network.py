@@ -119,8 +119,38 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old
             jac[s, s] += -dqp + dqr
 
 
+@njit(cache=True, inline="always")
+def _solve_star(jac, rhs, n_cyl, d):
+    """Solve jac d = rhs for the network's star-shaped Jacobian: a 2x2 block per cylinder (head, rod),
+    coupled to the others only through the supply node (last row/column). Block elimination onto the
+    supply node: O(N) instead of a dense factorisation."""
+    s = 2 * n_cyl
+    schur = jac[s, s]
+    rs = rhs[s]
+    for i in range(n_cyl):
+        h, r = 2 * i, 2 * i + 1
+        b00, b01, b10, b11 = jac[h, h], jac[h, r], jac[r, h], jac[r, r]
+        det = b00 * b11 - b01 * b10
+        # u = B^-1 rhs_i, w = B^-1 c_i (kept in d[h], d[r] and locals)
+        u0 = (b11 * rhs[h] - b01 * rhs[r]) / det
+        u1 = (b00 * rhs[r] - b10 * rhs[h]) / det
+        w0 = (b11 * jac[h, s] - b01 * jac[r, s]) / det
+        w1 = (b00 * jac[r, s] - b10 * jac[h, s]) / det
+        d[h], d[r] = u0, u1
+        schur -= jac[s, h] * w0 + jac[s, r] * w1
+        rs -= jac[s, h] * u0 + jac[s, r] * u1
+        # stash w for the back substitution
+        jac[h, h], jac[r, r] = w0, w1
+    d[s] = rs / schur
+    for i in range(n_cyl):
+        h, r = 2 * i, 2 * i + 1
+        d[h] -= jac[h, h] * d[s]
+        d[r] -= jac[r, r] * d[s]
+
+
 @njit(cache=True)
-def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, force_out):
+def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, work, jac,
+                   force_out):
     """Advance the network by one plant step dt [s] (module doc). Returns a STATUS_* code.
 
     lengths, velocities: (N,) cylinder pin-to-pin length [m] and its rate [m/s], from MuJoCo's tendons.
@@ -131,6 +161,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
     last friction force [N].
     Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), sup (SP_SIZE,), fl (FL_SIZE,).
     Outputs: e (N+1, E_SIZE) accumulated energies, o (N+1, O_SIZE) this step's signals, force_out (N,) [N].
+    Scratch (no allocation per step): work (8, 2N+1), jac (2N+1, 2N+1).
     """
     n_cyl = lengths.shape[0]
     n = 2 * n_cyl + 1
@@ -150,7 +181,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
         for c in range(5):
             xv[i, c], xvd[i, c] = opening_step(vlv[i, c], volts[i, c], xv[i, c], xvd[i, c])
 
-    vol_new = np.empty(n)
+    vol_new, r, r_try, y, y_try, scale, rhs, d = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     for i in range(n_cyl):
         x = lengths[i] - cyl[i, CP_LCLOSED]
         v1, v2, clamped = chamber_volumes(cyl[i], x)
@@ -159,12 +190,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
             e[i, E_VMIN_STEPS] += 1.0
     vol_new[s] = sup[SP_VOL]
 
-    y = p.copy()
-    r = np.empty(n)
-    jac = np.empty((n, n))
-    r_try = np.empty(n)
-    held = np.zeros(n, dtype=np.bool_)
-    scale = np.empty(n)
+    y[:] = p
     for j in range(n):
         scale[j] = beta * dt / vol_new[j]
     status = STATUS_NOT_CONVERGED
@@ -172,20 +198,16 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
     while it < _MAX_IT:
         it += 1
         _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r, jac, True)
-        for j in range(n):
-            held[j] = (ideal and j == s) or (j != s and y[j] <= pcav and r[j] > 0.0)
-            if held[j]:
-                jac[j, :] = 0.0
-                jac[j, j] = 1.0
-        rhs = np.empty(n)
         merit0 = 0.0
         for j in range(n):
-            if held[j]:
+            if (ideal and j == s) or (j != s and y[j] <= pcav and r[j] > 0.0):   # held: d_j = 0
+                jac[j, :] = 0.0
+                jac[j, j] = 1.0
                 rhs[j] = 0.0
             else:
                 rhs[j] = -r[j]
                 merit0 += (r[j] * scale[j]) ** 2
-        d = np.linalg.solve(jac, rhs)
+        _solve_star(jac, rhs, n_cyl, d)
         dmax = 0.0
         for j in range(n):
             dmax = max(dmax, abs(d[j]))
@@ -197,13 +219,12 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
             break
         alpha = 1.0
         while True:
-            y_try = np.empty(n)
             for j in range(n):
                 y_try[j] = max(y[j] + alpha * d[j], pcav) if j != s else y[j] + alpha * d[j]
             _assemble(y_try, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r_try, jac, False)
             merit = 0.0
             for j in range(n):
-                if not held[j] and not (j != s and y_try[j] <= pcav and r_try[j] > 0.0):
+                if rhs[j] != 0.0 and not (j != s and y_try[j] <= pcav and r_try[j] > 0.0):
                     merit += (r_try[j] * scale[j]) ** 2
             if merit <= (1.0 - 1e-4 * alpha) * merit0 or alpha < 1e-4:
                 break
@@ -217,7 +238,6 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
     for i in range(n_cyl):
         h, rd = 2 * i, 2 * i + 1
         p1, p2, ps = y[h], y[rd], y[s]
-        qs = np.empty(5)
         for c in range(5):
             if c == 0:
                 pa, pb = p1, pt
@@ -230,12 +250,11 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
             else:
                 pa, pb = p2, pt
             q, _ = orifice_flow(vlv[i, c, VP_K], xv[i, c], pa - pb, vlv[i, c, VP_PTR])
-            qs[c] = q
             o[i, O_Q1 + c] = q
             e[i, E_THROTTLE1 + c] += q * (pa - pb) * dt
         q_int = cyl[i, CP_CINT] * (p1 - p2)
         e[i, E_LEAK] += (q_int * (p1 - p2) + cyl[i, CP_CEXT] * ((p1 - pt) ** 2 + (p2 - pt) ** 2)) * dt
-        e[i, E_REGEN_VOLUME] += abs(qs[2]) * dt
+        e[i, E_REGEN_VOLUME] += abs(o[i, O_Q3]) * dt
         for k in range(2):
             j = h + k
             v_void = dt * r[j] if (y[j] <= pcav and r[j] > 0.0) else 0.0
@@ -243,7 +262,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
             if v_void > 0.0:
                 e[i, E_CAVITATION_VOLUME] = max(e[i, E_CAVITATION_VOLUME], v_void)
                 e[i, E_CAVITATION_STEPS] += 1.0
-        q_supply += qs[1] + qs[3]
+        q_supply += o[i, O_Q2] + o[i, O_Q4]
         if xv[i, 1] > 0.0:
             p_ls_now = max(p_ls_now, p1)
         if xv[i, 3] > 0.0:
@@ -259,8 +278,8 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
         mech[i, 0], mech[i, 1], mech[i, 2] = x, f_net, f_fric
         force_out[i] = f_net
         o[i, O_FORCE], o[i, O_X], o[i, O_V], o[i, O_P1], o[i, O_P2] = f_net, x, velocities[i], p1, p2
-        o[i, O_QHEAD] = qs[1] - qs[0] - qs[2]          # Q_1 of eq. 3
-        o[i, O_QROD] = -qs[2] - qs[3] + qs[4]          # Q_2 of eq. 3
+        o[i, O_QHEAD] = o[i, O_Q2] - o[i, O_Q1] - o[i, O_Q3]          # Q_1 of eq. 3
+        o[i, O_QROD] = -o[i, O_Q3] - o[i, O_Q4] + o[i, O_Q5]          # Q_2 of eq. 3
         o[i, O_FRICTION] = f_fric
 
     ps = y[s]
@@ -335,6 +354,8 @@ class HydraulicNetwork:
         self.energy = np.zeros((self.n + 1, E_SIZE))
         self.outputs = np.zeros((self.n + 1, O_SIZE))
         self.force = np.zeros(self.n)
+        self._work = np.zeros((8, n_nodes))
+        self._jac = np.zeros((n_nodes, n_nodes))
 
     def reset(self, lengths, p_head, p_rod, p_supply=None) -> None:
         """Set the initial state: cylinder lengths [m], chamber pressures [Pa], supply pressure [Pa]."""
@@ -358,13 +379,13 @@ class HydraulicNetwork:
         (e.g. MuJoCo's `data.ctrl`) or, by default, to `self.force`."""
         return hydraulic_step(self.dt, lengths, velocities, volts, self.p, self.vol, self.void, self.x_valve,
                               self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup, self.fl, self.energy,
-                              self.outputs, self.force if force_out is None else force_out)
+                              self.outputs, self._work, self._jac, self.force if force_out is None else force_out)
 
     def kernel_args(self):
         """(state..., parameters..., outputs) in `hydraulic_step`'s order after the inputs: the lean fast
         path for a loop that calls the compiled step directly."""
         return (self.p, self.vol, self.void, self.x_valve, self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup,
-                self.fl, self.energy, self.outputs)
+                self.fl, self.energy, self.outputs, self._work, self._jac)
 
     def stored_energy(self) -> float:
         return stored_energy(self.p, self.vol, self.fluid.bulk_modulus, self.fluid.tank_pressure)

@@ -1,0 +1,79 @@
+"""Cost of the co-simulated plant per simulated second, as a ratio to bare MuJoCo stepping of the same model.
+
+    uv run python benchmarks/plant_overhead.py [SCENARIO.toml] [--repeats N] [--with-files]
+
+Numerator: `Simulation.run()` of the scenario (MuJoCo + hydraulics + sensors + controller + buffered
+recording) per simulated second, at the scenario's own plant step; with --with-files also writing
+signals.parquet and recording.rrd. Denominator: `mujoco.mj_step` of the same compiled model at the fixed
+1 ms reference step, per simulated second. Both are measured in this one process, interleaved, and the
+median of the repeats is printed (the machines are shared: never compare a wall-clock figure across runs).
+Target (issue 2): <= 2.0 for the open-loop arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mujoco
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def bare_cost_per_sim_second(model: mujoco.MjModel, sim_seconds: float) -> float:
+    m = model
+    saved = m.opt.timestep
+    m.opt.timestep = 1e-3
+    d = mujoco.MjData(m)
+    n = int(round(sim_seconds / 1e-3))
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for _ in range(n):
+        step(m, d)
+    cost = (time.perf_counter() - t0) / sim_seconds
+    m.opt.timestep = saved
+    return cost
+
+
+def main() -> int:
+    from boomsim.cosim import Simulation
+    from boomsim.output import write_run
+    from boomsim.scenario import load_scenario
+
+    ap = argparse.ArgumentParser()
+    ap.add_argument("scenario", nargs="?", default=str(ROOT / "scenarios" / "open_loop_boom_raise_lower.toml"))
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--with-files", action="store_true")
+    ap.add_argument("--target", type=float, default=2.0)
+    args = ap.parse_args()
+    scenario = load_scenario(args.scenario)
+    Simulation(scenario).run()                    # warm-up: numba compilation / cache load
+    ratios, plant_costs, bare_costs = [], [], []
+    for _ in range(args.repeats):
+        sim = Simulation(scenario)
+        t0 = time.perf_counter()
+        result = sim.run()
+        if args.with_files:
+            with tempfile.TemporaryDirectory() as tmp:
+                write_run(Path(tmp), result)
+        plant = (time.perf_counter() - t0) / result.summary["sim_time_s"]
+        bare = bare_cost_per_sim_second(sim.plant.model, scenario.run.duration)
+        plant_costs.append(plant)
+        bare_costs.append(bare)
+        ratios.append(plant / bare)
+    ratio = statistics.median(ratios)
+    print(f"scenario: {scenario.name} (plant dt {scenario.run.dt:g} s, control {scenario.run.control_rate:g} Hz, "
+          f"{'with' if args.with_files else 'without'} file writing)")
+    print(f"plant:  {1e3 * statistics.median(plant_costs):.2f} ms per simulated second")
+    print(f"bare mj_step at 1 ms: {1e3 * statistics.median(bare_costs):.2f} ms per simulated second")
+    print(f"ratio plant / bare: {ratio:.2f} (median of {args.repeats}; per repeat: "
+          f"{', '.join(f'{r:.2f}' for r in ratios)}; target <= {args.target:g})")
+    return 0 if ratio <= args.target else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
