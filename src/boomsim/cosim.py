@@ -256,7 +256,7 @@ class Simulation:
                 volts = [[1.0 if o else 0.0 for o in s.bench_open]]
                 controller = controllers.make("constant", {"volts": volts}, info)
             else:
-                controller = controllers.make(s.controller, s.controller_params, info)
+                controller = controllers.make(s.controller, s.controller_params, info, s.task)
         self.controller = controller
         self.info = info
         self.rng = np.random.default_rng(s.run.seed)

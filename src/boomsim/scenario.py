@@ -97,6 +97,7 @@ class Scenario:
     initial_p_head: dict[str, float | None] = field(default_factory=dict)   # None: solve for static hold
     bench: BenchSetup | None = None
     bench_open: tuple[bool, ...] = ()          # which of the bench's five orifices are open
+    task: dict[str, Any] = field(default_factory=dict)   # [task]: trajectory and held joints, for feedback controllers
     hydraulics_file: Path | None = None        # the arm's nominal hydraulic parameters
 
     @property
@@ -213,7 +214,8 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
 
 
 def scenario_from_table(raw: dict, source: Path) -> Scenario:
-    top = {"name", "description", "kind", "run", "plant", "hydraulics", "sensors", "control", "bench"}
+    from controllers import REGISTRY
+    top = {"name", "description", "kind", "run", "plant", "hydraulics", "sensors", "control", "task", "bench"}
     _reject_unknown(raw, top, "")
     if "name" not in raw:
         raise InputError("name", "missing; required: a string")
@@ -226,18 +228,19 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
     sensors = build(Sensors, _table(raw, "sensors", ""), "sensors")
     control = dict(_table(raw, "control", ""))
     controller = check_value(control.pop("controller", "scripted"), {}, "control.controller", str)
-    from controllers import REGISTRY
     if controller not in REGISTRY and ":" not in controller:
         raise InputError("control.controller",
                          f"got {controller!r}; allowed: one of {', '.join(sorted(REGISTRY))} or 'module:Class'")
     ctrl_params = control.pop(controller, {}) if isinstance(control.get(controller, {}), dict) else None
     if ctrl_params is None:
         raise InputError(f"control.{controller}", "expected a table of the controller's parameters")
-    if control:
-        key = next(iter(control))
-        raise InputError(f"control.{key}", f"unknown field; allowed: controller, and a [control.{controller}] table")
+    for key in control:      # tables of the other registered controllers may stay in the file, unused
+        if key not in REGISTRY:
+            raise InputError(f"control.{key}", f"unknown field; allowed: controller, and [control.<name>] tables "
+                             f"of {', '.join(sorted(REGISTRY))}")
+    task = _table(raw, "task", "")
     common = dict(name=name, description=description, kind=kind, source=source, run=run, sensors=sensors,
-                  controller=controller, controller_params=ctrl_params)
+                  controller=controller, controller_params=ctrl_params, task=dict(task))
     if kind == "bench":
         if "plant" in raw or "hydraulics" in raw:
             raise InputError("plant" if "plant" in raw else "hydraulics",

@@ -1,0 +1,197 @@
+"""The paper's energy-saving ARC stack on the programmable valve, and its two baselines.
+
+    pv-arc    programmable valve: task-level mode selection, ARC motion control of the working chamber,
+              ARC pressure control of the off-side chamber (Yao & DeBoer 2002, sec. 3)
+    4way-arc  the same ARC motion controller on a conventional four-way valve (meter-in and meter-out linked,
+              no cross port; Yao et al. 2000): the reference for energy savings
+    pid       a PID with velocity feed-forward on the same four-way valve (industrial practice)
+
+The scenario's `[task]` table (shared by all three, so one scenario compares them):
+
+    [task]
+    trajectory.boom = [ { t0 = 0.5, t1 = 3.5, q = 0.5 },     # quintic move to q [rad] between t0 and t1 [s]
+                        { t0 = 5.5, t1 = 8.5, q = -0.2 } ]   # a joint without one holds its initial angle
+    passive = ["swing"]                                       # joints left with all valves shut
+
+and each controller's own table, all optional:
+
+    [control.pv-arc.gains]    k1 = 15.0 ...                   # see GAINS for names, units and defaults
+    [control.pv-arc.modes]    offside_pressure = 5e5 ...      # see MODES
+
+Gains may also be set per joint: `[control.pv-arc.gains.boom]`. The kernel is `controllers.arc_kernel`; the
+design and the derivation of what the paper omits are in `controllers/ARC_DERIVATION.md`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from boomsim.errors import InputError
+from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_GWMIN, H_KIND, H_N, H_QDZ,
+                                    H_POFF,
+                                    H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_ACTIVE, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    J_D0, J_DMAX, J_DMIN, J_GB, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
+                                    J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_NSEG, J_QMAX, J_QMIN,
+                                    J_SEG, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
+from controllers.base import PlantInfo, SensorReadings
+from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row
+
+ARM_JOINTS = ("swing", "boom", "stick")
+
+#: name: (kernel index, unit, default, lo, hi, meaning)
+GAINS = {
+    "k1": (J_K1, "1/s", 15.0, 0.0, 1e3, "position error -> reference velocity (eq. 22)"),
+    "k2": (J_K2, "1/s", 15.0, 0.0, 1e3, "velocity error feedback, per unit inertia (P_Lds1, eq. 24)"),
+    "ks2": (J_KS2, "1/s", 10.0, 0.0, 1e3, "robust term P_Lds2 (eq. 25), per unit inertia"),
+    "k3": (J_K3, "1/s", 60.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
+    "ks3": (J_KS3, "1/s", 20.0, 0.0, 1e4, "robust term Q_2Lds2 (eq. 36)"),
+    "w23": (J_W23, "N s/rad... (see doc)", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
+    "gamma_payload": (J_GM, "kg s/rad per N m", 50.0, 0.0, 1e6, "adaptation rate of the payload estimate"),
+    "gamma_torque": (J_GD, "N m per rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
+    "gamma_beta": (J_GB, "", 1.0e10, 0.0, 1e14, "adaptation rate of beta_e (theta_3)"),
+    "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
+    "payload_min": (J_MMIN, "kg", 0.0, 0.0, 1e3, "projection bounds of the payload estimate"),
+    "payload_max": (J_MMAX, "kg", 60.0, 0.0, 1e3, ""),
+    "torque_min": (J_DMIN, "N m", -500.0, -1e5, 0.0, "projection bounds of the lumped torque"),
+    "torque_max": (J_DMAX, "N m", 500.0, 0.0, 1e5, ""),
+    "beta_min": (J_BMIN, "Pa", 3.0e8, 1e6, 1e11, "projection bounds of beta_e"),
+    "beta_max": (J_BMAX, "Pa", 2.0e9, 1e6, 1e11, ""),
+    "q_min": (J_QMIN, "m^3/s", -3.0e-5, -1e-2, 0.0, "projection bounds of theta_Q"),
+    "q_max": (J_QMAX, "m^3/s", 3.0e-5, 0.0, 1e-2, ""),
+    "pressure_bandwidth": (J_WP, "rad/s", 40.0, 0.0, 1e4, "off-side pressure loop bandwidth (k_p = V w / beta)"),
+    "filter_frequency": (J_WF, "rad/s", 125.0, 1.0, 1e4, "encoder differentiation filter natural frequency"),
+    "filter_damping": (J_ZF, "1", 0.8, 0.1, 5.0, "encoder differentiation filter damping"),
+    "payload_initial": (J_M0, "kg", 0.0, 0.0, 1e3, "initial payload estimate (nominal: none)"),
+    "torque_initial": (J_D0, "N m", 0.0, -1e5, 1e5, "initial lumped torque estimate"),
+    "kp": (J_KP, "1/rad", 8.0, 0.0, 1e4, "PID: proportional gain (spool fraction per rad)"),
+    "ki": (J_KI, "1/(rad s)", 20.0, 0.0, 1e5, "PID: integral gain"),
+    "kd": (J_KD, "s/rad", 0.3, 0.0, 1e3, "PID: derivative gain"),
+    "kv": (J_KV, "s/rad", 1.2, 0.0, 1e3, "PID: velocity feed-forward"),
+    "spool_deadband": (J_UDB, "1", 0.0, 0.0, 0.5, "four-way spool command deadband"),
+}
+#: mode selector and off-side settings: name: (header index, unit, default, lo, hi, meaning)
+MODES = {
+    "offside_pressure": (H_POFF, "Pa", 5.0e5, 1.0e4, 1e7,
+                         "off-side pressure set-point, absolute: low for energy, above tank for meter-out"),
+    "offside_time_constant": (H_TAUREF, "s", 0.05, 1e-3, 10.0, "bumpless approach of the off-side reference"),
+    "dwell": (H_DWELL, "s", 0.15, 0.0, 10.0, "minimum time between mode switches"),
+    "velocity_threshold": (H_VON, "m/s", 2.0e-3, 0.0, 1.0, "desired cylinder speed that sets the direction"),
+    "force_band": (H_FBAND, "N", 500.0, 0.0, 1e5, "hysteresis on the load sign (resistive / overrunning)"),
+    "flow_deadzone": (H_QDZ, "m^3/s", 1.0e-5, 0.0, 1e-3,
+                      "flow commands below this (3% of rated) close the cartridge: no limit cycle at hold"),
+    "working_pressure_min": (H_GWMIN, "Pa", 3.0e5, 0.0, 1e7,
+                             "least working-chamber pressure above tank the off-side set-point keeps"),
+    "regen_on": (H_DPON, "Pa", 3.0e5, 0.0, 1e7, "pressure difference that enables regeneration"),
+    "regen_off": (H_DPOFF, "Pa", 1.0e5, 0.0, 1e7, "pressure difference below which regeneration ends"),
+}
+
+
+def _number(value, lo, hi, where, unit):
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+        raise InputError(where, f"got {value!r}; allowed: a number in [{lo:g}, {hi:g}] {unit}".rstrip())
+    return float(value)
+
+
+class ArcController:
+    """Programmable-valve ARC (module doc). Subclasses change `kind` and `name`."""
+
+    name = "pv-arc"
+    kind = KIND_PV
+    uses_task = True
+
+    def __init__(self, params: dict, info: PlantInfo):
+        where = f"control.{self.name}"
+        params = dict(params)
+        if info.urdf is None:
+            raise InputError("control.controller", f"{self.name} drives the arm; a bench scenario has no joints")
+        allowed = {"trajectory", "passive", "gains", "modes"}      # trajectory and passive come from [task]
+        for key in params:
+            if key not in allowed:
+                raise InputError(f"{where}.{key}", f"unknown field; allowed fields: {', '.join(sorted(allowed))}")
+        n = len(info.cylinders)
+        nominal = info.nominal
+        header = np.zeros(H_SIZE)
+        header[H_N], header[H_KIND], header[H_DT] = n, self.kind, info.control_dt
+        header[H_PTANK] = nominal.fluid.tank_pressure
+        modes = params.get("modes", {})
+        for key in modes:
+            if key not in MODES:
+                raise InputError(f"{where}.modes.{key}", f"unknown field; allowed: {', '.join(MODES)}")
+        for key, (idx, unit, default, lo, hi, _) in MODES.items():
+            header[idx] = _number(modes.get(key, default), lo, hi, f"{where}.modes.{key}", unit)
+        header[H_RB:H_RB + RB_SIZE] = rigid_body_row(info.urdf)
+        ck = cylinder_rows(info.urdf, info.cylinders, nominal.cylinders)
+        traj = params.get("trajectory", {})
+        if not isinstance(traj, dict):
+            raise InputError(f"{where}.trajectory", "expected a table of joint = [ {t0, t1, q}, ... ]")
+        for key in traj:
+            if key not in info.cylinders:
+                raise InputError(f"{where}.trajectory.{key}", f"unknown joint; allowed: {', '.join(info.cylinders)}")
+        passive = params.get("passive", [])
+        if not isinstance(passive, list) or any(p not in info.cylinders for p in passive):
+            raise InputError(f"{where}.passive", f"got {passive!r}; allowed: a list of {', '.join(info.cylinders)}")
+        gains = params.get("gains", {})
+        blocks = []
+        for i, joint in enumerate(info.cylinders):
+            jp = np.zeros(J_SIZE)
+            jp[J_INDEX] = ARM_JOINTS.index(joint)
+            jp[J_ACTIVE] = 0.0 if joint in passive else 1.0
+            jp[J_B0] = nominal.fluid.bulk_modulus
+            per_joint = gains.get(joint, {}) if isinstance(gains.get(joint, {}), dict) else {}
+            for key in gains:
+                if key not in GAINS and key not in info.cylinders:
+                    raise InputError(f"{where}.gains.{key}", f"unknown gain; allowed: {', '.join(GAINS)}")
+            for key in per_joint:
+                if key not in GAINS:
+                    raise InputError(f"{where}.gains.{joint}.{key}", f"unknown gain; allowed: {', '.join(GAINS)}")
+            for key, (idx, unit, default, lo, hi, _) in GAINS.items():
+                value = per_joint.get(key, gains.get(key, default))
+                jp[idx] = _number(value, lo, hi, f"{where}.gains.{key}", unit)
+            jp[J_CK:J_CK + CK_SIZE] = ck[i]
+            for c, valve in enumerate(nominal.valves[joint]):
+                row = valve.kernel_row(info.control_dt, nominal.fluid.density, nominal.fluid.kinematic_viscosity,
+                                       nominal.fluid.critical_reynolds)
+                jp[J_VALVES + 4 * c:J_VALVES + 4 * c + 4] = (row[0], row[1], valve.deadband, valve.command_max)
+            segments = traj.get(joint, [])
+            if not isinstance(segments, list) or len(segments) > MAX_SEG:
+                raise InputError(f"{where}.trajectory.{joint}", f"expected a list of at most {MAX_SEG} segments")
+            t_last = 0.0
+            for k, seg in enumerate(segments):
+                w = f"{where}.trajectory.{joint}[{k}]"
+                if not isinstance(seg, dict) or set(seg) != {"t0", "t1", "q"}:
+                    raise InputError(w, "expected { t0 = s, t1 = s, q = rad }")
+                t0 = _number(seg["t0"], t_last, 1e6, f"{w}.t0", "s (not before the previous segment's end)")
+                t1 = _number(seg["t1"], t0 + 1e-3, 1e6, f"{w}.t1", "s (after t0)")
+                q1 = _number(seg["q"], -6.3, 6.3, f"{w}.q", "rad")
+                jp[J_SEG + 3 * k:J_SEG + 3 * k + 3] = (t0, t1, q1)
+                t_last = t1
+            jp[J_NSEG] = len(segments)
+            blocks.append(jp)
+        self.kernel_params = np.concatenate([header] + blocks)
+        self.kernel_state = np.zeros(n * S_SIZE)
+        self.kernel = ARC_KERNEL
+        self.telemetry_names = tuple(f"{j}.{t}" for j in info.cylinders for t in TELEMETRY)
+        self._tele = np.zeros(n * T_SIZE)
+
+    def reset(self, info: PlantInfo) -> None:
+        self.kernel_state[:] = 0.0
+
+    def step(self, t: float, sensors: SensorReadings, volts: np.ndarray) -> None:
+        self.kernel(t, sensors.values, self.kernel_state, self.kernel_params, volts, self._tele)
+
+    def telemetry(self, out: np.ndarray) -> None:
+        out[:] = self._tele
+
+
+class FourWayArc(ArcController):
+    name = "4way-arc"
+    kind = KIND_FOUR_WAY
+
+
+class Pid(ArcController):
+    name = "pid"
+    kind = KIND_PID
+
+
+__all__ = ["ArcController", "FourWayArc", "Pid", "GAINS", "MODES", "MODE_NAMES"]

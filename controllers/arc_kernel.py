@@ -1,0 +1,388 @@
+"""Compiled core of the ARC controllers and the PID baseline (one kernel, three kinds).
+
+Per joint and per sample (dt = the control period), in this order; the derivation is in
+`controllers/ARC_DERIVATION.md`:
+
+1. reference q_d, qdot_d, qddot_d: quintic point-to-point segments;
+2. velocity from the encoder: a second-order state-variable filter (w_f, zeta_f) on the measured angle;
+3. kind PV (programmable valve):
+   a. task level (sec. 3.1): the working mode from the desired cylinder velocity, the sign of the needed
+      force (resistive / overrunning) and, for regeneration, the chamber pressure difference; hysteresis on
+      all three and a minimum dwell; bumpless: the new off-side pressure reference starts from the measured
+      pressure;
+   b. ARC motion, step 1 (eqs. 21-28): force command F_d = P_Lda + P_Lds (eq. 24) with adaptation of the
+      payload m_L and lumped torque T_n (theta_1, theta_2 of eq. 19, as mass and torque), projection;
+   c. ARC motion, step 2 (eqs. 29-36): flow into the working chamber so that F tracks F_d, with adaptation
+      of beta_e (theta_3) by projection;
+   d. ARC pressure control of the off-side chamber (eqs. 6-18): model compensation (11), robust feedback
+      (12, 15), adaptation of theta_Q (18) with projection;
+   e. pressure-compensated inverse valve mappings: chamber flows -> the mode's cartridges -> volts;
+   kind FOUR_WAY: steps b-c with a four-way valve (meter-in and meter-out linked, no cross port), as in
+   Yao et al. 2000: one spool command u, cartridges 2+5 (u > 0) or 4+1 (u < 0) at the same opening;
+   kind PID: u = Kp e + Ki int(e) + Kd edot + Kv qdot_d on the same linked cartridges.
+
+All parameters arrive in one flat float64 array (layout below), the state in another; nothing here can see
+the plant.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import carray, cfunc, njit
+
+from controllers.base import KERNEL_SIGNATURE, Kernel
+from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
+                                 GRAVITY,
+                                 RB_CB, RB_CS, RB_CTURRET, RB_IB, RB_IS, RB_ITURRET, RB_LB, RB_LS, RB_MB, RB_MS,
+                                 RB_MT, RB_MTURRET, RB_SIZE, RB_XB0)
+
+KIND_PV, KIND_FOUR_WAY, KIND_PID = 0, 1, 2
+MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_regeneration", "retract_resistive",
+              "retract_overrunning", "retract_overrunning_regeneration", "four_way")
+(M_ER, M_EO, M_EOR, M_RR, M_RO, M_ROR, M_FOURWAY) = range(7)
+
+# ---- header of the parameter array
+(H_N, H_KIND, H_DT, H_PTANK, H_POFF, H_TAUREF, H_DWELL, H_VON, H_FBAND, H_DPON, H_DPOFF, H_GWMIN,
+ H_QDZ) = range(13)
+H_RB = 13                                   # rigid-body row follows
+H_SIZE = H_RB + RB_SIZE
+# ---- per joint block
+(J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
+ J_BMIN, J_BMAX, J_QMIN, J_QMAX, J_WP, J_WF, J_ZF, J_M0, J_D0, J_B0, J_KP, J_KI, J_KD, J_KV, J_UDB,
+ J_NSEG) = range(32)
+J_CK = 32                                   # cylinder kinematics row
+J_VALVES = J_CK + CK_SIZE                   # 5 x (K, p_tr, v_deadband, v_max)
+J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
+MAX_SEG = 16
+J_SIZE = J_SEG + 3 * MAX_SEG
+# ---- per joint state
+(S_INIT, S_QF, S_QDF, S_M, S_D, S_B, S_QH, S_QR, S_MODE, S_TSW, S_PREF, S_DIR, S_CLS, S_REGEN, S_SWITCHES,
+ S_FD, S_INT, S_Q0) = range(18)
+S_SIZE = 18
+# ---- per joint telemetry
+TELEMETRY = ("q_ref_rad", "mode", "payload_hat_kg", "torque_hat_Nm", "beta_hat_Pa", "force_cmd_N", "force_N",
+             "p_offside_ref_Pa")
+T_SIZE = len(TELEMETRY)
+
+
+@njit(cache=True)
+def cylinder_length(ck, q):
+    """(L, dL/dq): pin-to-pin length and moment arm of a cylinder at joint angle q (controllers.nominal)."""
+    c, s = math.cos(q), math.sin(q)
+    ux, uy, uz = ck[CK_U], ck[CK_U + 1], ck[CK_U + 2]
+    bx, by, bz = ck[CK_B], ck[CK_B + 1], ck[CK_B + 2]
+    ub = ux * bx + uy * by + uz * bz
+    cx, cy, cz = uy * bz - uz * by, uz * bx - ux * bz, ux * by - uy * bx          # u x b
+    rx = bx * c + cx * s + ux * ub * (1.0 - c)
+    ry = by * c + cy * s + uy * ub * (1.0 - c)
+    rz = bz * c + cz * s + uz * ub * (1.0 - c)
+    dx, dy, dz = rx - ck[CK_A], ry - ck[CK_A + 1], rz - ck[CK_A + 2]
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    tx, ty, tz = uy * rz - uz * ry, uz * rx - ux * rz, ux * ry - uy * rx          # u x R b
+    return length, (dx * tx + dy * ty + dz * tz) / length
+
+
+@njit(cache=True)
+def rigid_body(rb, joint, q):
+    """(M0, G0, le2, lg) of joint 0 swing / 1 boom / 2 stick at configuration q (controllers.nominal)."""
+    a2, a3 = q[1], q[1] + q[2]
+    c2, c3 = math.cos(a2), math.cos(a3)
+    mb, cb, lb, ms, cs, ls, mt = rb[RB_MB], rb[RB_CB], rb[RB_LB], rb[RB_MS], rb[RB_CS], rb[RB_LS], rb[RB_MT]
+    if joint == 1:
+        dt2 = lb * lb + ls * ls + 2.0 * lb * ls * math.cos(q[2])
+        m0 = rb[RB_IB] + mb * cb * cb + rb[RB_IS] + ms * (lb * lb + cs * cs + 2.0 * lb * cs * math.cos(q[2])) + mt * dt2
+        g0 = GRAVITY * (mb * cb * c2 + (ms + mt) * lb * c2 + ms * cs * c3 + mt * ls * c3)
+        return m0, g0, dt2, lb * c2 + ls * c3
+    if joint == 2:
+        return rb[RB_IS] + ms * cs * cs + mt * ls * ls, GRAVITY * (ms * cs + mt * ls) * c3, ls * ls, ls * c3
+    x0 = rb[RB_XB0]
+    r_b, r_s, r_t = x0 + cb * c2, x0 + lb * c2 + cs * c3, x0 + lb * c2 + ls * c3
+    m0 = rb[RB_ITURRET] + rb[RB_MTURRET] * rb[RB_CTURRET] ** 2 + rb[RB_IB] + rb[RB_IS] + mb * r_b * r_b \
+        + ms * r_s * r_s + mt * r_t * r_t
+    return m0, 0.0, r_t * r_t, 0.0
+
+
+@njit(cache=True)
+def coupling_inertia(rb, q, m_payload):
+    """M23 = M32 of the boom-stick pair (stick absolute angle a3 = q2 + q3), payload included."""
+    lb, cs, ls = rb[RB_LB], rb[RB_CS], rb[RB_LS]
+    c3 = math.cos(q[2])
+    return (rb[RB_IS] + rb[RB_MS] * (cs * cs + lb * cs * c3) + (rb[RB_MT] + m_payload) * (ls * ls + lb * ls * c3))
+
+
+@njit(cache=True)
+def reference(jp, q0, t):
+    """Quintic point-to-point segments (t0, t1, q1), starting from q0: (q_d, qdot_d, qddot_d)."""
+    q_start = q0
+    for k in range(int(jp[J_NSEG])):
+        t0, t1, q1 = jp[J_SEG + 3 * k], jp[J_SEG + 3 * k + 1], jp[J_SEG + 3 * k + 2]
+        if t < t0:
+            return q_start, 0.0, 0.0
+        if t < t1:
+            T = t1 - t0
+            s = (t - t0) / T
+            h = q1 - q_start
+            return (q_start + h * s ** 3 * (10.0 - 15.0 * s + 6.0 * s * s),
+                    h / T * 30.0 * s * s * (1.0 - s) ** 2,
+                    h / (T * T) * 60.0 * s * (1.0 - s) * (1.0 - 2.0 * s))
+        q_start = q1
+    return q_start, 0.0, 0.0
+
+
+@njit(cache=True)
+def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other):
+    """ARC step 1 (eqs. 22-24): cylinder force command F_d [N], and z2, phi (regressor), M_hat, r.
+    qddot_other: reference acceleration of the boom-stick partner joint (inertial coupling feed-forward)."""
+    qd, qd_dot, qd_ddot = reference(jp, q0, t)
+    qi = q[joint]
+    z1 = qi - qd
+    qr_dot = qd_dot - jp[J_K1] * z1
+    qr_ddot = qd_ddot - jp[J_K1] * (qdot - qd_dot)
+    z2 = qdot - qr_dot
+    m0, g0, le2, lg = rigid_body(rb, joint, q)
+    m_hat_total = m0 + m_hat * le2
+    g_hat = g0 + m_hat * GRAVITY * lg
+    _, r = cylinder_length(ck, qi)
+    # P_Lda + P_Lds1 + P_Lds2 (gains in 1/s, scaled by the inertia so one set suits every joint)
+    tau = m_hat_total * (qr_ddot - (jp[J_K2] + jp[J_KS2]) * z2) + g_hat - d_hat
+    if joint == 1 or joint == 2:
+        tau += coupling_inertia(rb, q, m_hat) * qddot_other
+    return tau / r, z2, le2 * qr_ddot + GRAVITY * lg, m_hat_total, r, qd, qd_dot
+
+
+@njit(cache=True)
+def flow_to_volts(vp, flow, dp, flow_deadzone):
+    """Pressure-compensated inverse of one cartridge: flow [m^3/s] at drop dp [Pa] -> command [V].
+
+    Flows below `flow_deadzone` give 0 V: lifting them over the valve deadband would turn sensor noise into
+    alternating openings of opposite cartridges (a limit cycle that costs pump energy while holding)."""
+    if flow <= flow_deadzone or dp <= 0.0:
+        return 0.0
+    k, p_tr, v_db, v_max = vp[0], vp[1], vp[2], vp[3]
+    x = flow * math.sqrt(math.sqrt(dp * dp + p_tr * p_tr)) / (k * dp)
+    if x >= 1.0:
+        return v_max
+    return v_db + x * (v_max - v_db)
+
+
+@njit(cache=True)
+def _orifice_gain(vp, dp):
+    """d(flow)/d(opening) of a cartridge at drop dp (nominal): K dp / (dp^2 + p_tr^2)^(1/4), 0 if dp <= 0."""
+    if dp <= 0.0:
+        return 0.0
+    return vp[0] * dp / math.sqrt(math.sqrt(dp * dp + vp[1] * vp[1]))
+
+
+@njit(cache=True)
+def _select_mode(hp, st, t, v_des, f_des, p1, p2, first):
+    """Task level (module doc, 3a). Returns the mode and whether it changed."""
+    dir_ = st[S_DIR]
+    if abs(v_des) > hp[H_VON]:
+        dir_ = 1.0 if v_des > 0.0 else -1.0
+    cls = st[S_CLS]                         # +1 resistive, -1 overrunning
+    power = f_des * dir_
+    if power > hp[H_FBAND]:
+        cls = 1.0
+    elif power < -hp[H_FBAND]:
+        cls = -1.0
+    dp = (p2 - p1) if dir_ > 0.0 else (p1 - p2)
+    regen = st[S_REGEN]
+    if cls < 0.0:
+        regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp > hp[H_DPOFF])) else 0.0
+    else:
+        regen = 0.0
+    if dir_ > 0.0:
+        mode = M_ER if cls > 0.0 else (M_EOR if regen > 0.0 else M_EO)
+    else:
+        mode = M_RR if cls > 0.0 else (M_ROR if regen > 0.0 else M_RO)
+    current = int(st[S_MODE])
+    forced = (current == M_EOR or current == M_ROR) and dp <= 0.0     # regeneration impossible: leave now
+    if first or (mode != current and (t - st[S_TSW] >= hp[H_DWELL] or forced)):
+        st[S_DIR], st[S_CLS], st[S_REGEN] = dir_, cls, regen
+        if mode != current or first:
+            st[S_MODE] = mode
+            st[S_TSW] = t
+            if not first:
+                st[S_SWITCHES] += 1.0
+            return mode, True
+    return current, False
+
+
+@njit(cache=True)
+def _partner_acceleration(params, state, n, joint, t):
+    """Reference acceleration of the other joint of the boom-stick pair, if it is controlled here."""
+    want = 2 if joint == 1 else (1 if joint == 2 else -1)
+    for k in range(n):
+        jk = params[H_SIZE + k * J_SIZE:H_SIZE + (k + 1) * J_SIZE]
+        if int(jk[J_INDEX]) == want and jk[J_ACTIVE] != 0.0 and state[k * S_SIZE + S_INIT] != 0.0:
+            return reference(jk, state[k * S_SIZE + S_Q0], t)[2]
+    return 0.0
+
+
+@njit(cache=True)
+def controller_step(t, sensors, state, params, volts, tele):
+    hp = params[:H_SIZE]
+    rb = params[H_RB:H_RB + RB_SIZE]
+    n = int(hp[H_N])
+    kind = int(hp[H_KIND])
+    dt = hp[H_DT]
+    pt = hp[H_PTANK]
+    q = sensors[:n]
+    ps = sensors[3 * n]
+    for i in range(n):
+        jp = params[H_SIZE + i * J_SIZE:H_SIZE + (i + 1) * J_SIZE]
+        st = state[i * S_SIZE:(i + 1) * S_SIZE]
+        te = tele[i * T_SIZE:(i + 1) * T_SIZE]
+        ck = jp[J_CK:J_CK + CK_SIZE]
+        joint = int(jp[J_INDEX])
+        p1, p2 = sensors[n + i], sensors[2 * n + i]
+        first = st[S_INIT] == 0.0
+        if first:
+            st[S_INIT], st[S_QF], st[S_QDF], st[S_Q0] = 1.0, q[i], 0.0, q[i]
+            st[S_M], st[S_D], st[S_B] = jp[J_M0], jp[J_D0], jp[J_B0]
+            st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
+            st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
+        # 2. velocity: state-variable filter on the encoder
+        wf, zf = jp[J_WF], jp[J_ZF]
+        st[S_QDF] += dt * (wf * wf * (q[i] - st[S_QF]) - 2.0 * zf * wf * st[S_QDF])
+        st[S_QF] += dt * st[S_QDF]
+        qdot = st[S_QDF]
+        a1, a2 = ck[CK_A1], ck[CK_A2]
+        length, r = cylinder_length(ck, q[i])
+        x = length - ck[CK_LCLOSED]
+        v1 = ck[CK_VD1] + a1 * x
+        v2 = ck[CK_VD2] + a2 * (ck[CK_STROKE] - x)
+        xdot = r * qdot
+        vp = jp[J_VALVES:J_VALVES + 20]
+        for c in range(5):
+            volts[i, c] = 0.0
+        if jp[J_ACTIVE] == 0.0:
+            continue
+        qd, qd_dot, _ = reference(jp, st[S_Q0], t)
+        te[0] = qd
+        if kind == KIND_PID:
+            e = qd - q[i]
+            u = jp[J_KP] * e + jp[J_KI] * st[S_INT] + jp[J_KD] * (qd_dot - qdot) + jp[J_KV] * qd_dot
+            if -1.0 < u < 1.0:
+                st[S_INT] += dt * e                                  # anti-windup: integrate unsaturated only
+            _linked_pair(vp, volts, i, min(max(u, -1.0), 1.0) * (1.0 if r > 0.0 else -1.0), jp[J_UDB])
+            te[1] = M_FOURWAY
+            continue
+        # 3b. ARC step 1
+        qdd_other = _partner_acceleration(params, state, n, joint, t)
+        f_d, z2, phi_m, m_tot, r, qd, qd_dot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D],
+                                                             ck, qdd_other)
+        st[S_M] = min(max(st[S_M] - dt * jp[J_GM] * phi_m * z2, jp[J_MMIN]), jp[J_MMAX])
+        st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
+        force = (p1 - pt) * a1 - (p2 - pt) * a2
+        z3 = force - f_d
+        # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
+        _, g0, _, lg = rigid_body(rb, joint, q)
+        qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
+        h = 1e-4
+        qp = q.copy()
+        qm = q.copy()
+        qp[joint] += h * qdot
+        qm[joint] -= h * qdot
+        fp = force_command(jp, rb, joint, qp, qdot + h * qddot_c, t + h, st[S_Q0], st[S_M], st[S_D], ck,
+                           qdd_other)[0]
+        fm = force_command(jp, rb, joint, qm, qdot - h * qddot_c, t - h, st[S_Q0], st[S_M], st[S_D], ck,
+                           qdd_other)[0]
+        fdot_c = (fp - fm) / (2.0 * h)
+        fdot_target = fdot_c - (jp[J_K3] + jp[J_KS3]) * z3 - jp[J_W23] * r / m_tot * z2
+        beta = st[S_B]
+        te[1], te[2], te[3], te[4], te[5], te[6] = 0.0, st[S_M], st[S_D], beta, f_d, force
+        if kind == KIND_FOUR_WAY:
+            # F' = beta [u g(sign u) - (A1^2/V1 + A2^2/V2) xdot]; solve for u, adapt beta on psi = F'/beta
+            c_x = a1 * a1 / v1 + a2 * a2 / v2
+            need = fdot_target / beta + c_x * xdot
+            if need >= 0.0:
+                g = a1 / v1 * _orifice_gain(vp[4:8], ps - p1) + a2 / v2 * _orifice_gain(vp[16:20], p2 - pt)
+            else:
+                g = a1 / v1 * _orifice_gain(vp[0:4], p1 - pt) + a2 / v2 * _orifice_gain(vp[12:16], ps - p2)
+            u = need / g if g > 0.0 else 0.0
+            u = min(max(u, -1.0), 1.0)
+            psi = u * g - c_x * xdot
+            st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
+            _linked_pair(vp, volts, i, u, jp[J_UDB])
+            te[1] = M_FOURWAY
+            continue
+        # 3a. task level: the mode (needs F_d for the load sign)
+        _, r_d = cylinder_length(ck, qd)
+        mode, switched = _select_mode(hp, st, t, r_d * qd_dot, f_d, p1, p2, first)
+        head_works = mode == M_ER or mode == M_RO or mode == M_ROR
+        if switched:
+            st[S_PREF] = p2 if head_works else p1                    # bumpless: start from the measured pressure
+        # off-side reference: the lowest pressure that keeps the working chamber >= g_wmin above tank for the
+        # commanded force (never below the set-point), approached with a first-order lag (bumpless)
+        if head_works:
+            p_need = pt + (a1 * hp[H_GWMIN] - f_d) / a2
+        else:
+            p_need = pt + (f_d + a2 * hp[H_GWMIN]) / a1
+        pref_dot = (max(hp[H_POFF], p_need) - st[S_PREF]) / hp[H_TAUREF]
+        st[S_PREF] += dt * pref_dot
+        te[1], te[7] = mode, st[S_PREF]
+        # working chamber flow (step 2) and off-side flow (pressure ARC, eqs. 10-12)
+        if head_works:
+            q_head = a1 * xdot + v1 * (fdot_target + a2 * pref_dot) / (a1 * beta)
+            psi = a1 * (q_head - a1 * xdot) / v1
+            e_p = p2 - st[S_PREF]
+            kp = v2 * jp[J_WP] / beta
+            q_rod = -a2 * xdot + v2 * pref_dot / beta - st[S_QR] - kp * e_p
+            st[S_QR] = min(max(st[S_QR] + dt * jp[J_GQ] * e_p / v2, jp[J_QMIN]), jp[J_QMAX])
+        else:
+            q_rod = -a2 * xdot + v2 * (a1 * pref_dot - fdot_target) / (a2 * beta)
+            psi = -a2 * (q_rod + a2 * xdot) / v2
+            e_p = p1 - st[S_PREF]
+            kp = v1 * jp[J_WP] / beta
+            q_head = a1 * xdot + v1 * pref_dot / beta - st[S_QH] - kp * e_p
+            st[S_QH] = min(max(st[S_QH] + dt * jp[J_GQ] * e_p / v1, jp[J_QMIN]), jp[J_QMAX])
+        st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
+        # 3e. chamber flows -> cartridges of the mode -> volts (valve c's flow is positive in its port direction)
+        qdz = hp[H_QDZ]
+        if mode == M_EOR:
+            q_rh = max(-q_rod, 0.0)                                   # rod -> head through valve 3
+            volts[i, 2] = flow_to_volts(vp[8:12], q_rh, p2 - p1, qdz)   # rod -> head (opening is direction-free)
+            if q_rod > 0.0:
+                volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz)
+            rest = q_head - q_rh
+            volts[i, 1] = flow_to_volts(vp[4:8], rest, ps - p1, qdz)
+            volts[i, 0] = flow_to_volts(vp[0:4], -rest, p1 - pt, qdz)
+        elif mode == M_ROR:
+            q_out = max(-q_head, 0.0)
+            q3 = min(q_out, 1.2 * a2 * abs(xdot))
+            volts[i, 2] = flow_to_volts(vp[8:12], q3, p1 - p2, qdz)
+            volts[i, 0] = flow_to_volts(vp[0:4], q_out - q3, p1 - pt, qdz)
+            volts[i, 1] = flow_to_volts(vp[4:8], q_head, ps - p1, qdz)
+            volts[i, 4] = vp[19]                                      # valve 5 fully open (anti-cavitation)
+        else:
+            volts[i, 1] = flow_to_volts(vp[4:8], q_head, ps - p1, qdz)
+            volts[i, 0] = flow_to_volts(vp[0:4], -q_head, p1 - pt, qdz)
+            volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz)
+            volts[i, 4] = flow_to_volts(vp[16:20], -q_rod, p2 - pt, qdz)
+
+
+@njit(cache=True)
+def _linked_pair(vp, volts, i, u, u_deadband):
+    """Four-way valve on the cartridges: u > 0 opens 2 (P->A) and 5 (B->T), u < 0 opens 4 (P->B) and 1 (A->T),
+    both at opening |u| (mechanically linked meter-in and meter-out)."""
+    x = abs(u)
+    if x <= u_deadband:
+        return
+    if u > 0.0:
+        volts[i, 1] = vp[6] + x * (vp[7] - vp[6])
+        volts[i, 4] = vp[18] + x * (vp[19] - vp[18])
+    else:
+        volts[i, 3] = vp[14] + x * (vp[15] - vp[14])
+        volts[i, 0] = vp[2] + x * (vp[3] - vp[2])
+
+
+@cfunc(KERNEL_SIGNATURE, cache=True)
+def _arc_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+    controller_step(t, carray(sensors, (ns,)), carray(state, (nst,)), carray(params, (npar,)),
+                    carray(volts, (nv // 5, 5)), carray(tele, (nt,)))
+
+
+ARC_KERNEL = Kernel(_arc_cfunc)
