@@ -64,10 +64,11 @@ GAINS = {
     "filter_damping": (J_ZF, "1", 0.8, 0.1, 5.0, "encoder differentiation filter damping"),
     "payload_initial": (J_M0, "kg", 0.0, 0.0, 1e3, "initial payload estimate (nominal: none)"),
     "torque_initial": (J_D0, "N m", 0.0, -1e5, 1e5, "initial lumped torque estimate"),
-    "kp": (J_KP, "1/rad", 8.0, 0.0, 1e4, "PID: proportional gain (spool fraction per rad)"),
-    "ki": (J_KI, "1/(rad s)", 20.0, 0.0, 1e5, "PID: integral gain"),
-    "kd": (J_KD, "s/rad", 0.3, 0.0, 1e3, "PID: derivative gain"),
-    "kv": (J_KV, "s/rad", 1.2, 0.0, 1e3, "PID: velocity feed-forward"),
+    # PID defaults: grid search on the 50 lb paper scenario (best max error; kd > 0 only added noise)
+    "kp": (J_KP, "1/rad", 6.5, 0.0, 1e4, "PID: proportional gain (spool fraction per rad)"),
+    "ki": (J_KI, "1/(rad s)", 30.0, 0.0, 1e5, "PID: integral gain"),
+    "kd": (J_KD, "s/rad", 0.0, 0.0, 1e3, "PID: derivative gain"),
+    "kv": (J_KV, "s/rad", 0.9, 0.0, 1e3, "PID: velocity feed-forward"),
     "spool_deadband": (J_UDB, "1", 0.0, 0.0, 0.5, "four-way spool command deadband"),
 }
 #: mode selector and off-side settings: name: (header index, unit, default, lo, hi, meaning)
@@ -99,6 +100,7 @@ class ArcController:
     name = "pv-arc"
     kind = KIND_PV
     uses_task = True
+    mode_names = MODE_NAMES            # telemetry `<joint>.mode` indexes this
 
     def __init__(self, params: dict, info: PlantInfo):
         where = f"control.{self.name}"

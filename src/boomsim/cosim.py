@@ -427,6 +427,38 @@ def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
                 stored_change_J=stored, balance_residual=residual, **{f"loss_{k}": v for k, v in losses.items()})
 
 
+def _tracking_metrics(result: RunResult, summary: dict, controller, rec_dt: float) -> None:
+    """Per joint, from the controller's telemetry `<joint>.q_ref_rad` and `<joint>.mode` when it has them:
+    tracking errors, time in each mode, mode switches, and the supply energy each joint's valves drew
+    ((p_s - p_t)(Q_v2 + Q_v4)) in each mode; `energy.per_mode_cp_J` sums the latter over joints."""
+    names = getattr(controller, "mode_names", None)
+    cols = result.columns
+    pt = result.plant.net.fluid.tank_pressure
+    per_mode: dict[str, float] = {}
+    for j in result.plant.names:
+        if f"ctrl.{j}.q_ref_rad" not in cols or not len(result.signals):
+            continue
+        out = summary["joints"][j]
+        err = result.column(f"{j}.q_rad") - result.column(f"ctrl.{j}.q_ref_rad")
+        out["max_abs_error_rad"] = float(np.max(np.abs(err)))
+        out["rms_error_rad"] = float(np.sqrt(np.mean(err ** 2)))
+        if f"ctrl.{j}.mode" not in cols or names is None:
+            continue
+        mode = result.column(f"ctrl.{j}.mode").astype(int)
+        draw = (result.column("supply.p_Pa") - pt) * (result.column(f"{j}.q_v2_m3_s") + result.column(f"{j}.q_v4_m3_s"))
+        out["time_in_mode_s"] = {}
+        out["supply_cp_by_mode_J"] = {}
+        for k in np.unique(mode):
+            name = names[k] if 0 <= k < len(names) else str(k)
+            sel = mode == k
+            out["time_in_mode_s"][name] = float(np.count_nonzero(sel) * rec_dt)
+            out["supply_cp_by_mode_J"][name] = float(np.sum(draw[sel]) * rec_dt)
+            per_mode[name] = per_mode.get(name, 0.0) + out["supply_cp_by_mode_J"][name]
+        out["mode_switches"] = int(np.count_nonzero(np.diff(mode)))
+    if per_mode:
+        summary["energy"]["per_mode_cp_J"] = per_mode
+
+
 def summarize(result: RunResult, status: str, message: str, wall: float, controller) -> dict:
     s, plant = result.scenario, result.plant
     net = plant.net
@@ -464,6 +496,7 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
                      "p_head_max_Pa": float(np.max(result.column(f"{c}.p_head_Pa"))) if len(q) else math.nan,
                      "p_rod_max_Pa": float(np.max(result.column(f"{c}.p_rod_Pa"))) if len(q) else math.nan}
     summary["joints"] = joints
+    _tracking_metrics(result, summary, controller, rec_dt)
     summary["guards"] = {
         "cavitation_steps": int(np.sum(e[:n, E_CAVITATION_STEPS])),
         "max_void_volume_m3": float(np.max(e[:n, E_CAVITATION_VOLUME])),

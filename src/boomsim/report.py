@@ -1,0 +1,149 @@
+"""Figures and comparisons of finished runs (`boomsim report`, `boomsim compare`).
+
+Per run, `figure.png` in the spirit of the paper's Figs. 3-4 for each moving joint: reference and actual
+angle, tracking error, chamber and supply pressures, valve commands, working mode, and the cumulative supply
+energy with the load-sensing line. For several runs, `comparison.png` and `comparison.json`: energies,
+errors and the saving of each run against the four-way ARC (and PID) baselines when they are present.
+
+Needs matplotlib (the `report` extra).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from boomsim.errors import InputError
+from boomsim.output import read_signals
+
+BASELINES = ("4way-arc", "pid")
+
+
+def _pyplot():
+    try:
+        import matplotlib
+    except ImportError:
+        raise InputError("report", "needs matplotlib: install the 'report' extra "
+                         "(uv run --extra report boomsim report ...)") from None
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def load_run(run_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    run_dir = Path(run_dir)
+    if not (run_dir / "summary.json").is_file() or not (run_dir / "signals.parquet").is_file():
+        raise InputError(str(run_dir), "not a run folder: summary.json and signals.parquet expected")
+    return json.loads((run_dir / "summary.json").read_text()), read_signals(run_dir / "signals.parquet")
+
+
+def _moving_joints(summary, sig) -> list[str]:
+    joints = []
+    for j in summary["joints"]:
+        ref = sig.get(f"ctrl.{j}.q_ref_rad")
+        q = sig[f"{j}.q_rad"]
+        if np.ptp(ref if ref is not None else q) > 1e-3:
+            joints.append(j)
+    return joints or list(summary["joints"])[:1]
+
+
+def run_figure(run_dir: Path) -> Path:
+    """Write run_dir/figure.png (module doc) and return its path."""
+    plt = _pyplot()
+    summary, sig = load_run(run_dir)
+    joints = _moving_joints(summary, sig)
+    t = sig["time_s"]
+    fig, axes = plt.subplots(6, len(joints), figsize=(6.5 * len(joints), 13), sharex=True, squeeze=False)
+    for col, j in enumerate(joints):
+        ax = axes[:, col]
+        ref = sig.get(f"ctrl.{j}.q_ref_rad")
+        ax[0].plot(t, sig[f"{j}.q_rad"], label="actual")
+        if ref is not None:
+            ax[0].plot(t, ref, "--", label="reference")
+            ax[1].plot(t, sig[f"{j}.q_rad"] - ref)
+        ax[0].set_ylabel(f"{j} angle [rad]")
+        ax[0].legend(loc="best", fontsize=8)
+        ax[1].set_ylabel("tracking error [rad]")
+        ax[2].plot(t, sig[f"{j}.p_head_Pa"] / 1e6, label="P1 head")
+        ax[2].plot(t, sig[f"{j}.p_rod_Pa"] / 1e6, label="P2 rod")
+        ax[2].plot(t, sig["supply.p_Pa"] / 1e6, ":", label="supply")
+        ax[2].set_ylabel("pressure [MPa abs]")
+        ax[2].legend(loc="best", fontsize=8)
+        for c in range(1, 6):
+            ax[3].plot(t, sig[f"{j}.u_v{c}_V"], label=f"valve {c}")
+        ax[3].set_ylabel("valve command [V]")
+        ax[3].legend(loc="best", fontsize=7, ncol=5)
+        mode = sig.get(f"ctrl.{j}.mode")
+        if mode is not None:
+            ax[4].step(t, mode, where="post")
+            names = summary["joints"][j].get("time_in_mode_s", {})
+            ax[4].set_title("modes: " + ", ".join(names), fontsize=8)
+        ax[4].set_ylabel("mode index")
+        ax[5].plot(t, sig["energy.supply_cp_J"] / 1e3, label="constant-pressure supply")
+        ax[5].plot(t, sig["energy.supply_ls_J"] / 1e3, "--", label="load-sensing supply")
+        ax[5].set_ylabel("energy [kJ]")
+        ax[5].set_xlabel("time [s]")
+        ax[5].legend(loc="best", fontsize=8)
+        for a in ax:
+            a.grid(True, alpha=0.3)
+    e = summary["energy"]
+    fig.suptitle(f"{summary['scenario']}: {summary.get('controller', '')}, payload {summary['payload_kg']:.1f} kg; "
+                 f"supply {e['supply_cp_J']:.0f} J (LS {e['supply_ls_J']:.0f} J)", fontsize=11)
+    fig.tight_layout()
+    path = Path(run_dir) / "figure.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
+    """comparison.json and comparison.png over several runs (module doc)."""
+    plt = _pyplot()
+    rows = []
+    for d in run_dirs:
+        summary, sig = load_run(d)
+        joints = _moving_joints(summary, sig)
+        rows.append({
+            "run": str(d), "scenario": summary["scenario"], "controller": summary.get("controller", ""),
+            "payload_kg": summary["payload_kg"], "status": summary["status"],
+            "supply_cp_J": summary["energy"]["supply_cp_J"], "supply_ls_J": summary["energy"]["supply_ls_J"],
+            "max_abs_error_rad": {j: summary["joints"][j].get("max_abs_error_rad") for j in joints},
+            "rms_error_rad": {j: summary["joints"][j].get("rms_error_rad") for j in joints},
+            "_t": sig["time_s"], "_err": {j: sig[f"{j}.q_rad"] - sig[f"ctrl.{j}.q_ref_rad"]
+                                          for j in joints if f"ctrl.{j}.q_ref_rad" in sig},
+        })
+    for base in BASELINES:
+        ref = next((r for r in rows if r["controller"] == base), None)
+        if ref is None or ref["supply_cp_J"] <= 0:
+            continue
+        for r in rows:
+            r.setdefault("saving_percent", {})[base] = {
+                "constant_pressure": 100.0 * (1.0 - r["supply_cp_J"] / ref["supply_cp_J"]),
+                "load_sensing": 100.0 * (1.0 - r["supply_ls_J"] / ref["supply_ls_J"]) if ref["supply_ls_J"] > 0 else None,
+            }
+    fig, (ax_e, ax_err) = plt.subplots(1, 2, figsize=(13, 4.5))
+    labels = [f"{r['controller']}\n{r['payload_kg']:.0f} kg" for r in rows]
+    x = np.arange(len(rows))
+    ax_e.bar(x - 0.2, [r["supply_cp_J"] / 1e3 for r in rows], 0.4, label="constant pressure")
+    ax_e.bar(x + 0.2, [r["supply_ls_J"] / 1e3 for r in rows], 0.4, label="load sensing")
+    ax_e.set_xticks(x, labels, fontsize=8)
+    ax_e.set_ylabel("supply energy over the run [kJ]")
+    ax_e.legend()
+    for r in rows:
+        for j, e in r["_err"].items():
+            ax_err.plot(r["_t"], e, label=f"{r['controller']} {j}")
+    ax_err.set_xlabel("time [s]")
+    ax_err.set_ylabel("tracking error [rad]")
+    ax_err.legend(fontsize=8)
+    for a in (ax_e, ax_err):
+        a.grid(True, alpha=0.3)
+    fig.tight_layout()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out_dir / "comparison.png", dpi=90)
+    plt.close(fig)
+    clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
+    (out_dir / "comparison.json").write_text(json.dumps(clean, indent=2) + "\n")
+    return {"runs": clean}
