@@ -179,18 +179,26 @@ def _orifice_gain(vp, dp):
 def _select_mode(hp, st, t, v_des, f_des, p1, p2, first):
     """Task level (module doc, 3a). Returns the mode and whether it changed."""
     dir_ = st[S_DIR]
-    if abs(v_des) > hp[H_VON]:
-        dir_ = 1.0 if v_des > 0.0 else -1.0
     cls = st[S_CLS]                         # +1 resistive, -1 overrunning
-    power = f_des * dir_
-    if power > hp[H_FBAND]:
-        cls = 1.0
-    elif power < -hp[H_FBAND]:
-        cls = -1.0
+    moving = abs(v_des) > hp[H_VON]
+    if moving:
+        dir_ = 1.0 if v_des > 0.0 else -1.0
+    if moving or first:
+        # a held joint keeps its working chamber through a load reversal: the off-side set-point rises to
+        # keep authority instead (swapping chambers around zero force costs a transient)
+        power = f_des * dir_
+        if power > hp[H_FBAND]:
+            cls = 1.0
+        elif power < -hp[H_FBAND]:
+            cls = -1.0
     dp = (p2 - p1) if dir_ > 0.0 else (p1 - p2)
     regen = st[S_REGEN]
     if cls < 0.0:
-        regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp > hp[H_DPOFF])) else 0.0
+        if moving or first:
+            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp > hp[H_DPOFF])) else 0.0
+        elif regen > 0.0 and dp <= 0.0:
+            regen = 0.0
+            cls = 1.0 if f_des * dir_ > 0.0 else -1.0
     else:
         regen = 0.0
     if dir_ > 0.0:
@@ -258,7 +266,9 @@ def controller_step(t, sensors, state, params, volts, tele):
         vp = jp[J_VALVES:J_VALVES + 20]
         for c in range(5):
             volts[i, c] = 0.0
-        if jp[J_ACTIVE] == 0.0:
+        if jp[J_ACTIVE] == 0.0:              # passive: valves shut, nothing to track
+            for k in range(T_SIZE):
+                te[k] = np.nan
             continue
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
         te[0] = qd
@@ -284,8 +294,10 @@ def controller_step(t, sensors, state, params, volts, tele):
         h = 1e-4
         qp = q.copy()
         qm = q.copy()
-        qp[joint] += h * qdot
-        qm[joint] -= h * qdot
+        for k in range(n):          # every joint moves along its estimated velocity (the boom moves the stick's load)
+            vk = qdot if k == i else state[k * S_SIZE + S_QDF]
+            qp[k] += h * vk
+            qm[k] -= h * vk
         fp = force_command(jp, rb, joint, qp, qdot + h * qddot_c, t + h, st[S_Q0], st[S_M], st[S_D], ck,
                            qdd_other)[0]
         fm = force_command(jp, rb, joint, qm, qdot - h * qddot_c, t - h, st[S_Q0], st[S_M], st[S_D], ck,

@@ -293,6 +293,10 @@ class Simulation:
                  float(sens.pressure_resolution))
         rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
         rates = (n_steps, self.n_ctrl, self.n_rec, self.n_vis)
+        # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
+        force_pts = np.array(s.tip_force, dtype=float).reshape(-1, 4)
+        tip_body = m.body("payload_mount").id if len(force_pts) else 0
+        disturb = (force_pts, d.xfrc_applied[tip_body])
         warn_badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
         status, message = "completed", ""
         bar = None
@@ -310,7 +314,7 @@ class Simulation:
                 k, code = _advance(k, min(k + chunk, n_steps), resume, mj_step1, mj_step2, m._address, d._address, dt,
                                    rates,
                                    plant_io, hyd, sense, noise, counters, kernel, kstate, kparams, compiled,
-                                   volts, tele, rec)
+                                   volts, tele, rec, disturb)
                 resume = False
                 if code == _CODE_CONTROL:               # a Python controller's sample (sensors are filled)
                     sensors.t = k * dt
@@ -356,8 +360,23 @@ _CODE_END, _CODE_CHUNK, _CODE_CONTROL, _CODE_NOISE, _CODE_DIVERGED, _CODE_NAN = 
 
 
 @njit(cache=True)
+def _tip_force(points, t, xfrc):
+    """The scripted tip force at time t (linear between points, held after the last) into xfrc_applied."""
+    k = 0
+    while k + 1 < points.shape[0] and points[k + 1, 0] <= t:
+        k += 1
+    if t < points[0, 0]:
+        xfrc[:3] = 0.0
+    elif k + 1 < points.shape[0]:
+        a = (t - points[k, 0]) / (points[k + 1, 0] - points[k, 0])
+        xfrc[:3] = (1.0 - a) * points[k, 1:] + a * points[k + 1, 1:]
+    else:
+        xfrc[:3] = points[k, 1:]
+
+
+@njit(cache=True)
 def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, sense, noise, counters, kernel,
-             kstate, kparams, compiled, volts, tele, rec):
+             kstate, kparams, compiled, volts, tele, rec, disturb):
     """Run plant steps k .. k_stop (see module doc) without returning to Python, except for a Python
     controller's sample (_CODE_CONTROL, resumed with resume=True), an exhausted noise block, the end of the
     chunk, the end of the run or a failure. Returns (k, code)."""
@@ -399,6 +418,9 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
             counters[1] += 1
         if k >= n_steps:
             return k, _CODE_END
+        force_pts, xfrc = disturb
+        if force_pts.shape[0] > 0:
+            _tip_force(force_pts, t, xfrc)
         step2(mp, dp)
         k += 1
         if k >= k_stop:
@@ -438,8 +460,11 @@ def _tracking_metrics(result: RunResult, summary: dict, controller, rec_dt: floa
     for j in result.plant.names:
         if f"ctrl.{j}.q_ref_rad" not in cols or not len(result.signals):
             continue
+        ref = result.column(f"ctrl.{j}.q_ref_rad")
+        if np.all(np.isnan(ref)):                   # a joint the controller leaves passive
+            continue
         out = summary["joints"][j]
-        err = result.column(f"{j}.q_rad") - result.column(f"ctrl.{j}.q_ref_rad")
+        err = result.column(f"{j}.q_rad") - ref
         out["max_abs_error_rad"] = float(np.max(np.abs(err)))
         out["rms_error_rad"] = float(np.sqrt(np.mean(err ** 2)))
         if f"ctrl.{j}.mode" not in cols or names is None:

@@ -44,6 +44,8 @@ def _moving_joints(summary, sig) -> list[str]:
     for j in summary["joints"]:
         ref = sig.get(f"ctrl.{j}.q_ref_rad")
         q = sig[f"{j}.q_rad"]
+        if ref is not None and np.all(np.isnan(ref)):
+            continue
         if np.ptp(ref if ref is not None else q) > 1e-3:
             joints.append(j)
     return joints or list(summary["joints"])[:1]
@@ -112,7 +114,8 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
             "max_abs_error_rad": {j: summary["joints"][j].get("max_abs_error_rad") for j in joints},
             "rms_error_rad": {j: summary["joints"][j].get("rms_error_rad") for j in joints},
             "_t": sig["time_s"], "_err": {j: sig[f"{j}.q_rad"] - sig[f"ctrl.{j}.q_ref_rad"]
-                                          for j in joints if f"ctrl.{j}.q_ref_rad" in sig},
+                                          for j in joints if f"ctrl.{j}.q_ref_rad" in sig
+                                          and not np.all(np.isnan(sig[f"ctrl.{j}.q_ref_rad"]))},
         })
     for base in BASELINES:
         ref = next((r for r in rows if r["controller"] == base), None)

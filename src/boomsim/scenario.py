@@ -99,6 +99,7 @@ class Scenario:
     bench_open: tuple[bool, ...] = ()          # which of the bench's five orifices are open
     task: dict[str, Any] = field(default_factory=dict)   # [task]: trajectory and held joints, for feedback controllers
     hydraulics_file: Path | None = None        # the arm's nominal hydraulic parameters
+    tip_force: tuple = ()                      # (t, fx, fy, fz) points of a scripted force at the tip [s, N]
 
     @property
     def cylinder_names(self) -> tuple[str, ...]:
@@ -253,6 +254,7 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
 
 def _arm_scenario(raw: dict, common: dict) -> Scenario:
     plant = dict(_table(raw, "plant", ""))
+    disturbance = _disturbance(plant.pop("tip_force", None))
     model = plant.pop("model", "purdue_arm")
     urdf_text = plant.pop("urdf", None)
     hyd_text = plant.pop("hydraulics", None)
@@ -292,7 +294,32 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
         initial_p_head = {j: (None if ph_t.get(j, "hold") == "hold"
                               else check_value(ph_t[j], meta, f"plant.initial.p_head.{j}")) for j in ARM_JOINTS}
     return Scenario(**common, urdf=urdf, arm=arm, hydraulics=hydraulics, initial_q=initial_q,
-                    initial_p_head=initial_p_head, hydraulics_file=hyd_base_path)
+                    initial_p_head=initial_p_head, hydraulics_file=hyd_base_path, tip_force=disturbance)
+
+
+def _disturbance(points) -> tuple[tuple[float, float, float, float], ...]:
+    """plant.tip_force = [ { t = s, force = [fx, fy, fz] N }, ... ]: a world-frame force on the payload mount,
+    linear between points, held after the last (none: no force)."""
+    if points is None:
+        return ()
+    where = "plant.tip_force"
+    if not isinstance(points, list) or not points:
+        raise InputError(where, "expected a list of { t = s, force = [fx, fy, fz] }")
+    out, t_last = [], -1.0
+    for k, pt in enumerate(points):
+        w = f"{where}[{k}]"
+        if not isinstance(pt, dict) or set(pt) != {"t", "force"}:
+            raise InputError(w, "expected { t = s, force = [fx, fy, fz] }")
+        t = check_value(pt["t"], {"lo": 0.0, "hi": 1e5, "unit": "s"}, f"{w}.t")
+        if t <= t_last:
+            raise InputError(f"{w}.t", f"got {t:g}; allowed: increasing times")
+        f = pt["force"]
+        if not isinstance(f, list) or len(f) != 3:
+            raise InputError(f"{w}.force", f"got {f!r}; allowed: a list of 3 numbers (N)")
+        fv = [check_value(x, {"lo": -1e6, "hi": 1e6, "unit": "N"}, f"{w}.force[{i}]") for i, x in enumerate(f)]
+        out.append((t, *fv))
+        t_last = t
+    return tuple(out)
 
 
 def _bench_scenario(raw: dict, common: dict) -> Scenario:
