@@ -18,7 +18,12 @@ def test_scenario_runs_clean(path):
     sim = Simulation(load_scenario(path, [f"run.duration={short}"]))
     r = sim.run()
     assert r.summary["status"] == "completed", r.summary.get("message")
-    assert np.all(np.isfinite(r.signals))
+    for i, name in enumerate(r.columns):
+        col = r.signals[:, i]
+        if name.startswith("ctrl."):        # a passive joint's telemetry is NaN throughout, by design
+            assert np.all(np.isfinite(col)) or np.all(np.isnan(col)), name
+        else:
+            assert np.all(np.isfinite(col)), name
     assert all(w.number == 0 for w in sim.plant.data.warning)
     assert r.summary["guards"]["newton_not_converged_steps"] == 0
     assert r.summary["guards"]["min_volume_steps"] == 0
