@@ -49,7 +49,9 @@ GAINS = {
     "w23": (J_W23, "N s/rad... (see doc)", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s/rad per N m", 50.0, 0.0, 1e6, "adaptation rate of the payload estimate"),
     "gamma_torque": (J_GD, "N m per rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
-    "gamma_beta": (J_GB, "", 1.0e10, 0.0, 1e14, "adaptation rate of beta_e (theta_3)"),
+    # off by default: with the cartridges' 25 Hz poppet lag unmodelled, psi z3 is dominated by the lag and
+    # drives beta_hat to a projection bound with either sign of the law (measured); robust terms cover beta
+    "gamma_beta": (J_GB, "1/(m^3... see doc)", 0.0, 0.0, 1e14, "adaptation rate of beta_e (theta_3)"),
     "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
     "payload_min": (J_MMIN, "kg", 0.0, 0.0, 1e3, "projection bounds of the payload estimate"),
     "payload_max": (J_MMAX, "kg", 60.0, 0.0, 1e3, ""),

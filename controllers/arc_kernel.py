@@ -36,7 +36,7 @@ from controllers.base import KERNEL_SIGNATURE, Kernel
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  GRAVITY,
                                  RB_CB, RB_CS, RB_CTURRET, RB_IB, RB_IS, RB_ITURRET, RB_LB, RB_LS, RB_MB, RB_MS,
-                                 RB_MT, RB_MTURRET, RB_SIZE, RB_XB0)
+                                 RB_IT, RB_MT, RB_MTURRET, RB_SIZE, RB_XB0)
 
 KIND_PV, KIND_FOUR_WAY, KIND_PID = 0, 1, 2
 MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_regeneration", "retract_resistive",
@@ -92,11 +92,13 @@ def rigid_body(rb, joint, q):
     mb, cb, lb, ms, cs, ls, mt = rb[RB_MB], rb[RB_CB], rb[RB_LB], rb[RB_MS], rb[RB_CS], rb[RB_LS], rb[RB_MT]
     if joint == 1:
         dt2 = lb * lb + ls * ls + 2.0 * lb * ls * math.cos(q[2])
-        m0 = rb[RB_IB] + mb * cb * cb + rb[RB_IS] + ms * (lb * lb + cs * cs + 2.0 * lb * cs * math.cos(q[2])) + mt * dt2
+        m0 = rb[RB_IB] + mb * cb * cb + rb[RB_IS] + ms * (lb * lb + cs * cs + 2.0 * lb * cs * math.cos(q[2])) \
+            + rb[RB_IT] + mt * dt2
         g0 = GRAVITY * (mb * cb * c2 + (ms + mt) * lb * c2 + ms * cs * c3 + mt * ls * c3)
         return m0, g0, dt2, lb * c2 + ls * c3
     if joint == 2:
-        return rb[RB_IS] + ms * cs * cs + mt * ls * ls, GRAVITY * (ms * cs + mt * ls) * c3, ls * ls, ls * c3
+        return (rb[RB_IS] + ms * cs * cs + rb[RB_IT] + mt * ls * ls, GRAVITY * (ms * cs + mt * ls) * c3, ls * ls,
+                ls * c3)
     x0 = rb[RB_XB0]
     r_b, r_s, r_t = x0 + cb * c2, x0 + lb * c2 + cs * c3, x0 + lb * c2 + ls * c3
     m0 = rb[RB_ITURRET] + rb[RB_MTURRET] * rb[RB_CTURRET] ** 2 + rb[RB_IB] + rb[RB_IS] + mb * r_b * r_b \
@@ -109,7 +111,8 @@ def coupling_inertia(rb, q, m_payload):
     """M23 = M32 of the boom-stick pair (stick absolute angle a3 = q2 + q3), payload included."""
     lb, cs, ls = rb[RB_LB], rb[RB_CS], rb[RB_LS]
     c3 = math.cos(q[2])
-    return (rb[RB_IS] + rb[RB_MS] * (cs * cs + lb * cs * c3) + (rb[RB_MT] + m_payload) * (ls * ls + lb * ls * c3))
+    return (rb[RB_IS] + rb[RB_IT] + rb[RB_MS] * (cs * cs + lb * cs * c3)
+            + (rb[RB_MT] + m_payload) * (ls * ls + lb * ls * c3))
 
 
 @njit(cache=True)
@@ -351,7 +354,6 @@ def controller_step(t, sensors, state, params, volts, tele):
             kp = v1 * jp[J_WP] / beta
             q_head = a1 * xdot + v1 * pref_dot / beta - st[S_QH] - kp * e_p
             st[S_QH] = min(max(st[S_QH] + dt * jp[J_GQ] * e_p / v1, jp[J_QMIN]), jp[J_QMAX])
-        st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
         # 3e. chamber flows -> cartridges of the mode -> volts (valve c's flow is positive in its port direction)
         qdz = hp[H_QDZ]
         if mode == M_EOR:
@@ -374,6 +376,16 @@ def controller_step(t, sensors, state, params, volts, tele):
             volts[i, 0] = flow_to_volts(vp[0:4], -q_head, p1 - pt, qdz)
             volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz)
             volts[i, 4] = flow_to_volts(vp[16:20], -q_rod, p2 - pt, qdz)
+        # beta adaptation only while the working flow is realisable: well above the dead zone and no cartridge
+        # saturated (flow the valves cannot deliver would otherwise read as a softer fluid and drive beta_hat
+        # to its bound)
+        q_work = q_head if head_works else q_rod
+        saturated = False
+        for c in range(5):
+            if c != 4 or mode != M_ROR:
+                saturated = saturated or volts[i, c] >= vp[4 * c + 3]
+        if abs(q_work) > 3.0 * qdz and not saturated:
+            st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
 
 
 @njit(cache=True)

@@ -9,8 +9,8 @@ angles a2 = q2, a3 = q2 + q3 in the vertical plane (q positive up), g = 9.81 m/s
 
     G2 = g [m_b c_b cos a2 + (m_s + m_t) L_b cos a2 + m_s c_s cos a3 + m_t L_s cos a3]        (payload: + m_L g l_g2)
     G3 = g [m_s c_s cos a3 + m_t L_s cos a3]                                               (+ m_L g L_s cos a3)
-    M22 = I_b + m_b c_b^2 + I_s + m_s (L_b^2 + c_s^2 + 2 L_b c_s cos q3) + m_t d_t^2        (+ m_L d_t^2)
-    M33 = I_s + m_s c_s^2 + m_t L_s^2                                                      (+ m_L L_s^2)
+    M22 = I_b + m_b c_b^2 + I_s + m_s (L_b^2 + c_s^2 + 2 L_b c_s cos q3) + I_t + m_t d_t^2  (+ m_L d_t^2)
+    M33 = I_s + m_s c_s^2 + I_t + m_t L_s^2                                                (+ m_L L_s^2)
     M11 = I_T + m_T c_T^2 + I_b + I_s + sum m r^2 over boom, stick, tip at their horizontal radii r
     d_t^2 = L_b^2 + L_s^2 + 2 L_b L_s cos q3
 
@@ -31,8 +31,8 @@ GRAVITY = 9.81
 
 # flat layout of the rigid-body parameters (kernel row "RB")
 (RB_MB, RB_CB, RB_IB, RB_LB, RB_MS, RB_CS, RB_IS, RB_LS, RB_MT, RB_MTURRET, RB_CTURRET, RB_ITURRET,
- RB_XB0) = range(13)
-RB_SIZE = 13
+ RB_XB0, RB_IT) = range(14)
+RB_SIZE = 14
 # per cylinder: a (3), b (3), u (3), closed length, A1, A2, Vd1, Vd2, stroke
 (CK_A, CK_B, CK_U) = (0, 3, 6)
 (CK_LCLOSED, CK_A1, CK_A2, CK_VD1, CK_VD2, CK_STROKE) = range(9, 15)
@@ -56,14 +56,14 @@ def rigid_body_row(urdf_path: Path) -> np.ndarray:
 
     m_b, c_b, i_b = inertial("boom")
     m_s, c_s, i_s = inertial("stick")
-    m_t, _, _ = inertial("payload_mount")
+    m_t, _, i_t = inertial("payload_mount")
     m_T, c_T, i_T = inertial("turret")
     row = np.zeros(RB_SIZE)
     row[RB_MB], row[RB_CB], row[RB_IB] = m_b, c_b[0], i_b[1, 1]
     row[RB_LB] = np.asarray(joints["stick"].origin)[0, 3]
     row[RB_MS], row[RB_CS], row[RB_IS] = m_s, c_s[0], i_s[1, 1]
     row[RB_LS] = np.asarray(joints["payload_mount_joint"].origin)[0, 3]
-    row[RB_MT] = m_t
+    row[RB_MT], row[RB_IT] = m_t, i_t[1, 1]
     row[RB_MTURRET], row[RB_CTURRET], row[RB_ITURRET] = m_T, float(np.hypot(c_T[0], c_T[1])), i_T[2, 2]
     row[RB_XB0] = np.asarray(joints["boom"].origin)[0, 3]
     return row

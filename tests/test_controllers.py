@@ -1,0 +1,189 @@
+"""Controllers: nominal model against MuJoCo, inverse valve maps, mode selection, the paper's targets."""
+
+import ast
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+import controllers
+from boomsim.cosim import Plant, Simulation
+from boomsim.hydraulics.orifice import orifice_flow
+from boomsim.model import ARM_JOINTS
+from boomsim.scenario import load_scenario
+from controllers.arc_kernel import (H_DPOFF, H_DPON, H_DWELL, H_FBAND, H_SIZE, H_VON, M_EO, M_EOR, M_ER, M_ROR,
+                                    M_RR, MODE_NAMES, S_MODE, S_SIZE, S_SWITCHES, _select_mode, coupling_inertia,
+                                    cylinder_length, flow_to_volts, rigid_body)
+from controllers.nominal import cylinder_rows, rigid_body_row
+
+from conftest import ROOT, SCENARIOS
+
+PAPER = {0.0: "paper_boom_0lb", 22.68: "paper_boom_50lb", 45.36: "paper_boom_100lb"}
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return Plant(load_scenario(SCENARIOS / "open_loop_boom_raise_lower_no_payload.toml"))
+
+
+def test_nominal_cylinder_kinematics_match_mujoco_tendons(plant):
+    ck = cylinder_rows(plant.scenario.urdf, ARM_JOINTS, plant.scenario.hydraulics.cylinders)
+    m, d = plant.model, plant.data
+    jac = np.zeros((m.ntendon, m.nv))
+    for q in ([0.0, 0.0, -1.6], [0.4, 0.5, -1.1], [-0.5, -0.3, -2.1]):
+        d.qpos[:] = q
+        mujoco.mj_forward(m, d)
+        mujoco.mju_sparse2dense(jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        for i in range(3):
+            length, arm = cylinder_length(ck[i], q[i])
+            assert length == pytest.approx(d.ten_length[i], abs=1e-9)
+            assert arm == pytest.approx(jac[i, i], abs=1e-9)
+
+
+def test_nominal_gravity_and_inertia_match_mujoco(plant):
+    """G_c and the boom/stick block of the mass matrix (eq. 1) from the URDF, against MuJoCo (no payload)."""
+    rb = rigid_body_row(plant.scenario.urdf)
+    m, d = plant.model, plant.data
+    full = np.zeros((m.nv, m.nv))
+    for q in ([0.0, 0.0, -1.6], [0.2, 0.5, -1.1], [0.0, -0.4, -2.2]):
+        d.qpos[:] = q
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(m, d)
+        mujoco.mj_fullM(m, d, full)          # MuJoCo 4: (model, data, dst)
+        for joint in (1, 2):
+            m0, g0, _, _ = rigid_body(rb, joint, np.array(q))
+            assert g0 == pytest.approx(d.qfrc_bias[joint], rel=1e-9, abs=1e-9)
+            assert m0 == pytest.approx(full[joint, joint], rel=1e-9)
+        assert coupling_inertia(rb, np.array(q), 0.0) == pytest.approx(full[1, 2], rel=1e-9)
+        assert rigid_body(rb, 0, np.array(q))[0] == pytest.approx(full[0, 0], rel=0.1)   # swing: approximate
+
+
+@pytest.mark.parametrize("flow,dp", [(1e-5, 2e5), (1.5e-4, 1e6), (5e-5, 5e6), (2e-4, 3e5)])
+def test_inverse_valve_map_delivers_the_flow(flow, dp):
+    """flow -> volts -> the plant's static map and orifice law -> the same flow (nominal valve)."""
+    k, p_tr, v_db, v_max = 3.3e-4 / 1e3, 2.0e3, 0.5, 10.0
+    vp = np.array([k, p_tr, v_db, v_max])
+    volts = flow_to_volts(vp, flow, dp, 0.0)
+    opening = (volts - v_db) / (v_max - v_db)
+    delivered = orifice_flow(k, min(opening, 1.0), dp, p_tr)[0]
+    if volts < v_max:
+        assert delivered == pytest.approx(flow, rel=1e-12)
+    else:
+        assert delivered < flow                           # saturated: full opening delivers what it can
+
+
+def test_inverse_valve_map_closes_for_wrong_sign_or_dead_zone():
+    vp = np.array([3.3e-7, 2e3, 0.5, 10.0])
+    assert flow_to_volts(vp, 1e-4, -1e5, 0.0) == 0.0      # the drop would push flow the other way
+    assert flow_to_volts(vp, -1e-4, 1e5, 0.0) == 0.0
+    assert flow_to_volts(vp, 5e-6, 1e6, 1e-5) == 0.0      # inside the dead zone
+
+
+def _selector():
+    hp = np.zeros(H_SIZE)
+    hp[H_VON], hp[H_FBAND], hp[H_DPON], hp[H_DPOFF], hp[H_DWELL] = 2e-3, 500.0, 3e5, 1e5, 0.15
+    return hp, np.zeros(S_SIZE)
+
+
+def test_mode_selector_picks_the_papers_six_modes():
+    cases = [  # desired cylinder velocity, needed force, P1, P2 -> mode (sec. 3.1)
+        (0.05, 3000.0, 3e6, 1e6, M_ER), (0.05, -3000.0, 1e6, 2e6, M_EOR), (0.05, -3000.0, 2e6, 1.9e6, M_EO),
+        (-0.05, -3000.0, 1e6, 3e6, M_RR), (-0.05, 3000.0, 3e6, 1e6, M_ROR), (-0.05, 3000.0, 1e6, 1.1e6, 4),
+    ]
+    for v, f, p1, p2, expected in cases:
+        hp, st = _selector()
+        st[S_MODE] = -1.0
+        mode, _ = _select_mode(hp, st, 0.0, v, f, p1, p2, True)
+        assert MODE_NAMES[mode] == MODE_NAMES[expected], (v, f, p1, p2)
+
+
+def test_mode_selector_hysteresis_and_dwell_bound_the_switches():
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    _select_mode(hp, st, 0.0, 0.05, 3000.0, 3e6, 1e6, True)
+    rng = np.random.default_rng(0)
+    for k in range(1, 2000):          # 2 s of a load wandering inside the +-500 N band (uniform +-450 N): no switch
+        _select_mode(hp, st, k * 1e-3, 0.05, rng.uniform(-450.0, 450.0), 3e6, 1e6, False)
+    assert st[S_SWITCHES] == 0
+    for k in range(2000, 4000):       # a load flipping sign every 10 ms: at most one switch per dwell
+        f = 3000.0 if (k // 10) % 2 else -3000.0
+        _select_mode(hp, st, k * 1e-3, 0.05, f, 1e6, 1e6, False)
+    assert st[S_SWITCHES] <= 2.0 / 0.15 + 1
+
+
+@pytest.mark.parametrize("payload", sorted(PAPER))
+def test_paper_experiment_targets(payload):
+    """Max boom error <= 0.01 rad, pump energy during regeneration <= 1% of the cycle's, constant-pressure
+    energy <= 70% of the four-way ARC's at comparable accuracy, one mode switch per cycle."""
+    path = SCENARIOS / f"{PAPER[payload]}.toml"
+    pv = Simulation(load_scenario(path)).run().summary
+    four_way = Simulation(load_scenario(path, ['control.controller="4way-arc"'])).run().summary
+    boom = pv["joints"]["boom"]
+    assert pv["status"] == "completed" and pv["controller"] == "pv-arc"
+    assert boom["max_abs_error_rad"] <= 0.01
+    assert four_way["joints"]["boom"]["max_abs_error_rad"] <= 0.012          # comparable accuracy
+    e = pv["energy"]
+    assert e["per_mode_cp_J"].get("retract_overrunning_regeneration", 0.0) <= 0.01 * e["supply_cp_J"]
+    assert boom["time_in_mode_s"]["retract_overrunning_regeneration"] > 3.0   # the lowering regenerates
+    assert e["supply_cp_J"] <= 0.70 * four_way["energy"]["supply_cp_J"]
+    assert boom["mode_switches"] <= 2
+
+
+def test_each_of_the_six_modes_is_exercised():
+    seen = {}
+    for extra in ([], ["control.pv-arc.modes.regen_on=1e7", "control.pv-arc.modes.regen_off=9e6"]):
+        s = Simulation(load_scenario(SCENARIOS / "modes_tour.toml", extra)).run().summary
+        for j in ("boom", "stick"):
+            for mode, seconds in s["joints"][j]["time_in_mode_s"].items():
+                seen[mode] = seen.get(mode, 0.0) + seconds
+            assert s["joints"][j]["max_abs_error_rad"] < 0.04          # the paper measured 0.04 rad on its rig
+        # switches: the boom's load never changes sign (one switch); for the stick the documented bound holds,
+        # at most one per dwell (0.15 s) over its two 3 s motions plus the holds around them
+        assert s["joints"]["boom"]["mode_switches"] <= 2
+        assert s["joints"]["stick"]["mode_switches"] <= 2 * (3.0 / 0.15 + 1) + 2
+    for mode in MODE_NAMES[:6]:
+        assert seen.get(mode, 0.0) >= 0.1, mode
+
+
+def test_payload_estimate_moves_toward_the_truth_inside_its_bounds():
+    """An exciting trajectory (three full boom sweeps) with a 100 lb payload the controller starts at 0 kg."""
+    sweeps = ",".join(f"{{t0={0.5 + 5 * k},t1={2.5 + 5 * k},q=0.6}},{{t0={3.0 + 5 * k},t1={5.0 + 5 * k},q=-0.4}}"
+                      for k in range(3))
+    r = Simulation(load_scenario(SCENARIOS / "paper_boom_100lb.toml", [
+        "run.duration=15.0", f"task.trajectory.boom=[{sweeps}]", "control.pv-arc.gains.gamma_torque=1000.0"])).run()
+    m_hat = r.column("ctrl.boom.payload_hat_kg")
+    t = r.column("time_s")
+    assert np.all((m_hat >= 0.0) & (m_hat <= 60.0))
+    assert np.mean(m_hat[t > 7.5]) > 0.5 * 45.36          # from 0 kg most of the way to 45 kg
+    assert abs(np.mean(m_hat[t > 7.5]) - 45.36) < abs(0.0 - 45.36)
+
+
+def test_a_users_python_controller_runs_beside_ours(tmp_path, monkeypatch):
+    """The interface without a compiled kernel: a plain-Python controller named by import path."""
+    (tmp_path / "my_ctrl.py").write_text(
+        "class Hold:\n"
+        "    name = 'hold'\n"
+        "    def __init__(self, params, info):\n"
+        "        self.samples = 0\n"
+        "    def reset(self, info):\n"
+        "        pass\n"
+        "    def step(self, t, sensors, volts):\n"
+        "        self.samples += 1\n"
+        "        volts[:, :] = 0.0\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    sim = Simulation(load_scenario(SCENARIOS / "valves_closed_hold.toml",
+                                   ['control.controller="my_ctrl:Hold"', "run.duration=0.5"]))
+    r = sim.run()
+    assert r.summary["status"] == "completed" and sim.controller.samples == 501
+
+
+def test_controllers_never_touch_the_plant():
+    """Architecture: the controller package imports neither mujoco nor the plant's hydraulics state."""
+    for path in (ROOT / "controllers").glob("*.py"):
+        tree = ast.parse(path.read_text())
+        names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
+        assert not any(n.startswith("mujoco") or n.startswith("boomsim.cosim") or n.startswith("boomsim.hydraulics.network")
+                       for n in names), path.name
