@@ -46,12 +46,12 @@ GAINS = {
     "ks2": (J_KS2, "1/s", 10.0, 0.0, 1e3, "robust term P_Lds2 (eq. 25), per unit inertia"),
     "k3": (J_K3, "1/s", 60.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
     "ks3": (J_KS3, "1/s", 20.0, 0.0, 1e4, "robust term Q_2Lds2 (eq. 36)"),
-    "w23": (J_W23, "N s/rad... (see doc)", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
-    "gamma_payload": (J_GM, "kg s/rad per N m", 50.0, 0.0, 1e6, "adaptation rate of the payload estimate"),
-    "gamma_torque": (J_GD, "N m per rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
+    "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
+    "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "adaptation rate of the payload estimate"),
+    "gamma_torque": (J_GD, "N m/rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
     # off by default: with the cartridges' 25 Hz poppet lag unmodelled, psi z3 is dominated by the lag and
     # drives beta_hat to a projection bound with either sign of the law (measured); robust terms cover beta
-    "gamma_beta": (J_GB, "1/(m^3... see doc)", 0.0, 0.0, 1e14, "adaptation rate of beta_e (theta_3)"),
+    "gamma_beta": (J_GB, "1/m^4", 0.0, 0.0, 1e14, "adaptation rate of beta_e (theta_3)"),
     "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
     "payload_min": (J_MMIN, "kg", 0.0, 0.0, 1e3, "projection bounds of the payload estimate"),
     "payload_max": (J_MMAX, "kg", 60.0, 0.0, 1e3, ""),
