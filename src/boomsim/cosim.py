@@ -519,7 +519,10 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
                      "q_max_rad": float(np.max(q)) if len(q) else math.nan,
                      "end_stop_time_s": float(np.count_nonzero(at_stop) * rec_dt),
                      "p_head_max_Pa": float(np.max(result.column(f"{c}.p_head_Pa"))) if len(q) else math.nan,
-                     "p_rod_max_Pa": float(np.max(result.column(f"{c}.p_rod_Pa"))) if len(q) else math.nan}
+                     "p_rod_max_Pa": float(np.max(result.column(f"{c}.p_rod_Pa"))) if len(q) else math.nan,
+                     "throttle_loss_J": {f"v{k + 1}": float(e[i, E_THROTTLE1 + k]) for k in range(5)},
+                     "friction_loss_J": float(e[i, E_FRICTION]),
+                     "work_J": float(e[i, E_WORK])}
     summary["joints"] = joints
     _tracking_metrics(result, summary, controller, rec_dt)
     summary["guards"] = {

@@ -8,7 +8,9 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
     /<robot>/...                 the arm from its URDF (static), moved by joint transforms in /transforms/<joint>
     /cylinders/<name>            each cylinder drawn as a line between its two pins
     /<joint>/angle               q [rad] (and the controller's reference when it has one)
-    /<joint>/pressure            P1 head, P2 rod [Pa]
+    /<joint>/mode, /force, /estimates/*   the controller's working mode, force command and measured force,
+                                 parameter estimates (known telemetry names; any other under /controller)
+    /<joint>/pressure            P1 head, P2 rod [Pa] (and the off-side reference)
     /<joint>/valve_opening       x_v1..x_v5 [fraction]
     /<joint>/valve_command       u_v1..u_v5 [V]
     /<joint>/flow                Q1, Q2 [m^3/s]
@@ -44,6 +46,19 @@ _SUPPLY = (
 )
 
 
+#: where known controller telemetry `<joint>.<name>` goes, beside what it belongs to (others: /controller/...)
+_TELEMETRY_ROUTES = {
+    "q_ref_rad": ("angle/reference", "reference"),
+    "p_offside_ref_Pa": ("pressure/offside_reference", "off-side reference"),
+    "force_cmd_N": ("force/command", "command F_d"),
+    "force_N": ("force/measured", "measured P1 A1 - P2 A2"),
+    "mode": ("mode", "mode index"),
+    "payload_hat_kg": ("estimates/payload_kg", "payload estimate [kg]"),
+    "torque_hat_Nm": ("estimates/torque_Nm", "lumped torque estimate [N m]"),
+    "beta_hat_Pa": ("estimates/beta_Pa", "bulk modulus estimate [Pa]"),
+}
+
+
 def _send_group(rec, path, columns, signals, time, cols, names):
     idx = [columns.index(c) for c in cols if c in columns]
     if not idx:
@@ -57,12 +72,19 @@ def _send_group(rec, path, columns, signals, time, cols, names):
 def blueprint(cylinders, has_urdf: bool, telemetry: list[str]) -> rrb.Blueprint:
     per_joint = []
     for c in cylinders:
+        mine = {t.partition(".")[2] for t in telemetry if t.startswith(f"{c}.")}
         views = [rrb.TimeSeriesView(origin=f"/{c}/angle", name=f"{c}: angle [rad]")]
-        if any(t.startswith(f"{c}.") for t in telemetry):
-            views.append(rrb.TimeSeriesView(origin=f"/controller/{c}", name=f"{c}: controller"))
+        if "mode" in mine:
+            views.append(rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: working mode"))
+        if "force_cmd_N" in mine:
+            views.append(rrb.TimeSeriesView(origin=f"/{c}/force", name=f"{c}: cylinder force [N]"))
         views += [rrb.TimeSeriesView(origin=f"/{c}/pressure", name=f"{c}: pressures [Pa]"),
-                  rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: valve openings"),
-                  rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: flows [m^3/s]")]
+                  rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: valve openings")]
+        if "payload_hat_kg" in mine:
+            views.append(rrb.Horizontal(rrb.TimeSeriesView(origin=f"/{c}/estimates/payload_kg", name="payload [kg]"),
+                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/torque_Nm", name="torque [N m]"),
+                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/beta_Pa", name="beta [Pa]")))
+        views.append(rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: flows [m^3/s]"))
         per_joint.append(rrb.Vertical(*views, name=c))
     right = rrb.Vertical(
         rrb.Tabs(*per_joint),
@@ -91,8 +113,12 @@ def write_recording(path: Path, result, application_id: str = "boomsim") -> None
             _send_group(rec, path_, columns, signals, time, cols, names)
         for t in telemetry:
             head, _, tail = t.partition(".")
-            _send_group(rec, f"controller/{head}/{tail}" if tail else f"controller/{head}", columns, signals,
-                        time, (f"ctrl.{t}",), (tail or head,))
+            if head in plant.names and tail in _TELEMETRY_ROUTES:
+                sub, label = _TELEMETRY_ROUTES[tail]
+                path_ = f"{head}/{sub}"
+            else:
+                path_, label = (f"controller/{head}/{tail}" if tail else f"controller/{head}"), (tail or head)
+            _send_group(rec, path_, columns, signals, time, (f"ctrl.{t}",), (label,))
     _write_3d(rec, result)
     rec.flush()
     rec.disconnect()
