@@ -38,7 +38,7 @@ from typing import Any, Protocol
 
 import numba.experimental.function_type  # noqa: F401  (typeof for Kernel)
 import numpy as np
-from numba import carray, cfunc, njit, types
+from numba import cfunc, njit, types
 from numba.core.extending import intrinsic
 
 

@@ -1,14 +1,11 @@
 """Controllers: nominal model against MuJoCo, inverse valve maps, mode selection, the paper's targets."""
 
 import ast
-import math
-from pathlib import Path
 
 import mujoco
 import numpy as np
 import pytest
 
-import controllers
 from boomsim.cosim import Plant, Simulation
 from boomsim.hydraulics.orifice import orifice_flow
 from boomsim.model import ARM_JOINTS

@@ -2,7 +2,6 @@
 
 import math
 
-import mujoco
 import numpy as np
 import pytest
 from scipy.optimize import brentq
@@ -77,9 +76,16 @@ def test_end_stops_hold_the_stroke():
 @pytest.mark.parametrize("name", ["open_loop_boom_raise_lower", "open_loop_boom_raise_lower_no_payload",
                                   "open_loop_regeneration", "bench_orifice_flow"])
 def test_energy_balance_closes(name):
-    """supply = work + losses + stored change within 1% (see cosim.energy_terms)."""
-    e = run(name).summary["energy"]
+    """supply = work + losses + stored change within 1% (see cosim.energy_terms), and per cylinder the work
+    the fluid does on the piston equals what MuJoCo's motion received (work + friction) within 1% of the
+    run's energy budget (the explicit coupling books them at the two ends of each step: O(dt), see below)."""
+    s = run(name).summary
+    e = s["energy"]
     assert abs(e["balance_residual"]) < 0.01, e
+    budget = max(e["supply_cp_J"], abs(e["work_J"]), e["losses_J"])
+    for j, js in s["joints"].items():
+        received = js["work_J"] + js["friction_loss_J"]
+        assert abs(js["piston_work_J"] - received) < 0.01 * budget, (j, js["piston_work_J"], received)
 
 
 def test_regeneration_needs_no_pump_flow():
@@ -103,6 +109,10 @@ def test_step_size_convergence():
         assert np.sqrt(np.mean(d ** 2)) < 0.01 * ps, c
         assert np.max(d[away]) < 0.01 * ps, c
     assert np.max(np.abs(coarse.column("boom.q_rad") - fine.column("boom.q_rad"))) < 1e-3
+    # the interface work mismatch (fluid vs MuJoCo) is an integration error: first order in dt
+    gap = [abs(r.summary["joints"]["boom"]["piston_work_J"] - r.summary["joints"]["boom"]["work_J"]
+               - r.summary["joints"]["boom"]["friction_loss_J"]) for r in (coarse, fine)]
+    assert gap[1] < 0.5 * gap[0]
 
 
 def test_same_seed_same_numbers():

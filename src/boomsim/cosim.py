@@ -33,7 +33,8 @@ from numba import njit
 import controllers
 from boomsim.errors import InputError
 from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
-                                        E_LS, E_NEWTON_MAX, E_NOT_CONVERGED, E_P_MAX, E_P_MIN, E_PUMP, E_PUMP_VOLUME, E_REGEN_VOLUME,
+                                        E_LS, E_NEWTON_MAX, E_NOT_CONVERGED, E_P_MAX, E_P_MIN, E_PISTON, E_PUMP, E_PUMP_VOLUME,
+                                        E_REGEN_VOLUME,
                                         E_RELIEF_VOLUME,
                                         E_RELIEF, E_THROTTLE1, E_VMIN_STEPS, E_WORK, O_FORCE, O_P1, O_P2, O_PLS,
                                         O_PS, O_Q1, O_QHEAD, O_QPUMP, O_QRELIEF, O_QROD, O_QSUPPLY, O_V, O_X,
@@ -522,7 +523,10 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
                      "p_rod_max_Pa": float(np.max(result.column(f"{c}.p_rod_Pa"))) if len(q) else math.nan,
                      "throttle_loss_J": {f"v{k + 1}": float(e[i, E_THROTTLE1 + k]) for k in range(5)},
                      "friction_loss_J": float(e[i, E_FRICTION]),
-                     "work_J": float(e[i, E_WORK])}
+                     "work_J": float(e[i, E_WORK]),
+                     # the same work seen from the fluid (sum of (p - p_t) dV): equals work_J + friction_loss_J
+                     # when hydraulics and mechanics exchange energy consistently
+                     "piston_work_J": float(e[i, E_PISTON])}
     summary["joints"] = joints
     _tracking_metrics(result, summary, controller, rec_dt)
     summary["guards"] = {

@@ -14,7 +14,7 @@ This module and `cosim` are the only ones that touch raw MuJoCo indices; everyth
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
@@ -52,7 +52,6 @@ class PlantModel:
     site_ids: np.ndarray                 # (N, 2): base, rod-end site of each cylinder
     urdf_path: Path | None = None
     payload_body: int = -1
-    extra: dict = field(default_factory=dict)
 
 
 def _finish(spec: mujoco.MjSpec, names, joints, cylinders: dict[str, Cylinder], dt: float, where: str,
