@@ -184,3 +184,15 @@ def test_controllers_never_touch_the_plant():
         names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         assert not any(n.startswith("mujoco") or n.startswith("boomsim.cosim") or n.startswith("boomsim.hydraulics.network")
                        for n in names), path.name
+
+
+def test_controller_rate_is_its_own_and_the_closed_loop_converges_in_the_plant_step():
+    """Commands are held between 1 kHz samples while the plant steps at 0.25 ms: the same cycle results
+    (closed-loop step-size convergence), and a 500 Hz controller is still within target."""
+    base = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml")).run().summary
+    fine = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", ["run.dt=0.00025"])).run().summary
+    slow = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", ["run.control_rate=500.0"])).run().summary
+    b, f = base["joints"]["boom"], fine["joints"]["boom"]
+    assert f["max_abs_error_rad"] == pytest.approx(b["max_abs_error_rad"], rel=0.1)
+    assert fine["energy"]["supply_cp_J"] == pytest.approx(base["energy"]["supply_cp_J"], rel=0.02)
+    assert slow["joints"]["boom"]["max_abs_error_rad"] <= 0.01
