@@ -61,7 +61,9 @@ GAINS = {
     "beta_max": (J_BMAX, "Pa", 2.0e9, 1e6, 1e11, ""),
     "q_min": (J_QMIN, "m^3/s", -3.0e-5, -1e-2, 0.0, "projection bounds of theta_Q"),
     "q_max": (J_QMAX, "m^3/s", 3.0e-5, 0.0, 1e-2, ""),
-    "pressure_bandwidth": (J_WP, "rad/s", 40.0, 0.0, 1e4, "off-side pressure loop bandwidth (k_p = V w / beta)"),
+    # 250 rad/s: a held joint whose load reverses gets its force from the off-side pressure, so that loop must
+    # keep up (40 rad/s let the stick swing to 0.030 rad in the three-joint run, 250 gives 0.023; 400 overshoots)
+    "pressure_bandwidth": (J_WP, "rad/s", 250.0, 0.0, 1e4, "off-side pressure loop bandwidth (k_p = V w / beta)"),
     "filter_frequency": (J_WF, "rad/s", 125.0, 1.0, 1e4, "encoder differentiation filter natural frequency"),
     "filter_damping": (J_ZF, "1", 0.8, 0.1, 5.0, "encoder differentiation filter damping"),
     "payload_initial": (J_M0, "kg", 0.0, 0.0, 1e3, "initial payload estimate (nominal: none)"),
@@ -77,7 +79,7 @@ GAINS = {
 MODES = {
     "offside_pressure": (H_POFF, "Pa", 5.0e5, 1.0e4, 1e7,
                          "off-side pressure set-point, absolute: low for energy, above tank for meter-out"),
-    "offside_time_constant": (H_TAUREF, "s", 0.05, 1e-3, 10.0, "bumpless approach of the off-side reference"),
+    "offside_time_constant": (H_TAUREF, "s", 0.01, 1e-3, 10.0, "bumpless approach of the off-side reference"),
     "dwell": (H_DWELL, "s", 0.15, 0.0, 10.0, "minimum time between mode switches"),
     "velocity_threshold": (H_VON, "m/s", 2.0e-3, 0.0, 1.0, "desired cylinder speed that sets the direction"),
     "force_band": (H_FBAND, "N", 500.0, 0.0, 1e5, "hysteresis on the load sign (resistive / overrunning)"),
