@@ -8,7 +8,7 @@ import pytest
 
 from boomsim.cosim import Plant, Simulation
 from boomsim.hydraulics.orifice import orifice_flow
-from boomsim.model import ARM_JOINTS
+from boomsim.model import ARM_JOINTS, tendon_jacobian
 from boomsim.scenario import load_scenario
 from controllers.arc_kernel import (H_DPOFF, H_DPON, H_DWELL, H_FBAND, H_SIZE, H_VON, M_EO, M_EOR, M_ER, M_ROR,
                                     M_RR, MODE_NAMES, S_MODE, S_SIZE, S_SWITCHES, _select_mode, coupling_inertia,
@@ -28,11 +28,10 @@ def plant():
 def test_nominal_cylinder_kinematics_match_mujoco_tendons(plant):
     ck = cylinder_rows(plant.scenario.urdf, ARM_JOINTS, plant.scenario.hydraulics.cylinders)
     m, d = plant.model, plant.data
-    jac = np.zeros((m.ntendon, m.nv))
     for q in ([0.0, 0.0, -1.6], [0.4, 0.5, -1.1], [-0.5, -0.3, -2.1]):
         d.qpos[:] = q
         mujoco.mj_forward(m, d)
-        mujoco.mju_sparse2dense(jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+        jac = tendon_jacobian(m, d)
         for i in range(3):
             length, arm = cylinder_length(ck[i], q[i])
             assert length == pytest.approx(d.ten_length[i], abs=1e-9)

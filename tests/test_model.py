@@ -6,7 +6,7 @@ import pytest
 import yourdfpy
 
 from boomsim.cosim import Plant
-from boomsim.model import ARM_JOINTS, assets_dir
+from boomsim.model import ARM_JOINTS, tendon_jacobian, assets_dir
 from boomsim.scenario import load_scenario
 
 from conftest import SCENARIOS
@@ -39,8 +39,7 @@ def test_tendon_moment_is_the_stroke_derivative_and_forces_are_not_clipped(plant
     m, d = plant.model, plant.data
     d.qpos[:] = [0.1, 0.2, -1.5]
     mujoco.mj_forward(m, d)
-    jac = np.zeros((m.ntendon, m.nv))
-    mujoco.mju_sparse2dense(jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+    jac = tendon_jacobian(m, d)
     h = 1e-6
     for i, j in enumerate(ARM_JOINTS):
         dof = plant.pm.dof_adr[i]

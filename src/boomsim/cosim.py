@@ -41,7 +41,7 @@ from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_CAVI
                                         STATUS_DIVERGED, HydraulicNetwork, hydraulic_step)
 from boomsim.hydraulics.supply import SP_LSMARGIN
 from boomsim.mjc import mj_step1, mj_step2
-from boomsim.model import build_arm, build_bench, check_step_size
+from boomsim.model import build_arm, build_bench, check_step_size, tendon_jacobian
 from boomsim.scenario import Scenario, hydraulics_from_table, merge, read_toml
 from controllers.base import NO_KERNEL, PlantInfo, SensorReadings, call_kernel
 
@@ -176,9 +176,7 @@ class Plant:
         """Head pressures [Pa] that hold the arm still at its current pose against gravity, given p_rod."""
         m, d = self.model, self.data
         mujoco.mj_forward(m, d)
-        jac = np.zeros((m.ntendon, m.nv))
-        mujoco.mju_sparse2dense(jac, d.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
-        moment = jac[:, self.pm.dof_adr]                       # (cylinders, joints): dx_L/dq
+        moment = tendon_jacobian(m, d)[:, self.pm.dof_adr]     # (cylinders, joints): dx_L/dq
         force = np.linalg.solve(moment.T, d.qfrc_bias[self.pm.dof_adr])
         pt = self.net.fluid.tank_pressure
         return pt + (force + (p_rod - pt) * self.net.cyl[:, 1]) / self.net.cyl[:, 0]

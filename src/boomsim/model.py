@@ -137,13 +137,20 @@ def build_bench(cylinder: Cylinder, mass: float, viscous_friction: float, x0: fl
     return _finish(spec, ("bench",), ("bench",), {"bench": cylinder}, dt, "bench")
 
 
+def tendon_jacobian(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """Dense (ntendon, nv) tendon Jacobian d(length)/dq at the state of the last mj_forward (MuJoCo stores it
+    sparse); its rows are the cylinders' moment arms dx_L/dq of eq. 1."""
+    jac = np.zeros((model.ntendon, model.nv))
+    mujoco.mju_sparse2dense(jac, data.ten_J, model.ten_J_rownnz, model.ten_J_rowadr, model.ten_J_colind)
+    return jac
+
+
 def effective_masses(pm: PlantModel, data: mujoco.MjData) -> np.ndarray:
     """Mass [kg] each cylinder sees at the current pose: 1 / (J M^-1 J^T), J the tendon Jacobian."""
     m = pm.model
     mujoco.mj_forward(m, data)
     out = np.empty(len(pm.cylinders))
-    jac = np.zeros((m.ntendon, m.nv))
-    mujoco.mju_sparse2dense(jac, data.ten_J, m.ten_J_rownnz, m.ten_J_rowadr, m.ten_J_colind)
+    jac = tendon_jacobian(m, data)
     for i, tid in enumerate(pm.tendon_ids):
         j = jac[tid].copy()
         minv_j = np.zeros(m.nv)
