@@ -62,6 +62,20 @@ _TOL_P = 1e-3        # Pa: Newton stops when no pressure moves by more than this
 _MAX_IT = 60
 
 
+@njit(cache=True, inline="always")
+def _cartridge_nodes(c, head, rod, supply):
+    """Upstream and downstream node of cartridge c (0-based) in Fig. 1's wiring; -1 is the tank."""
+    if c == 0:
+        return head, -1
+    if c == 1:
+        return supply, head
+    if c == 2:
+        return head, rod
+    if c == 3:
+        return supply, rod
+    return rod, -1
+
+
 @njit(cache=True)
 def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old, dt, p_ls, r, jac, want_jac):
     """Residuals r (m^3/s) of all nodes at pressures y, and their Jacobian when want_jac."""
@@ -78,16 +92,7 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old
         h, rd = 2 * i, 2 * i + 1
         # cartridge c: flow from node a to node b (-1 = tank)
         for c in range(5):
-            if c == 0:
-                a, b = h, -1
-            elif c == 1:
-                a, b = s, h
-            elif c == 2:
-                a, b = h, rd
-            elif c == 3:
-                a, b = s, rd
-            else:
-                a, b = rd, -1
+            a, b = _cartridge_nodes(c, h, rd, s)
             pa = y[a]
             pb = pt if b < 0 else y[b]
             q, dq = orifice_flow(vlv[i, c, VP_K], xv[i, c], pa - pb, vlv[i, c, VP_PTR])
@@ -239,16 +244,9 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
         h, rd = 2 * i, 2 * i + 1
         p1, p2, ps = y[h], y[rd], y[s]
         for c in range(5):
-            if c == 0:
-                pa, pb = p1, pt
-            elif c == 1:
-                pa, pb = ps, p1
-            elif c == 2:
-                pa, pb = p1, p2
-            elif c == 3:
-                pa, pb = ps, p2
-            else:
-                pa, pb = p2, pt
+            a, b = _cartridge_nodes(c, h, rd, s)
+            pa = y[a]
+            pb = pt if b < 0 else y[b]
             q, _ = orifice_flow(vlv[i, c, VP_K], xv[i, c], pa - pb, vlv[i, c, VP_PTR])
             o[i, O_Q1 + c] = q
             e[i, E_THROTTLE1 + c] += q * (pa - pb) * dt
@@ -377,9 +375,8 @@ class HydraulicNetwork:
     def step(self, lengths, velocities, volts, force_out=None) -> int:
         """One plant step (see `hydraulic_step`); returns a STATUS_* code. Forces go to `force_out`
         (e.g. MuJoCo's `data.ctrl`) or, by default, to `self.force`."""
-        return hydraulic_step(self.dt, lengths, velocities, volts, self.p, self.vol, self.void, self.x_valve,
-                              self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup, self.fl, self.energy,
-                              self.outputs, self._work, self._jac, self.force if force_out is None else force_out)
+        return hydraulic_step(self.dt, lengths, velocities, volts, *self.kernel_args(),
+                              self.force if force_out is None else force_out)
 
     def kernel_args(self):
         """(state..., parameters..., outputs) in `hydraulic_step`'s order after the inputs: the lean fast
