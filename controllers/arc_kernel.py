@@ -32,6 +32,7 @@ import math
 import numpy as np
 from numba import carray, cfunc, njit
 
+from boomsim.hydraulics.orifice import orifice_flow
 from controllers.base import KERNEL_SIGNATURE, Kernel
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  GRAVITY,
@@ -172,10 +173,10 @@ def flow_to_volts(vp, flow, dp, flow_deadzone):
 
 @njit(cache=True)
 def _orifice_gain(vp, dp):
-    """d(flow)/d(opening) of a cartridge at drop dp (nominal): K dp / (dp^2 + p_tr^2)^(1/4), 0 if dp <= 0."""
+    """Flow of a fully open cartridge at drop dp (nominal K, p_tr), i.e. d(flow)/d(opening); 0 if dp <= 0."""
     if dp <= 0.0:
         return 0.0
-    return vp[0] * dp / math.sqrt(math.sqrt(dp * dp + vp[1] * vp[1]))
+    return orifice_flow(vp[0], 1.0, dp, vp[1])[0]
 
 
 @njit(cache=True)
