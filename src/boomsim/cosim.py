@@ -42,7 +42,7 @@ from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_CAVI
 from boomsim.hydraulics.supply import SP_LSMARGIN
 from boomsim.mjc import mj_step1, mj_step2
 from boomsim.model import build_arm, build_bench, check_step_size, tendon_jacobian
-from boomsim.scenario import Scenario, hydraulics_from_table, merge, read_toml
+from boomsim.scenario import Scenario, hydraulics_from_table, read_toml
 from controllers.base import NO_KERNEL, PlantInfo, SensorReadings, call_kernel
 
 #: Per-cylinder signal columns, prefixed "<cylinder>." (units in the name).
@@ -65,7 +65,8 @@ SUPPLY_SIGNALS = (
     ("energy.work_J", "cumulative mechanical work on the arm"),
     ("energy.regen_m3", "cumulative cross-port (valve 3) volume"),
 )
-N_CYL_SIGNALS = len(CYLINDER_SIGNALS)
+N_CYL_SIGNALS = len(CYLINDER_SIGNALS)          # the blocks `_record_row` writes, in this order
+N_SUPPLY_SIGNALS = len(SUPPLY_SIGNALS)
 
 
 def signal_names(cylinders, telemetry_names) -> list[str]:
@@ -96,7 +97,7 @@ def _record_row(row, t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_ta
             row[k + 9 + c] = o[i, O_Q1 + c]
             row[k + 14 + c] = xv[i, c]
             row[k + 19 + c] = volts[i, c]
-        k += 24
+        k += N_CYL_SIGNALS
     ps, qsup, pls = o[n, O_PS], o[n, O_QSUPPLY], o[n, O_PLS]
     row[k] = ps
     row[k + 1] = o[n, O_QPUMP]
@@ -119,7 +120,7 @@ def _record_row(row, t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_ta
     row[k + 10] = thr
     row[k + 11] = work
     row[k + 12] = regen
-    k += 13
+    k += N_SUPPLY_SIGNALS
     for j in range(tele.shape[0]):
         row[k + j] = tele[j]
 
@@ -169,8 +170,7 @@ class Plant:
         self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], [list(hyd.valves[n]) for n in self.names],
                                     hyd.supply, hyd.fluid, dt)
         self.reset()
-        check_step_size(self.pm, self.data, hyd.cylinders, hyd.fluid.bulk_modulus, dt)
-        self.reset()
+        check_step_size(self.pm, self.data, hyd.cylinders, hyd.fluid.bulk_modulus, dt)   # reads, changes no state
 
     def hold_pressures(self, p_rod: np.ndarray) -> np.ndarray:
         """Head pressures [Pa] that hold the arm still at its current pose against gravity, given p_rod."""
@@ -188,7 +188,6 @@ class Plant:
         if s.kind == "arm":
             for j, adr in zip(self.pm.joints, self.pm.qpos_adr):
                 d.qpos[adr] = s.initial_q[j]
-            mujoco.mj_forward(m, d)
             p_rod = np.full(n, s.arm.p_rod)
             hold = self.hold_pressures(p_rod)
             p_head = np.array([hold[i] if s.initial_p_head[c] is None else s.initial_p_head[c]
@@ -200,7 +199,6 @@ class Plant:
                                      f"p_rod = {s.arm.p_rod:g} Pa (needs p_head = {p_head[i]:.4g} Pa)")
         else:
             d.qvel[self.pm.dof_adr[0]] = s.bench.v0
-            mujoco.mj_forward(m, d)
             p_head, p_rod = np.array([s.bench.p_head0]), np.array([s.bench.p_rod0])
         mujoco.mj_forward(m, d)
         self.net.reset(d.ten_length.copy(), p_head, p_rod)
@@ -218,7 +216,7 @@ def nominal_hydraulics(scenario: Scenario):
     if scenario.kind != "arm":
         return scenario.hydraulics
     base = read_toml(scenario.hydraulics_file, "plant.hydraulics")
-    return hydraulics_from_table(merge(base, {}), scenario.cylinder_names, "nominal hydraulics")
+    return hydraulics_from_table(base, scenario.cylinder_names, "nominal hydraulics")
 
 
 @dataclass
