@@ -137,7 +137,7 @@ def reference(jp, q0, t):
 
 @njit(cache=True)
 def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other):
-    """ARC step 1 (eqs. 22-24): cylinder force command F_d [N], and z2, phi (regressor), M_hat, r.
+    """ARC step 1 (eqs. 22-24): cylinder force command F_d [N], and z2, phi (payload regressor), M_hat.
     qddot_other: reference acceleration of the boom-stick partner joint (inertial coupling feed-forward)."""
     qd, qd_dot, qd_ddot = reference(jp, q0, t)
     qi = q[joint]
@@ -153,7 +153,7 @@ def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other):
     tau = m_hat_total * (qr_ddot - (jp[J_K2] + jp[J_KS2]) * z2) + g_hat - d_hat
     if joint == 1 or joint == 2:
         tau += coupling_inertia(rb, q, m_hat) * qddot_other
-    return tau / r, z2, le2 * qr_ddot + GRAVITY * lg, m_hat_total, r, qd, qd_dot
+    return tau / r, z2, le2 * qr_ddot + GRAVITY * lg, m_hat_total
 
 
 @njit(cache=True)
@@ -286,8 +286,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             continue
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
-        f_d, z2, phi_m, m_tot, r, qd, qd_dot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D],
-                                                             ck, qdd_other)
+        f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
         st[S_M] = min(max(st[S_M] - dt * jp[J_GM] * phi_m * z2, jp[J_MMIN]), jp[J_MMAX])
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
         force = (p1 - pt) * a1 - (p2 - pt) * a2
