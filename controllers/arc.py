@@ -25,12 +25,13 @@ design and the derivation of what the paper omits are in `controllers/ARC_DERIVA
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import expm
 
 from boomsim.errors import InputError
-from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_GWMIN, H_KIND, H_N, H_QDZ,
+from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
                                     H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_ACTIVE, J_B0, J_BMAX, J_BMIN, J_CK,
-                                    J_D0, J_DMAX, J_DMIN, J_GB, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
+                                    J_D0, J_DMAX, J_DMIN, J_FIL, J_GB, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_NSEG, J_QMAX, J_QMIN,
                                     J_SEG, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
@@ -44,7 +45,8 @@ GAINS = {
     "k1": (J_K1, "1/s", 15.0, 0.0, 1e3, "position error -> reference velocity (eq. 22)"),
     "k2": (J_K2, "1/s", 15.0, 0.0, 1e3, "velocity error feedback, per unit inertia (P_Lds1, eq. 24)"),
     "ks2": (J_KS2, "1/s", 10.0, 0.0, 1e3, "robust term P_Lds2 (eq. 25), per unit inertia"),
-    "k3": (J_K3, "1/s", 60.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
+    # 150 (was 60): the stick's force loop at near-zero load needs the authority; 100-200 all hold the targets
+    "k3": (J_K3, "1/s", 150.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
     "ks3": (J_KS3, "1/s", 20.0, 0.0, 1e4, "robust term Q_2Lds2 (eq. 36)"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "adaptation rate of the payload estimate"),
@@ -64,7 +66,9 @@ GAINS = {
     # 250 rad/s: a held joint whose load reverses gets its force from the off-side pressure, so that loop must
     # keep up (40 rad/s let the stick swing to 0.030 rad in the three-joint run, 250 gives 0.023; 400 overshoots)
     "pressure_bandwidth": (J_WP, "rad/s", 250.0, 0.0, 1e4, "off-side pressure loop bandwidth (k_p = V w / beta)"),
-    "filter_frequency": (J_WF, "rad/s", 125.0, 1.0, 1e4, "encoder differentiation filter natural frequency"),
+    # 500 (was 125): at 125 rad/s the velocity estimate lags the stick's ~30 Hz hydraulic mode, and the flow
+    # compensation A xdot then pumps it (a 30 Hz, +-700 N force limit cycle, measured); 300-500 both suppress it
+    "filter_frequency": (J_WF, "rad/s", 500.0, 1.0, 1e4, "encoder differentiation filter natural frequency"),
     "filter_damping": (J_ZF, "1", 0.8, 0.1, 5.0, "encoder differentiation filter damping"),
     "payload_initial": (J_M0, "kg", 0.0, 0.0, 1e3, "initial payload estimate (nominal: none)"),
     "torque_initial": (J_D0, "N m", 0.0, -1e5, 1e5, "initial lumped torque estimate"),
@@ -82,14 +86,24 @@ MODES = {
     "offside_time_constant": (H_TAUREF, "s", 0.01, 1e-3, 10.0, "bumpless approach of the off-side reference"),
     "dwell": (H_DWELL, "s", 0.15, 0.0, 10.0, "minimum time between mode switches"),
     "velocity_threshold": (H_VON, "m/s", 2.0e-3, 0.0, 1.0, "desired cylinder speed that sets the direction"),
-    "force_band": (H_FBAND, "N", 500.0, 0.0, 1e5, "hysteresis on the load sign (resistive / overrunning)"),
+    "force_band": (H_FBAND, "N", 1000.0, 0.0, 1e5, "hysteresis on the load sign (resistive / overrunning)"),
     "flow_deadzone": (H_QDZ, "m^3/s", 1.0e-5, 0.0, 1e-3,
                       "flow commands below this (3% of rated) close the cartridge: no limit cycle at hold"),
     "working_pressure_min": (H_GWMIN, "Pa", 3.0e5, 0.0, 1e7,
                              "least working-chamber pressure above tank the off-side set-point keeps"),
+    "force_margin": (H_FMARGIN, "N", 1000.0, 0.0, 1e5,
+                     "feedback force the off-side set-point leaves room for, beyond the model's load force"),
     "regen_on": (H_DPON, "Pa", 3.0e5, 0.0, 1e7, "pressure difference that enables regeneration"),
     "regen_off": (H_DPOFF, "Pa", 1.0e5, 0.0, 1e7, "pressure difference below which regeneration ends"),
 }
+
+
+def velocity_filter(w: float, zeta: float, dt: float) -> np.ndarray:
+    """Exact zero-order-hold discretisation of xf'' = w^2 (q - xf) - 2 zeta w xf' over the control period dt
+    [s]: (Ad row-major, Bd) with [xf, xf']_{k+1} = Ad [xf, xf']_k + Bd q_k."""
+    a = np.array([[0.0, 1.0, 0.0], [-w * w, -2.0 * zeta * w, w * w], [0.0, 0.0, 0.0]])
+    e = expm(a * dt)                    # augmented matrix: the last column is Bd
+    return np.array([e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]])
 
 
 def _number(value, lo, hi, where, unit):
@@ -154,6 +168,7 @@ class ArcController:
             for key, (idx, unit, default, lo, hi, _) in GAINS.items():
                 value = per_joint.get(key, gains.get(key, default))
                 jp[idx] = _number(value, lo, hi, f"{where}.gains.{key}", unit)
+            jp[J_FIL:J_FIL + 6] = velocity_filter(jp[J_WF], jp[J_ZF], info.control_dt)
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
             for c, valve in enumerate(nominal.valves[joint]):
                 row = valve.kernel_row(info.control_dt, nominal.fluid.density, nominal.fluid.kinematic_viscosity,

@@ -6,12 +6,13 @@ Per joint and per sample (dt = the control period), in this order; the derivatio
 1. reference q_d, qdot_d, qddot_d: quintic point-to-point segments;
 2. velocity from the encoder: a second-order state-variable filter (w_f, zeta_f) on the measured angle;
 3. kind PV (programmable valve):
-   a. task level (sec. 3.1): the working mode from the desired cylinder velocity, the sign of the needed
-      force (resistive / overrunning) and, for regeneration, the chamber pressure difference; hysteresis on
-      all three and a minimum dwell; bumpless: the new off-side pressure reference starts from the measured
-      pressure;
+   a. task level (sec. 3.1): the working mode from the desired cylinder velocity, the sign of the model's
+      load force along the reference (resistive / overrunning) and, for regeneration, the chamber pressure
+      difference; hysteresis on all three and a minimum dwell; bumpless: the new off-side pressure reference
+      starts from the measured pressure;
    b. ARC motion, step 1 (eqs. 21-28): force command F_d = P_Lda + P_Lds (eq. 24) with adaptation of the
-      payload m_L and lumped torque T_n (theta_1, theta_2 of eq. 19, as mass and torque), projection;
+      payload m_L (one estimate shared by the joints) and a lumped torque T_n per joint (theta_1, theta_2 of
+      eq. 19, as mass and torque), projection;
    c. ARC motion, step 2 (eqs. 29-36): flow into the working chamber so that F tracks F_d, with adaptation
       of beta_e (theta_3) by projection;
    d. ARC pressure control of the off-side chamber (eqs. 6-18): model compensation (11), robust feedback
@@ -46,14 +47,15 @@ MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_rege
 
 # ---- header of the parameter array
 (H_N, H_KIND, H_DT, H_PTANK, H_POFF, H_TAUREF, H_DWELL, H_VON, H_FBAND, H_DPON, H_DPOFF, H_GWMIN,
- H_QDZ) = range(13)
-H_RB = 13                                   # rigid-body row follows
+ H_QDZ, H_FMARGIN) = range(14)
+H_RB = 14                                   # rigid-body row follows
 H_SIZE = H_RB + RB_SIZE
 # ---- per joint block
 (J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
  J_BMIN, J_BMAX, J_QMIN, J_QMAX, J_WP, J_WF, J_ZF, J_M0, J_D0, J_B0, J_KP, J_KI, J_KD, J_KV, J_UDB,
  J_NSEG) = range(32)
-J_CK = 32                                   # cylinder kinematics row
+J_FIL = 32                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
+J_CK = J_FIL + 6                            # cylinder kinematics row
 J_VALVES = J_CK + CK_SIZE                   # 5 x (K, p_tr, v_deadband, v_max)
 J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
 MAX_SEG = 16
@@ -189,11 +191,13 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first):
         dir_ = 1.0 if v_des > 0.0 else -1.0
     if moving or first:
         # a held joint keeps its working chamber through a load reversal: the off-side set-point rises to
-        # keep authority instead (swapping chambers around zero force costs a transient)
+        # keep authority instead (swapping chambers around zero force costs a transient). A new direction is a
+        # fresh decision (no band): the class of the old motion says nothing about the new one
         power = f_des * dir_
-        if power > hp[H_FBAND]:
+        band = 0.0 if (first or dir_ != st[S_DIR]) else hp[H_FBAND]
+        if power > band:
             cls = 1.0
-        elif power < -hp[H_FBAND]:
+        elif power < -band:
             cls = -1.0
     dp = (p2 - p1) if dir_ > 0.0 else (p1 - p2)
     regen = st[S_REGEN]
@@ -243,6 +247,7 @@ def controller_step(t, sensors, state, params, volts, tele):
     pt = hp[H_PTANK]
     q = sensors[:n]
     ps = sensors[3 * n]
+    dm_payload, m_lo, m_hi, m_shared_at = 0.0, -np.inf, np.inf, -1
     for i in range(n):
         jp = params[H_SIZE + i * J_SIZE:H_SIZE + (i + 1) * J_SIZE]
         st = state[i * S_SIZE:(i + 1) * S_SIZE]
@@ -256,10 +261,12 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_M], st[S_D], st[S_B] = jp[J_M0], jp[J_D0], jp[J_B0]
             st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
-        # 2. velocity: state-variable filter on the encoder
-        wf, zf = jp[J_WF], jp[J_ZF]
-        st[S_QDF] += dt * (wf * wf * (q[i] - st[S_QF]) - 2.0 * zf * wf * st[S_QDF])
-        st[S_QF] += dt * st[S_QDF]
+        # 2. velocity: state-variable filter on the encoder, discretised exactly (zero-order hold on q), so
+        # that it stays stable for any w_f dt (explicit Euler diverges past w_f dt ~ 1: 500 rad/s at 500 Hz)
+        fa = jp[J_FIL:J_FIL + 6]
+        xf, vf = st[S_QF], st[S_QDF]
+        st[S_QF] = fa[0] * xf + fa[1] * vf + fa[4] * q[i]
+        st[S_QDF] = fa[2] * xf + fa[3] * vf + fa[5] * q[i]
         qdot = st[S_QDF]
         a1, a2 = ck[CK_A1], ck[CK_A2]
         length, r = cylinder_length(ck, q[i])
@@ -287,7 +294,12 @@ def controller_step(t, sensors, state, params, volts, tele):
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
-        st[S_M] = min(max(st[S_M] - dt * jp[J_GM] * phi_m * z2, jp[J_MMIN]), jp[J_MMAX])
+        # one payload, one estimate: every joint's gradient -gamma phi z2 moves it (applied after the loop).
+        # The boom's gravity regressor is strong where the stick's is near zero (stick near vertical)
+        dm_payload -= dt * jp[J_GM] * phi_m * z2
+        m_lo, m_hi = max(m_lo, jp[J_MMIN]), min(m_hi, jp[J_MMAX])
+        if m_shared_at < 0:
+            m_shared_at = i
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
         force = (p1 - pt) * a1 - (p2 - pt) * a2
         z3 = force - f_d
@@ -324,18 +336,23 @@ def controller_step(t, sensors, state, params, volts, tele):
             _linked_pair(vp, volts, i, u, jp[J_UDB])
             te[1] = M_FOURWAY
             continue
-        # 3a. task level: the mode (needs F_d for the load sign)
+        # 3a. task level: the mode, from the load force the model predicts along the reference (F_d at z1 = z2
+        # = 0). Not F_d itself: its feedback terms answer the transient a switch causes, and near zero load the
+        # selector then switches back at the dwell rate (a limit cycle through the mode logic)
         _, r_d = cylinder_length(ck, qd)
-        mode, switched = _select_mode(hp, st, t, r_d * qd_dot, f_d, p1, p2, first)
+        q_on_ref = q.copy()
+        q_on_ref[i] = qd
+        f_load = force_command(jp, rb, joint, q_on_ref, qd_dot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)[0]
+        mode, switched = _select_mode(hp, st, t, r_d * qd_dot, f_load, p1, p2, first)
         head_works = mode == M_ER or mode == M_RO or mode == M_ROR
         if switched:
             st[S_PREF] = p2 if head_works else p1                    # bumpless: start from the measured pressure
         # off-side reference: the lowest pressure that keeps the working chamber >= g_wmin above tank for the
         # commanded force (never below the set-point), approached with a first-order lag (bumpless)
         if head_works:
-            p_need = pt + (a1 * hp[H_GWMIN] - f_d) / a2
+            p_need = pt + (a1 * hp[H_GWMIN] - f_load + hp[H_FMARGIN]) / a2
         else:
-            p_need = pt + (f_d + a2 * hp[H_GWMIN]) / a1
+            p_need = pt + (f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]) / a1
         pref_dot = (max(hp[H_POFF], p_need) - st[S_PREF]) / hp[H_TAUREF]
         st[S_PREF] += dt * pref_dot
         te[1], te[7] = mode, st[S_PREF]
@@ -386,6 +403,20 @@ def controller_step(t, sensors, state, params, volts, tele):
                 saturated = saturated or volts[i, c] >= vp[4 * c + 3]
         if abs(q_work) > 3.0 * qdz and not saturated:
             st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
+    _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
+
+
+@njit(cache=True)
+def _update_payload(params, state, n, at, dm, m_lo, m_hi):
+    """The shared payload estimate after this sample's adaptation (26) with projection onto the tightest bounds
+    of the joints that adapt it; `at` is the first such joint (-1: none adapted)."""
+    if at < 0:
+        return
+    m_new = min(max(state[at * S_SIZE + S_M] + dm, m_lo), m_hi)
+    for k in range(n):
+        jk = params[H_SIZE + k * J_SIZE:H_SIZE + (k + 1) * J_SIZE]
+        if jk[J_ACTIVE] != 0.0:
+            state[k * S_SIZE + S_M] = m_new
 
 
 @njit(cache=True)

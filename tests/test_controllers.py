@@ -10,7 +10,8 @@ from boomsim.cosim import Plant, Simulation
 from boomsim.hydraulics.orifice import orifice_flow
 from boomsim.model import ARM_JOINTS, tendon_jacobian
 from boomsim.scenario import load_scenario
-from controllers.arc_kernel import (H_DPOFF, H_DPON, H_DWELL, H_FBAND, H_SIZE, H_VON, M_EO, M_EOR, M_ER, M_ROR,
+from controllers.arc import MODES
+from controllers.arc_kernel import (H_SIZE, M_EO, M_EOR, M_ER, M_ROR,
                                     M_RR, MODE_NAMES, S_MODE, S_SIZE, S_SWITCHES, _select_mode, coupling_inertia,
                                     cylinder_length, flow_to_volts, rigid_body)
 from controllers.nominal import cylinder_rows, rigid_body_row
@@ -79,7 +80,8 @@ def test_inverse_valve_map_closes_for_wrong_sign_or_dead_zone():
 
 def _selector():
     hp = np.zeros(H_SIZE)
-    hp[H_VON], hp[H_FBAND], hp[H_DPON], hp[H_DPOFF], hp[H_DWELL] = 2e-3, 500.0, 3e5, 1e5, 0.15
+    for idx, _, default, *_ in MODES.values():       # the shipped thresholds (force band 1000 N, dwell 0.15 s)
+        hp[idx] = default
     return hp, np.zeros(S_SIZE)
 
 
@@ -95,13 +97,24 @@ def test_mode_selector_picks_the_papers_six_modes():
         assert MODE_NAMES[mode] == MODE_NAMES[expected], (v, f, p1, p2)
 
 
+def test_a_new_direction_classifies_the_load_afresh():
+    """Within one motion the band holds the class; a reversal decides by the load's sign alone (the class of
+    the old motion says nothing about the new one)."""
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    _select_mode(hp, st, 0.0, 0.05, 3000.0, 3e6, 1e6, True)                       # extend resistive
+    assert _select_mode(hp, st, 1.0, 0.05, -600.0, 1e6, 2e6, False)[0] == M_ER    # inside the band: kept
+    mode, switched = _select_mode(hp, st, 2.0, -0.05, -600.0, 1e6, 2e6, False)     # reversal, same small load
+    assert switched and mode == M_RR                                              # retract: -600 N resists
+
+
 def test_mode_selector_hysteresis_and_dwell_bound_the_switches():
     hp, st = _selector()
     st[S_MODE] = -1.0
     _select_mode(hp, st, 0.0, 0.05, 3000.0, 3e6, 1e6, True)
     rng = np.random.default_rng(0)
-    for k in range(1, 2000):          # 2 s of a load wandering inside the +-500 N band (uniform +-450 N): no switch
-        _select_mode(hp, st, k * 1e-3, 0.05, rng.uniform(-450.0, 450.0), 3e6, 1e6, False)
+    for k in range(1, 2000):          # 2 s of a load wandering inside the +-1000 N band (uniform +-950 N): no switch
+        _select_mode(hp, st, k * 1e-3, 0.05, rng.uniform(-950.0, 950.0), 3e6, 1e6, False)
     assert st[S_SWITCHES] == 0
     for k in range(2000, 4000):       # a load flipping sign every 10 ms: at most one switch per dwell
         f = 3000.0 if (k // 10) % 2 else -3000.0
@@ -195,3 +208,26 @@ def test_controller_rate_is_its_own_and_the_closed_loop_converges_in_the_plant_s
     assert f["max_abs_error_rad"] == pytest.approx(b["max_abs_error_rad"], rel=0.1)
     assert fine["energy"]["supply_cp_J"] == pytest.approx(base["energy"]["supply_cp_J"], rel=0.02)
     assert slow["joints"]["boom"]["max_abs_error_rad"] <= 0.01
+
+
+def test_three_joints_on_one_flow_limited_supply_hold_the_target():
+    """Beyond the paper: swing, boom and stick move at once; the pump reaches its flow limit and the supply
+    pressure sags, and every joint stays within 0.01 rad with at most two mode switches per motion segment."""
+    r = Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml")).run()
+    s = r.summary
+    assert s["status"] == "completed"
+    q_pump, p_supply = r.column("supply.q_pump_m3_s"), r.column("supply.p_Pa")
+    q_max = 3.5e-4
+    assert np.sum(q_pump > 0.99 * q_max) * 1e-3 > 0.2                # the flow limit is felt ...
+    assert p_supply.min() < 6.996325e6 - 0.5e6                        # ... as a sag of the supply pressure
+    for joint in ("swing", "boom", "stick"):
+        j = s["joints"][joint]
+        assert j["max_abs_error_rad"] <= 0.01, joint
+        assert j["mode_switches"] <= 2 * 2, joint                     # two motion segments per joint
+
+
+def test_tip_force_disturbance_is_rejected():
+    """A scripted +-150 N at the tip (unknown to the controller) while holding and moving: boom within 0.01 rad."""
+    s = Simulation(load_scenario(SCENARIOS / "disturbance_tip_push.toml")).run().summary
+    assert s["status"] == "completed"
+    assert s["joints"]["boom"]["max_abs_error_rad"] <= 0.01
