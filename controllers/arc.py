@@ -17,6 +17,7 @@ and each controller's own table, all optional:
 
     [control.pv-arc.gains]    k1 = 15.0 ...                   # see GAINS for names, units and defaults
     [control.pv-arc.modes]    offside_pressure = 5e5 ...      # see MODES
+    [control.pv-arc]          payload_law = "prediction"      # or "tracking" (the paper's eq. 26, z2-driven)
 
 Gains may also be set per joint: `[control.pv-arc.gains.boom]`. The kernel is `controllers.arc_kernel`; the
 design and the derivation of what the paper omits are in `controllers/ARC_DERIVATION.md`.
@@ -31,10 +32,10 @@ from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
                                     H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_ACTIVE, J_B0, J_BMAX, J_BMIN, J_CK,
-                                    J_D0, J_DMAX, J_DMIN, J_FIL, J_GB, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
+                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_WE, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_NSEG, J_QMAX, J_QMIN,
                                     J_SEG, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
-                                    KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
+                                    EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from controllers.base import PlantInfo, SensorReadings
 from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row
 
@@ -49,7 +50,7 @@ GAINS = {
     "k3": (J_K3, "1/s", 150.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
     "ks3": (J_KS3, "1/s", 20.0, 0.0, 1e4, "robust term Q_2Lds2 (eq. 36)"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
-    "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "adaptation rate of the payload estimate"),
+    "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
     "gamma_torque": (J_GD, "N m/rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
     # off by default: with the cartridges' 25 Hz poppet lag unmodelled, psi z3 is dominated by the lag and
     # drives beta_hat to a projection bound with either sign of the law (measured); robust terms cover beta
@@ -70,6 +71,10 @@ GAINS = {
     # compensation A xdot then pumps it (a 30 Hz, +-700 N force limit cycle, measured); 300-500 both suppress it
     "filter_frequency": (J_WF, "rad/s", 500.0, 1.0, 1e4, "encoder differentiation filter natural frequency"),
     "filter_damping": (J_ZF, "1", 0.8, 0.1, 5.0, "encoder differentiation filter damping"),
+    "estimator_frequency": (J_WE, "rad/s", 20.0, 1.0, 1e3,
+                            "prediction-error law: corner of the regressor filter H = w^2/(s + w)^2"),
+    "gamma_payload_prediction": (J_GME, "kg/(N m s)", 2.0e-2, 0.0, 1e3,
+                                 "prediction-error law: payload rate per unit regressor and error"),
     "payload_initial": (J_M0, "kg", 0.0, 0.0, 1e3, "initial payload estimate (nominal: none)"),
     "torque_initial": (J_D0, "N m", 0.0, -1e5, 1e5, "initial lumped torque estimate"),
     # PID defaults: grid search on the 50 lb paper scenario (best max error; kd > 0 only added noise)
@@ -125,7 +130,7 @@ class ArcController:
         params = dict(params)
         if info.urdf is None:
             raise InputError("control.controller", f"{self.name} drives the arm; a bench scenario has no joints")
-        allowed = {"trajectory", "passive", "gains", "modes"}      # trajectory and passive come from [task]
+        allowed = {"trajectory", "passive", "gains", "modes", "payload_law"}      # trajectory and passive come from [task]
         for key in params:
             if key not in allowed:
                 raise InputError(f"{where}.{key}", f"unknown field; allowed fields: {', '.join(sorted(allowed))}")
@@ -152,6 +157,10 @@ class ArcController:
         if not isinstance(passive, list) or any(p not in info.cylinders for p in passive):
             raise InputError(f"{where}.passive", f"got {passive!r}; allowed: a list of {', '.join(info.cylinders)}")
         gains = params.get("gains", {})
+        laws = {"tracking": EST_TRACKING, "prediction": EST_PREDICTION}
+        law = params.get("payload_law", "prediction")
+        if law not in laws:
+            raise InputError(f"{where}.payload_law", f"got {law!r}; allowed: {', '.join(laws)}")
         blocks = []
         for i, joint in enumerate(info.cylinders):
             jp = np.zeros(J_SIZE)
@@ -167,8 +176,11 @@ class ArcController:
                     raise InputError(f"{where}.gains.{joint}.{key}", f"unknown gain; allowed: {', '.join(GAINS)}")
             for key, (idx, unit, default, lo, hi, _) in GAINS.items():
                 value = per_joint.get(key, gains.get(key, default))
-                jp[idx] = _number(value, lo, hi, f"{where}.gains.{key}", unit)
+                field = f"{where}.gains.{joint}.{key}" if key in per_joint else f"{where}.gains.{key}"
+                jp[idx] = _number(value, lo, hi, field, unit)
             jp[J_FIL:J_FIL + 6] = velocity_filter(jp[J_WF], jp[J_ZF], info.control_dt)
+            jp[J_FEST:J_FEST + 6] = velocity_filter(jp[J_WE], 1.0, info.control_dt)
+            jp[J_EST] = laws[law]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
             for c, valve in enumerate(nominal.valves[joint]):
                 row = valve.kernel_row(info.control_dt, nominal.fluid.density, nominal.fluid.kinematic_viscosity,

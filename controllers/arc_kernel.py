@@ -53,17 +53,20 @@ H_SIZE = H_RB + RB_SIZE
 # ---- per joint block
 (J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
  J_BMIN, J_BMAX, J_QMIN, J_QMAX, J_WP, J_WF, J_ZF, J_M0, J_D0, J_B0, J_KP, J_KI, J_KD, J_KV, J_UDB,
- J_NSEG) = range(32)
-J_FIL = 32                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
-J_CK = J_FIL + 6                            # cylinder kinematics row
+ J_NSEG, J_EST, J_WE, J_GME) = range(35)
+J_FIL = 35                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
+J_FEST = J_FIL + 6                          # the estimator's regressor filter, same form
+J_CK = J_FEST + 6                           # cylinder kinematics row
 J_VALVES = J_CK + CK_SIZE                   # 5 x (K, p_tr, v_deadband, v_max)
 J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
 MAX_SEG = 16
 J_SIZE = J_SEG + 3 * MAX_SEG
 # ---- per joint state
 (S_INIT, S_QF, S_QDF, S_M, S_D, S_B, S_QH, S_QR, S_MODE, S_TSW, S_PREF, S_DIR, S_CLS, S_REGEN, S_SWITCHES,
- S_FD, S_INT, S_Q0) = range(18)
-S_SIZE = 18
+ S_FD, S_INT, S_Q0, S_EQ, S_EQD, S_EU, S_EUD, S_EG, S_EGD) = range(24)
+S_SIZE = 24
+EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
+PHI_NORM = 20.0                             # m^2/s^2: regressor scale of the normalised prediction-error law
 # ---- per joint telemetry
 TELEMETRY = ("q_ref_rad", "mode", "payload_hat_kg", "torque_hat_Nm", "beta_hat_Pa", "force_cmd_N", "force_N",
              "p_offside_ref_Pa")
@@ -263,10 +266,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
         # 2. velocity: state-variable filter on the encoder, discretised exactly (zero-order hold on q), so
         # that it stays stable for any w_f dt (explicit Euler diverges past w_f dt ~ 1: 500 rad/s at 500 Hz)
-        fa = jp[J_FIL:J_FIL + 6]
-        xf, vf = st[S_QF], st[S_QDF]
-        st[S_QF] = fa[0] * xf + fa[1] * vf + fa[4] * q[i]
-        st[S_QDF] = fa[2] * xf + fa[3] * vf + fa[5] * q[i]
+        _filter2(jp[J_FIL:J_FIL + 6], st, S_QF, q[i])
         qdot = st[S_QDF]
         a1, a2 = ck[CK_A1], ck[CK_A2]
         length, r = cylinder_length(ck, q[i])
@@ -294,14 +294,18 @@ def controller_step(t, sensors, state, params, volts, tele):
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
-        # one payload, one estimate: every joint's gradient -gamma phi z2 moves it (applied after the loop).
-        # The boom's gravity regressor is strong where the stick's is near zero (stick near vertical)
-        dm_payload -= dt * jp[J_GM] * phi_m * z2
+        force = (p1 - pt) * a1 - (p2 - pt) * a2
+        # one payload, one estimate: every joint's law moves it (applied after the loop). The boom's gravity
+        # regressor is strong where the stick's is near zero (stick near vertical)
+        if jp[J_EST] == EST_PREDICTION:
+            dm_payload += dt * _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, r * force,
+                                                      first)
+        else:
+            dm_payload -= dt * jp[J_GM] * phi_m * z2
         m_lo, m_hi = max(m_lo, jp[J_MMIN]), min(m_hi, jp[J_MMAX])
         if m_shared_at < 0:
             m_shared_at = i
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
-        force = (p1 - pt) * a1 - (p2 - pt) * a2
         z3 = force - f_d
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
         _, g0, _, lg = rigid_body(rb, joint, q)
@@ -404,6 +408,58 @@ def controller_step(t, sensors, state, params, volts, tele):
         if abs(q_work) > 3.0 * qdz and not saturated:
             st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
     _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
+
+
+@njit(cache=True)
+def _filter2(fa, st, at, u):
+    """One step of a second-order filter discretised exactly (`controllers.arc.velocity_filter`): the state
+    st[at], st[at + 1] (value, rate) driven by u."""
+    x, v = st[at], st[at + 1]
+    st[at] = fa[0] * x + fa[1] * v + fa[4] * u
+    st[at + 1] = fa[2] * x + fa[3] * v + fa[5] * u
+
+
+@njit(cache=True)
+def _filtered_acceleration(we, st, q_now):
+    """s^2 H(s) q of the estimator's filter H = we^2 / (s + we)^2, from its state."""
+    return we * we * (q_now - st[S_EQ]) - 2.0 * we * st[S_EQD]
+
+
+@njit(cache=True)
+def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torque, first):
+    """Payload rate [kg/s] from the prediction error of the joint's own dynamics (indirect estimation;
+    ARC_DERIVATION.md sec. 2). Both sides of M qddot + G = r F + T, filtered by H = we^2 / (s + we)^2:
+
+        H[rF - G0] - M0 H[qddot] - M23_0 H[qddot_p] = m (le2 H[qddot] + H[g lg] + m23_1 H[qddot_p])
+
+    (p: the boom-stick partner), normalised gradient on the error eps = left - m_hat (right's regressor).
+    No torque term: on boom sweeps g lg hardly varies, so a constant torque and the payload are nearly
+    collinear and such a term took most of the load (45 kg read as 8 kg, measured)."""
+    st = state[i * S_SIZE:(i + 1) * S_SIZE]
+    fe = jp[J_FEST:J_FEST + 6]
+    m0, g0, le2, lg = rigid_body(rb, joint, q)
+    if first:                               # start the filters in steady state: no start-up transient
+        st[S_EQ], st[S_EQD], st[S_EU], st[S_EUD], st[S_EG], st[S_EGD] = \
+            q[i], 0.0, torque - g0, 0.0, GRAVITY * lg, 0.0
+    _filter2(fe, st, S_EQ, q[i])
+    _filter2(fe, st, S_EU, torque - g0)
+    _filter2(fe, st, S_EG, GRAVITY * lg)
+    we = jp[J_WE]
+    qdd = _filtered_acceleration(we, st, q[i])
+    y = st[S_EU] - m0 * qdd
+    phi = le2 * qdd + st[S_EG]
+    want = 2 if joint == 1 else (1 if joint == 2 else -1)
+    for k in range(n):
+        jk = params[H_SIZE + k * J_SIZE:H_SIZE + (k + 1) * J_SIZE]
+        # a passive partner is not filtered (its valves are shut: it moves with this joint, qddot_p ~ 0)
+        if int(jk[J_INDEX]) == want and jk[J_ACTIVE] != 0.0 and jk[J_EST] == EST_PREDICTION:
+            qdd_p = _filtered_acceleration(we, state[k * S_SIZE:(k + 1) * S_SIZE], sensors[k])
+            m23_0 = coupling_inertia(rb, q, 0.0)
+            y -= m23_0 * qdd_p
+            phi += (coupling_inertia(rb, q, 1.0) - m23_0) * qdd_p
+    eps = y - phi * st[S_M]
+    norm = 1.0 + phi * phi / (PHI_NORM * PHI_NORM)
+    return jp[J_GME] * phi * eps / norm
 
 
 @njit(cache=True)

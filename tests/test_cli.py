@@ -61,6 +61,24 @@ BAD = [
 ]
 
 
+BAD_CONTROL = [      # on the paper scenario (pv-arc): the controller's own tables
+    ("control.pv-arc.payload_law=\"guess\"", "control.pv-arc.payload_law"),
+    ("control.pv-arc.gains.k3=-1", "control.pv-arc.gains.k3"),
+    ("control.pv-arc.modes.force_margin=1e9", "control.pv-arc.modes.force_margin"),
+    ("control.pv-arc.gains.boom.estimator_frequency=0", "control.pv-arc.gains.boom.estimator_frequency"),
+]
+
+
+@pytest.mark.parametrize("override,field", BAD_CONTROL)
+def test_bad_controller_input_is_one_line_naming_the_field_exit_2(override, field, tmp_path, capsys):
+    paper = GOOD.parent / "paper_boom_50lb.toml"
+    code = main(["run", str(paper), "--out", str(tmp_path / "x"), "--quiet", "--set", override])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert field in err and "allowed" in err, err
+
+
 @pytest.mark.parametrize("override,field", BAD)
 def test_bad_input_is_one_line_naming_the_field_exit_2(override, field, tmp_path, capsys):
     code = main(["run", str(GOOD), "--out", str(tmp_path / "x"), "--quiet", "--set", override])

@@ -156,17 +156,22 @@ def test_each_of_the_six_modes_is_exercised():
         assert seen.get(mode, 0.0) >= 0.1, mode
 
 
-def test_payload_estimate_moves_toward_the_truth_inside_its_bounds():
-    """An exciting trajectory (three full boom sweeps) with a 100 lb payload the controller starts at 0 kg."""
+@pytest.mark.parametrize("payload", sorted(PAPER))
+def test_payload_estimate_moves_toward_the_truth_inside_its_bounds(payload):
+    """An exciting trajectory (three full boom sweeps); the controller starts at 0 kg whatever the payload.
+    The prediction-error law (the default) ends near the truth for 0, 22.7 and 45.4 kg alike."""
+    truth = payload                                                   # kg
     sweeps = ",".join(f"{{t0={0.5 + 5 * k},t1={2.5 + 5 * k},q=0.6}},{{t0={3.0 + 5 * k},t1={5.0 + 5 * k},q=-0.4}}"
                       for k in range(3))
-    r = Simulation(load_scenario(SCENARIOS / "paper_boom_100lb.toml", [
-        "run.duration=15.0", f"task.trajectory.boom=[{sweeps}]", "control.pv-arc.gains.gamma_torque=1000.0"])).run()
+    r = Simulation(load_scenario(SCENARIOS / f"{PAPER[payload]}.toml", [
+        "run.duration=15.0", f"task.trajectory.boom=[{sweeps}]"])).run()
     m_hat = r.column("ctrl.boom.payload_hat_kg")
     t = r.column("time_s")
-    assert np.all((m_hat >= 0.0) & (m_hat <= 60.0))
-    assert np.mean(m_hat[t > 7.5]) > 0.5 * 45.36          # from 0 kg most of the way to 45 kg
-    assert abs(np.mean(m_hat[t > 7.5]) - 45.36) < abs(0.0 - 45.36)
+    assert np.all((m_hat >= 0.0) & (m_hat <= 60.0))                  # projection bounds
+    late = float(np.mean(m_hat[t > 7.5]))
+    assert abs(late - truth) < 0.2 * 45.36                            # within 9 kg (measured: 1.9, 3.6, 5.8)
+    if truth > 0.0:
+        assert late > 0.5 * truth                                     # moved from 0 most of the way
 
 
 def test_a_users_python_controller_runs_beside_ours(tmp_path, monkeypatch):
@@ -212,7 +217,8 @@ def test_controller_rate_is_its_own_and_the_closed_loop_converges_in_the_plant_s
 
 def test_three_joints_on_one_flow_limited_supply_hold_the_target():
     """Beyond the paper: swing, boom and stick move at once; the pump reaches its flow limit and the supply
-    pressure sags, and every joint stays within 0.01 rad with at most two mode switches per motion segment."""
+    pressure sags, and every joint stays within 0.01 rad with at most three mode switches per motion segment
+    (entering the motion, one load reversal, regeneration ending and resuming once; ARC_DERIVATION.md sec. 5)."""
     r = Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml")).run()
     s = r.summary
     assert s["status"] == "completed"
@@ -223,7 +229,7 @@ def test_three_joints_on_one_flow_limited_supply_hold_the_target():
     for joint in ("swing", "boom", "stick"):
         j = s["joints"][joint]
         assert j["max_abs_error_rad"] <= 0.01, joint
-        assert j["mode_switches"] <= 2 * 2, joint                     # two motion segments per joint
+        assert j["mode_switches"] <= 3 * 2, joint                     # <= 3 per motion segment, two segments
 
 
 def test_tip_force_disturbance_is_rejected():
