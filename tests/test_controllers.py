@@ -237,3 +237,12 @@ def test_tip_force_disturbance_is_rejected():
     s = Simulation(load_scenario(SCENARIOS / "disturbance_tip_push.toml")).run().summary
     assert s["status"] == "completed"
     assert s["joints"]["boom"]["max_abs_error_rad"] <= 0.01
+
+
+def test_readme_lists_every_controller_field_with_its_default():
+    """The README's gain and mode tables are the code's GAINS and MODES (names, units, defaults)."""
+    from controllers.arc import GAINS
+    readme = (ROOT / "README.md").read_text()
+    for table in (GAINS, MODES):
+        for key, (_, unit, default, *_rest) in table.items():
+            assert f"| `{key}` | {unit} | {default:g} |" in readme, key
