@@ -17,7 +17,9 @@ and each controller's own table, all optional:
 
     [control.pv-arc.gains]    k1 = 15.0 ...                   # see GAINS for names, units and defaults
     [control.pv-arc.modes]    offside_pressure = 5e5 ...      # see MODES
-    [control.pv-arc]          payload_law = "prediction"      # or "tracking" (the paper's eq. 26, z2-driven)
+    [control.pv-arc]          adaptation = "prediction"       # payload from the joint dynamics, beta and the
+                                                              # flow gains from the pressures (RLS); or
+                                                              # "tracking" (the paper's z2 / z3-driven laws)
 
 Gains may also be set per joint: `[control.pv-arc.gains.boom]`. The kernel is `controllers.arc_kernel`; the
 design and the derivation of what the paper omits are in `controllers/ARC_DERIVATION.md`.
@@ -32,10 +34,12 @@ from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
                                     H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_ACTIVE, J_B0, J_BMAX, J_BMIN, J_CK,
-                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_WE, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
+                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_HE, J_UFG, J_WE, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_NSEG, J_QMAX, J_QMIN,
                                     J_SEG, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
+from boomsim.hydraulics.valve import VP_SIZE
+from controllers import hydraulic_estimator as hest
 from controllers.base import PlantInfo, SensorReadings
 from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row
 
@@ -46,15 +50,25 @@ GAINS = {
     "k1": (J_K1, "1/s", 15.0, 0.0, 1e3, "position error -> reference velocity (eq. 22)"),
     "k2": (J_K2, "1/s", 15.0, 0.0, 1e3, "velocity error feedback, per unit inertia (P_Lds1, eq. 24)"),
     "ks2": (J_KS2, "1/s", 10.0, 0.0, 1e3, "robust term P_Lds2 (eq. 25), per unit inertia"),
-    # 150 (was 60): the stick's force loop at near-zero load needs the authority; 100-200 all hold the targets
-    "k3": (J_K3, "1/s", 150.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
+    # 100 (was 60): the stick's force loop at near-zero load needs the authority. With beta identified (no
+    # longer overestimated by a third) 150 put the boom's hold into a 25 Hz limit cycle of valves 1 and 2
+    # (+240 J per hold, measured)
+    "k3": (J_K3, "1/s", 100.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
     "ks3": (J_KS3, "1/s", 20.0, 0.0, 1e4, "robust term Q_2Lds2 (eq. 36)"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
     "gamma_torque": (J_GD, "N m/rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
-    # off by default: with the cartridges' 25 Hz poppet lag unmodelled, psi z3 is dominated by the lag and
-    # drives beta_hat to a projection bound with either sign of the law (measured); robust terms cover beta
-    "gamma_beta": (J_GB, "1/m^4", 0.0, 0.0, 1e14, "adaptation rate of beta_e (theta_3)"),
+    # tracking law only, off by default: against the nominal flows (+-15 % off) psi z3 drives beta_hat to a
+    # projection bound with either sign (measured); the prediction law identifies beta with the flow gains
+    "gamma_beta": (J_GB, "1/m^4", 0.0, 0.0, 1e14, "tracking law: adaptation rate of beta_e (theta_3)"),
+    "identification_frequency": (J_HE + hest.HP_FIL, "rad/s", 100.0, 1.0, 1e3,
+                                 "prediction law: corner of the filter H on pressures and modelled flows"),
+    "identification_noise": (J_HE + hest.HP_NOISE, "1", 1.0e-2, 1e-12, 1e6,
+                             "prediction law: RLS measurement variance (scaled units, module doc)"),
+    "identification_covariance": (J_HE + hest.HP_P0, "1", 1.0, 0.0, 1e6,
+                                  "prediction law: RLS initial covariance (prior spread of theta / beta_nom)"),
+    "use_flow_gains": (J_UFG, "1", 1.0, 0.0, 1.0,
+                       "prediction law: 1 = inverse valve maps use the identified flow gains, 0 = nominal"),
     "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
     "payload_min": (J_MMIN, "kg", 0.0, 0.0, 1e3, "projection bounds of the payload estimate"),
     "payload_max": (J_MMAX, "kg", 60.0, 0.0, 1e3, ""),
@@ -73,7 +87,7 @@ GAINS = {
     "filter_damping": (J_ZF, "1", 0.8, 0.1, 5.0, "encoder differentiation filter damping"),
     "estimator_frequency": (J_WE, "rad/s", 20.0, 1.0, 1e3,
                             "prediction-error law: corner of the regressor filter H = w^2/(s + w)^2"),
-    "gamma_payload_prediction": (J_GME, "kg/(N m s)", 2.0e-2, 0.0, 1e3,
+    "gamma_payload_prediction": (J_GME, "kg/(N m s)", 0.1, 0.0, 1e3,
                                  "prediction-error law: payload rate per unit regressor and error"),
     "payload_initial": (J_M0, "kg", 0.0, 0.0, 1e3, "initial payload estimate (nominal: none)"),
     "torque_initial": (J_D0, "N m", 0.0, -1e5, 1e5, "initial lumped torque estimate"),
@@ -130,7 +144,7 @@ class ArcController:
         params = dict(params)
         if info.urdf is None:
             raise InputError("control.controller", f"{self.name} drives the arm; a bench scenario has no joints")
-        allowed = {"trajectory", "passive", "gains", "modes", "payload_law"}      # trajectory and passive come from [task]
+        allowed = {"trajectory", "passive", "gains", "modes", "adaptation"}      # trajectory and passive come from [task]
         for key in params:
             if key not in allowed:
                 raise InputError(f"{where}.{key}", f"unknown field; allowed fields: {', '.join(sorted(allowed))}")
@@ -158,9 +172,9 @@ class ArcController:
             raise InputError(f"{where}.passive", f"got {passive!r}; allowed: a list of {', '.join(info.cylinders)}")
         gains = params.get("gains", {})
         laws = {"tracking": EST_TRACKING, "prediction": EST_PREDICTION}
-        law = params.get("payload_law", "prediction")
+        law = params.get("adaptation", "prediction")
         if law not in laws:
-            raise InputError(f"{where}.payload_law", f"got {law!r}; allowed: {', '.join(laws)}")
+            raise InputError(f"{where}.adaptation", f"got {law!r}; allowed: {', '.join(laws)}")
         blocks = []
         for i, joint in enumerate(info.cylinders):
             jp = np.zeros(J_SIZE)
@@ -181,11 +195,17 @@ class ArcController:
             jp[J_FIL:J_FIL + 6] = velocity_filter(jp[J_WF], jp[J_ZF], info.control_dt)
             jp[J_FEST:J_FEST + 6] = velocity_filter(jp[J_WE], 1.0, info.control_dt)
             jp[J_EST] = laws[law]
+            # the hydraulic estimator's block (the filter corner was read into its first slot above)
+            jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = velocity_filter(jp[J_HE + hest.HP_FIL], 1.0,
+                                                                             info.control_dt)
+            jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
+            jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
             for c, valve in enumerate(nominal.valves[joint]):
                 row = valve.kernel_row(info.control_dt, nominal.fluid.density, nominal.fluid.kinematic_viscosity,
                                        nominal.fluid.critical_reynolds)
                 jp[J_VALVES + 4 * c:J_VALVES + 4 * c + 4] = (row[0], row[1], valve.deadband, valve.command_max)
+                jp[J_HE + hest.HP_VROWS + VP_SIZE * c:J_HE + hest.HP_VROWS + VP_SIZE * (c + 1)] = row
             segments = traj.get(joint, [])
             if not isinstance(segments, list) or len(segments) > MAX_SEG:
                 raise InputError(f"{where}.trajectory.{joint}", f"expected a list of at most {MAX_SEG} segments")

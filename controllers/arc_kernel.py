@@ -13,8 +13,9 @@ Per joint and per sample (dt = the control period), in this order; the derivatio
    b. ARC motion, step 1 (eqs. 21-28): force command F_d = P_Lda + P_Lds (eq. 24) with adaptation of the
       payload m_L (one estimate shared by the joints) and a lumped torque T_n per joint (theta_1, theta_2 of
       eq. 19, as mass and torque), projection;
-   c. ARC motion, step 2 (eqs. 29-36): flow into the working chamber so that F tracks F_d, with adaptation
-      of beta_e (theta_3) by projection;
+   c. ARC motion, step 2 (eqs. 29-36): flow into the working chamber so that F tracks F_d, with beta_e
+      (theta_3) and the cartridges' flow gains identified from the pressures (controllers.hydraulic_estimator)
+      or, with adaptation = "tracking", the paper's gradient law, by projection;
    d. ARC pressure control of the off-side chamber (eqs. 6-18): model compensation (11), robust feedback
       (12, 15), adaptation of theta_Q (18) with projection;
    e. pressure-compensated inverse valve mappings: chamber flows -> the mode's cartridges -> volts;
@@ -34,6 +35,8 @@ import numpy as np
 from numba import carray, cfunc, njit
 
 from boomsim.hydraulics.orifice import orifice_flow
+from controllers import hydraulic_estimator as hest
+from controllers.hydraulic_estimator import filter2
 from controllers.base import KERNEL_SIGNATURE, Kernel
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  GRAVITY,
@@ -53,10 +56,11 @@ H_SIZE = H_RB + RB_SIZE
 # ---- per joint block
 (J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
  J_BMIN, J_BMAX, J_QMIN, J_QMAX, J_WP, J_WF, J_ZF, J_M0, J_D0, J_B0, J_KP, J_KI, J_KD, J_KV, J_UDB,
- J_NSEG, J_EST, J_WE, J_GME) = range(35)
-J_FIL = 35                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
+ J_NSEG, J_EST, J_WE, J_GME, J_UFG) = range(36)
+J_FIL = 36                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
 J_FEST = J_FIL + 6                          # the estimator's regressor filter, same form
-J_CK = J_FEST + 6                           # cylinder kinematics row
+J_HE = J_FEST + 6                           # the hydraulic estimator's block (controllers.hydraulic_estimator)
+J_CK = J_HE + hest.HP_SIZE                  # cylinder kinematics row
 J_VALVES = J_CK + CK_SIZE                   # 5 x (K, p_tr, v_deadband, v_max)
 J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
 MAX_SEG = 16
@@ -64,12 +68,13 @@ J_SIZE = J_SEG + 3 * MAX_SEG
 # ---- per joint state
 (S_INIT, S_QF, S_QDF, S_M, S_D, S_B, S_QH, S_QR, S_MODE, S_TSW, S_PREF, S_DIR, S_CLS, S_REGEN, S_SWITCHES,
  S_FD, S_INT, S_Q0, S_EQ, S_EQD, S_EU, S_EUD, S_EG, S_EGD) = range(24)
-S_SIZE = 24
+S_HE = 24                                   # the hydraulic estimator's state block
+S_SIZE = S_HE + hest.HS_SIZE
 EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
 PHI_NORM = 20.0                             # m^2/s^2: regressor scale of the normalised prediction-error law
 # ---- per joint telemetry
 TELEMETRY = ("q_ref_rad", "mode", "payload_hat_kg", "torque_hat_Nm", "beta_hat_Pa", "force_cmd_N", "force_N",
-             "p_offside_ref_Pa")
+             "p_offside_ref_Pa", "flow_gain_v1", "flow_gain_v2", "flow_gain_v3", "flow_gain_v4", "flow_gain_v5")
 T_SIZE = len(TELEMETRY)
 
 
@@ -264,9 +269,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_M], st[S_D], st[S_B] = jp[J_M0], jp[J_D0], jp[J_B0]
             st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
+            hest.reset(jp[J_HE:J_HE + hest.HP_SIZE], st[S_HE:S_HE + hest.HS_SIZE], p1, p2)
         # 2. velocity: state-variable filter on the encoder, discretised exactly (zero-order hold on q), so
         # that it stays stable for any w_f dt (explicit Euler diverges past w_f dt ~ 1: 500 rad/s at 500 Hz)
-        _filter2(jp[J_FIL:J_FIL + 6], st, S_QF, q[i])
+        filter2(jp[J_FIL:J_FIL + 6], st, S_QF, q[i])
         qdot = st[S_QDF]
         a1, a2 = ck[CK_A1], ck[CK_A2]
         length, r = cylinder_length(ck, q[i])
@@ -275,6 +281,11 @@ def controller_step(t, sensors, state, params, volts, tele):
         v2 = ck[CK_VD2] + a2 * (ck[CK_STROKE] - x)
         xdot = r * qdot
         vp = jp[J_VALVES:J_VALVES + 20]
+        if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
+            # the inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known)
+            vp = vp.copy()
+            for c in range(5):
+                vp[4 * c] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
         for c in range(5):
             volts[i, c] = 0.0
         if jp[J_ACTIVE] == 0.0:              # passive: valves shut, nothing to track
@@ -325,6 +336,8 @@ def controller_step(t, sensors, state, params, volts, tele):
         fdot_target = fdot_c - (jp[J_K3] + jp[J_KS3]) * z3 - jp[J_W23] * r / m_tot * z2
         beta = st[S_B]
         te[1], te[2], te[3], te[4], te[5], te[6] = 0.0, st[S_M], st[S_D], beta, f_d, force
+        for c in range(5):              # the flow gains the inverse maps use (nominal: 1)
+            te[8 + c] = vp[4 * c] / jp[J_VALVES + 4 * c]
         if kind == KIND_FOUR_WAY:
             # F' = beta [u g(sign u) - (A1^2/V1 + A2^2/V2) xdot]; solve for u, adapt beta on psi = F'/beta
             c_x = a1 * a1 / v1 + a2 * a2 / v2
@@ -336,8 +349,11 @@ def controller_step(t, sensors, state, params, volts, tele):
             u = need / g if g > 0.0 else 0.0
             u = min(max(u, -1.0), 1.0)
             psi = u * g - c_x * xdot
-            st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
             _linked_pair(vp, volts, i, u, jp[J_UDB])
+            if jp[J_EST] == EST_PREDICTION:
+                _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot)
+            else:
+                st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
             te[1] = M_FOURWAY
             continue
         # 3a. task level: the mode, from the load force the model predicts along the reference (F_d at z1 = z2
@@ -405,18 +421,11 @@ def controller_step(t, sensors, state, params, volts, tele):
         for c in range(5):
             if c != 4 or mode != M_ROR:
                 saturated = saturated or volts[i, c] >= vp[4 * c + 3]
-        if abs(q_work) > 3.0 * qdz and not saturated:
+        if jp[J_EST] == EST_PREDICTION:
+            _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot)
+        elif abs(q_work) > 3.0 * qdz and not saturated:
             st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
     _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
-
-
-@njit(cache=True)
-def _filter2(fa, st, at, u):
-    """One step of a second-order filter discretised exactly (`controllers.arc.velocity_filter`): the state
-    st[at], st[at + 1] (value, rate) driven by u."""
-    x, v = st[at], st[at + 1]
-    st[at] = fa[0] * x + fa[1] * v + fa[4] * u
-    st[at + 1] = fa[2] * x + fa[3] * v + fa[5] * u
 
 
 @njit(cache=True)
@@ -441,9 +450,9 @@ def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torqu
     if first:                               # start the filters in steady state: no start-up transient
         st[S_EQ], st[S_EQD], st[S_EU], st[S_EUD], st[S_EG], st[S_EGD] = \
             q[i], 0.0, torque - g0, 0.0, GRAVITY * lg, 0.0
-    _filter2(fe, st, S_EQ, q[i])
-    _filter2(fe, st, S_EU, torque - g0)
-    _filter2(fe, st, S_EG, GRAVITY * lg)
+    filter2(fe, st, S_EQ, q[i])
+    filter2(fe, st, S_EU, torque - g0)
+    filter2(fe, st, S_EG, GRAVITY * lg)
     we = jp[J_WE]
     qdd = _filtered_acceleration(we, st, q[i])
     y = st[S_EU] - m0 * qdd
@@ -460,6 +469,14 @@ def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torqu
     eps = y - phi * st[S_M]
     norm = 1.0 + phi * phi / (PHI_NORM * PHI_NORM)
     return jp[J_GME] * phi * eps / norm
+
+
+@njit(cache=True)
+def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
+    """beta_e (theta_3) and the cartridges' flow gains from the chamber pressures (hydraulic_estimator)."""
+    he = st[S_HE:S_HE + hest.HS_SIZE]
+    hest.step(jp[J_HE:J_HE + hest.HP_SIZE], he, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot)
+    st[S_B] = hest.beta_hat(jp[J_HE:J_HE + hest.HP_SIZE], he)
 
 
 @njit(cache=True)

@@ -62,7 +62,7 @@ BAD = [
 
 
 BAD_CONTROL = [      # on the paper scenario (pv-arc): the controller's own tables
-    ("control.pv-arc.payload_law=\"guess\"", "control.pv-arc.payload_law"),
+    ("control.pv-arc.adaptation=\"guess\"", "control.pv-arc.adaptation"),
     ("control.pv-arc.gains.k3=-1", "control.pv-arc.gains.k3"),
     ("control.pv-arc.modes.force_margin=1e9", "control.pv-arc.modes.force_margin"),
     ("control.pv-arc.gains.boom.estimator_frequency=0", "control.pv-arc.gains.boom.estimator_frequency"),

@@ -56,6 +56,7 @@ _TELEMETRY_ROUTES = {
     "payload_hat_kg": ("estimates/payload_kg", "payload estimate [kg]"),
     "torque_hat_Nm": ("estimates/torque_Nm", "lumped torque estimate [N m]"),
     "beta_hat_Pa": ("estimates/beta_Pa", "bulk modulus estimate [Pa]"),
+    **{f"flow_gain_v{k}": (f"estimates/flow_gain/v{k}", f"valve {k} flow gain (plant / nominal)") for k in range(1, 6)},
 }
 
 
@@ -83,7 +84,9 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str]) -> rrb.Blueprint:
         if "payload_hat_kg" in mine:
             views.append(rrb.Horizontal(rrb.TimeSeriesView(origin=f"/{c}/estimates/payload_kg", name="payload [kg]"),
                                         rrb.TimeSeriesView(origin=f"/{c}/estimates/torque_Nm", name="torque [N m]"),
-                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/beta_Pa", name="beta [Pa]")))
+                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/beta_Pa", name="beta [Pa]"),
+                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/flow_gain",
+                                                           name="flow gains [1]")))
         views.append(rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: flows [m^3/s]"))
         per_joint.append(rrb.Vertical(*views, name=c))
     right = rrb.Vertical(

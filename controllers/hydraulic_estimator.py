@@ -1,0 +1,150 @@
+"""Online identification of a cylinder's bulk modulus and its five cartridges' flow gains (theta_3 and the
+flow-mapping errors Q-tilde of eq. 5), from the chamber pressures, by recursive least squares.
+
+The controller knows each cartridge's nominal orifice law and poppet dynamics (the datasheet), so a poppet
+observer driven by the commanded volts gives the modelled flows Q_c (nominal gain K_c). The plant's flows are
+g_c Q_c (g_c the unknown gain ratio, eq. 5's error), and eq. 2 for each chamber reads
+
+    head:  V1 P1' = beta (g2 Q2 - g1 Q1 - g3 Q3 - A1 xdot)
+    rod:   V2 P2' = beta (g4 Q4 + g3 Q3 - g5 Q5 + A2 xdot)
+
+linear in theta = beta [g1, g2, g3, g4, g5, 1]. Both sides pass through H = w^2 / (s + w)^2 (P' as s H[P],
+from the filter's state: no signal is differentiated), V is taken at the current stroke (it changes by well
+under 1% within 1/w). The regressors are nearly collinear in steady motion (Q ~ A xdot): beta is carried by
+the compression flow V P' / beta, the small difference, so the gains must be estimated with it. Estimating
+beta alone against the nominal flows fails for that reason: the flow error (2.4e-5 m^3/s rms on the paper
+cycle) is 14 times the compression flow (1.7e-6), and the estimate ran to its bound (measured).
+
+A chamber below P_VALID (it may hold vapour, eq. 2 fails) contributes nothing. The estimate is projected
+after each update: beta into its bounds, each g_c into [G_MIN, G_MAX].
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from boomsim.hydraulics.orifice import orifice_flow
+from boomsim.hydraulics.valve import VP_SIZE, opening_step
+
+N_THETA = 6
+P_VALID = 2.0e5                  # Pa abs: below this a chamber may hold air or vapour
+FLOW_SCALE = 1.0e-4              # m^3/s: regressors are scaled by this (theta then is O(1))
+G_MIN, G_MAX = 0.5, 1.5          # projection of the flow-gain ratios
+
+# ---- parameter block (per joint)
+(HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0) = range(5)
+HP_FIL = 5                       # H: Ad (2x2 row-major), Bd (2), exact zero-order-hold discretisation
+HP_VROWS = HP_FIL + 6            # five nominal cartridge rows (boomsim.hydraulics.valve, VP_* layout)
+HP_SIZE = HP_VROWS + 5 * VP_SIZE
+# ---- state block (per joint)
+HS_P1, HS_P2 = 0, 2              # filtered pressures (value, rate)
+HS_F = 4                         # filtered modelled flows of cartridges 1..5 (value, rate) x 5
+HS_V = HS_F + 10                 # filtered piston velocity (value, rate)
+HS_X = HS_V + 2                  # poppet observer (opening, rate) x 5
+HS_TH = HS_X + 10                # theta / beta_nom: [beta g_1..g_5, beta]
+HS_P = HS_TH + N_THETA           # covariance, row-major
+HS_SIZE = HS_P + N_THETA * N_THETA
+
+
+@njit(cache=True)
+def filter2(fa, st, at, u):
+    """One step of the second-order filter discretised exactly (Ad = fa[0:4] row-major, Bd = fa[4:6]) on the
+    state st[at], st[at + 1] (value, rate), driven by u."""
+    x, v = st[at], st[at + 1]
+    x, v = fa[0] * x + fa[1] * v + fa[4] * u, fa[2] * x + fa[3] * v + fa[5] * u
+    # a state decaying towards 0 (a shut valve's flow) would reach subnormal numbers, on which the
+    # arithmetic runs ~100x slower (measured: the controller's cost x4); flush them
+    st[at] = x if abs(x) > 1e-200 else 0.0
+    st[at + 1] = v if abs(v) > 1e-200 else 0.0
+
+
+@njit(cache=True)
+def reset(hp, st, p1, p2):
+    """Start: filters at rest at the measured pressures, valves shut, theta nominal, covariance P0 I."""
+    st[:] = 0.0
+    st[HS_P1], st[HS_P2] = p1, p2
+    for c in range(5):
+        st[HS_TH + c] = 1.0
+    st[HS_TH + 5] = 1.0
+    for k in range(N_THETA):
+        st[HS_P + k * N_THETA + k] = hp[HP_P0]
+
+
+@njit(cache=True)
+def beta_hat(hp, st):
+    """Estimated bulk modulus [Pa]."""
+    return hp[HP_BNOM] * st[HS_TH + 5]
+
+
+@njit(cache=True)
+def gain_hat(st, c):
+    """Estimated flow-gain ratio of cartridge c (0-based): plant flow / nominal flow."""
+    return st[HS_TH + c] / st[HS_TH + 5]
+
+
+@njit(cache=True, inline="always")
+def _p_row_dot(st, j, phi):
+    """(P phi)_j, P the covariance stored row-major in st."""
+    acc = 0.0
+    for k in range(N_THETA):
+        acc += st[HS_P + j * N_THETA + k] * phi[k]
+    return acc
+
+
+@njit(cache=True)
+def _rls(hp, st, phi, y):
+    """One recursive-least-squares update of theta with regressor phi and measurement y (both scaled).
+    Written with tuples and loops: it runs twice per joint per control sample and must not allocate."""
+    pphi = (_p_row_dot(st, 0, phi), _p_row_dot(st, 1, phi), _p_row_dot(st, 2, phi),
+            _p_row_dot(st, 3, phi), _p_row_dot(st, 4, phi), _p_row_dot(st, 5, phi))
+    denom = hp[HP_NOISE]
+    err = y
+    for j in range(N_THETA):
+        denom += phi[j] * pphi[j]
+        err -= phi[j] * st[HS_TH + j]
+    inv = 1.0 / denom
+    for j in range(N_THETA):
+        kj = pphi[j] * inv
+        st[HS_TH + j] += kj * err
+        for k in range(j, N_THETA):              # P stays symmetric: update one triangle, mirror it
+            d = kj * pphi[k]
+            st[HS_P + j * N_THETA + k] -= d
+            if k != j:
+                st[HS_P + k * N_THETA + j] -= d
+
+
+@njit(cache=True)
+def _project(hp, st):
+    b = min(max(st[HS_TH + 5], hp[HP_BMIN] / hp[HP_BNOM]), hp[HP_BMAX] / hp[HP_BNOM])
+    for c in range(5):
+        g = min(max(st[HS_TH + c] / st[HS_TH + 5], G_MIN), G_MAX) if st[HS_TH + 5] > 0.0 else 1.0
+        st[HS_TH + c] = g * b
+    st[HS_TH + 5] = b
+
+
+@njit(cache=True)
+def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
+    """One control sample: modelled flows from the observer, filters, two RLS updates (head, rod), projection,
+    then the observer advanced over the next period with the commands volts_i just set."""
+    vr = hp[HP_VROWS:HP_VROWS + 5 * VP_SIZE]
+    fa = hp[HP_FIL:HP_FIL + 6]
+    drops = (p1 - pt, ps - p1, p1 - p2, ps - p2, p2 - pt)          # Fig. 1: each cartridge's port drop
+    for c in range(5):
+        row = vr[c * VP_SIZE:(c + 1) * VP_SIZE]
+        q = orifice_flow(row[0], st[HS_X + 2 * c], drops[c], row[1])[0]
+        filter2(fa, st, HS_F + 2 * c, q / FLOW_SCALE)
+    filter2(fa, st, HS_P1, p1)
+    filter2(fa, st, HS_P2, p2)
+    filter2(fa, st, HS_V, xdot / FLOW_SCALE)
+    f0, f1, f2, f3, f4 = st[HS_F], st[HS_F + 2], st[HS_F + 4], st[HS_F + 6], st[HS_F + 8]
+    fv = st[HS_V]
+    scale = 1.0 / (hp[HP_BNOM] * FLOW_SCALE)
+    if p1 > P_VALID:
+        _rls(hp, st, (-f0, f1, -f2, 0.0, 0.0, -a1 * fv), v1 * st[HS_P1 + 1] * scale)
+    if p2 > P_VALID:
+        _rls(hp, st, (0.0, 0.0, f2, f3, -f4, a2 * fv), v2 * st[HS_P2 + 1] * scale)
+    _project(hp, st)
+    for c in range(5):
+        row = vr[c * VP_SIZE:(c + 1) * VP_SIZE]
+        st[HS_X + 2 * c], st[HS_X + 2 * c + 1] = opening_step(row, volts_i[c], st[HS_X + 2 * c], st[HS_X + 2 * c + 1])

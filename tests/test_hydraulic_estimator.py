@@ -1,0 +1,71 @@
+"""The hydraulic estimator (controllers.hydraulic_estimator) against a plant whose bulk modulus and cartridge
+gains are known: fed the plant's own pressures (with transducer noise), stroke and velocity, and the volts
+that drove it, it must recover them. And the closed loop: the estimates the ARC controller uses."""
+
+import numpy as np
+import pytest
+
+from boomsim.cosim import Simulation, nominal_hydraulics
+from boomsim.scenario import load_scenario
+from controllers import hydraulic_estimator as hest
+from controllers.arc import velocity_filter
+
+from conftest import SCENARIOS
+
+# the plant: bulk modulus -25 %, each cartridge's gain off by its own amount (nominal rated flow 3.3e-4)
+BETA = 7.5e8
+RATED = (2.97e-4, 3.63e-4, 2.8e-4, 3.8e-4, 3.135e-4)
+OFF_NOMINAL = [f"hydraulics.fluid.bulk_modulus={BETA}"] + [
+    f"hydraulics.valves.v{k + 1}.rated_flow={q}" for k, q in enumerate(RATED)]
+# open loop, every cartridge of the boom used: raise (2, 5), retract (4, 1), lower by regeneration (3, 1)
+VOLTS = ("[{t=0.0,volts=[0,0,0,0,0]},{t=0.5,volts=[0,4.0,0,0,6.0]},{t=2.0,volts=[0,0,0,0,0]},"
+         "{t=2.5,volts=[4.0,0,0,3.5,0]},{t=3.5,volts=[0,0,0,0,0]},{t=4.0,volts=[2.0,0,4.0,0,0]},"
+         "{t=5.5,volts=[0,0,0,0,0]}]")
+
+
+def _estimator_row(scenario, w, dt):
+    nom = nominal_hydraulics(scenario)
+    hp = np.zeros(hest.HP_SIZE)
+    hp[hest.HP_BNOM], hp[hest.HP_BMIN], hp[hest.HP_BMAX] = nom.fluid.bulk_modulus, 3e8, 2e9
+    hp[hest.HP_NOISE], hp[hest.HP_P0] = 1e-2, 1.0
+    hp[hest.HP_FIL:hest.HP_FIL + 6] = velocity_filter(w, 1.0, dt)
+    for k, v in enumerate(nom.valves["boom"]):
+        hp[hest.HP_VROWS + 10 * k:hest.HP_VROWS + 10 * (k + 1)] = v.kernel_row(
+            dt, nom.fluid.density, nom.fluid.kinematic_viscosity, nom.fluid.critical_reynolds)
+    return hp, nom.cylinders["boom"]
+
+
+def test_recovers_bulk_modulus_and_cartridge_gains_from_pressures():
+    s = load_scenario(SCENARIOS / "open_loop_boom_raise_lower.toml",
+                      OFF_NOMINAL + ["run.duration=6.0", f"control.scripted.boom={VOLTS}"])
+    r = Simulation(s).run()
+    hp, cyl = _estimator_row(s, 100.0, s.run.dt)
+    rng = np.random.default_rng(0)
+    col = r.column
+    p1 = col("boom.p_head_Pa") + rng.normal(0.0, 1e4, len(col("time_s")))
+    p2 = col("boom.p_rod_Pa") + rng.normal(0.0, 1e4, len(col("time_s")))
+    x, v, ps = col("boom.x_m"), col("boom.v_m_s"), col("supply.p_Pa")
+    volts = np.stack([col(f"boom.u_v{k}_V") for k in range(1, 6)], axis=1)
+    vd1, vd2 = cyl.total_dead_volumes
+    st = np.zeros(hest.HS_SIZE)
+    hest.reset(hp, st, p1[0], p2[0])
+    for k in range(len(p1)):
+        hest.step(hp, st, volts[k], p1[k], p2[k], ps[k], 101325.0, vd1 + cyl.head_area * x[k],
+                  vd2 + cyl.rod_area * (cyl.stroke - x[k]), cyl.head_area, cyl.rod_area, v[k])
+    assert hest.beta_hat(hp, st) == pytest.approx(BETA, rel=0.03)
+    for k in range(5):
+        assert hest.gain_hat(st, k) == pytest.approx(RATED[k] / 3.3e-4, rel=0.02), f"valve {k + 1}"
+
+
+def test_closed_loop_estimates_move_to_the_truth_inside_their_bounds():
+    """The paper's 50 lb cycle (plant as in the scenario: beta -25 %, gains -15..+15 %): the ARC controller's
+    beta estimate goes from its nominal 1e9 Pa most of the way to 7.5e8, the flow gains of the cartridges the
+    cycle uses to within 5 % of their true ratios, all inside the projection bounds."""
+    r = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml")).run()
+    t, beta = r.column("time_s"), r.column("ctrl.boom.beta_hat_Pa")
+    assert np.all((beta >= 3e8) & (beta <= 2e9))
+    assert abs(np.mean(beta[t > 5.0]) - BETA) < 0.25 * (1e9 - BETA)
+    for k in (1, 2, 5):                     # 1 (retract, meter-out), 2 (raise, meter-in), 5 (rod -> tank)
+        g = r.column(f"ctrl.boom.flow_gain_v{k}")
+        assert np.all((g >= hest.G_MIN) & (g <= hest.G_MAX))
+        assert g[-1] == pytest.approx(RATED[k - 1] / 3.3e-4, rel=0.05), f"valve {k}"
