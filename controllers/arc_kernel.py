@@ -235,14 +235,24 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first):
 
 
 @njit(cache=True)
-def _partner_acceleration(params, state, n, joint, t):
-    """Reference acceleration of the other joint of the boom-stick pair, if it is controlled here."""
+def _partner(params, state, n, joint):
+    """Block index of the other joint of the boom-stick pair if it is controlled here and started, else -1
+    (a passive partner has its valves shut and moves with this joint)."""
     want = 2 if joint == 1 else (1 if joint == 2 else -1)
     for k in range(n):
         jk = params[H_SIZE + k * J_SIZE:H_SIZE + (k + 1) * J_SIZE]
         if int(jk[J_INDEX]) == want and jk[J_ACTIVE] != 0.0 and state[k * S_SIZE + S_INIT] != 0.0:
-            return reference(jk, state[k * S_SIZE + S_Q0], t)[2]
-    return 0.0
+            return k
+    return -1
+
+
+@njit(cache=True)
+def _partner_acceleration(params, state, n, joint, t):
+    """Reference acceleration of the other joint of the boom-stick pair (0 without one)."""
+    k = _partner(params, state, n, joint)
+    if k < 0:
+        return 0.0
+    return reference(params[H_SIZE + k * J_SIZE:H_SIZE + (k + 1) * J_SIZE], state[k * S_SIZE + S_Q0], t)[2]
 
 
 @njit(cache=True)
@@ -457,15 +467,12 @@ def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torqu
     qdd = _filtered_acceleration(we, st, q[i])
     y = st[S_EU] - m0 * qdd
     phi = le2 * qdd + st[S_EG]
-    want = 2 if joint == 1 else (1 if joint == 2 else -1)
-    for k in range(n):
-        jk = params[H_SIZE + k * J_SIZE:H_SIZE + (k + 1) * J_SIZE]
-        # a passive partner is not filtered (its valves are shut: it moves with this joint, qddot_p ~ 0)
-        if int(jk[J_INDEX]) == want and jk[J_ACTIVE] != 0.0 and jk[J_EST] == EST_PREDICTION:
-            qdd_p = _filtered_acceleration(we, state[k * S_SIZE:(k + 1) * S_SIZE], sensors[k])
-            m23_0 = coupling_inertia(rb, q, 0.0)
-            y -= m23_0 * qdd_p
-            phi += (coupling_inertia(rb, q, 1.0) - m23_0) * qdd_p
+    k = _partner(params, state, n, joint)
+    if k >= 0:
+        qdd_p = _filtered_acceleration(we, state[k * S_SIZE:(k + 1) * S_SIZE], sensors[k])
+        m23_0 = coupling_inertia(rb, q, 0.0)
+        y -= m23_0 * qdd_p
+        phi += (coupling_inertia(rb, q, 1.0) - m23_0) * qdd_p
     eps = y - phi * st[S_M]
     norm = 1.0 + phi * phi / (PHI_NORM * PHI_NORM)
     return jp[J_GME] * phi * eps / norm
