@@ -34,7 +34,7 @@ from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
                                     H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_ACTIVE, J_B0, J_BMAX, J_BMIN, J_CK,
-                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_HE, J_UFG, J_WE, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
+                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_NSEG, J_QMAX, J_QMIN,
                                     J_SEG, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
@@ -61,7 +61,7 @@ GAINS = {
     # tracking law only, off by default: against the nominal flows (+-15 % off) psi z3 drives beta_hat to a
     # projection bound with either sign (measured); the prediction law identifies beta with the flow gains
     "gamma_beta": (J_GB, "1/m^4", 0.0, 0.0, 1e14, "tracking law: adaptation rate of beta_e (theta_3)"),
-    "identification_frequency": (J_HE + hest.HP_FIL, "rad/s", 100.0, 1.0, 1e3,
+    "identification_frequency": (J_WH, "rad/s", 100.0, 1.0, 1e3,
                                  "prediction law: corner of the filter H on pressures and modelled flows"),
     "identification_noise": (J_HE + hest.HP_NOISE, "1", 1.0e-2, 1e-12, 1e6,
                              "prediction law: RLS measurement variance (scaled units, module doc)"),
@@ -195,9 +195,8 @@ class ArcController:
             jp[J_FIL:J_FIL + 6] = velocity_filter(jp[J_WF], jp[J_ZF], info.control_dt)
             jp[J_FEST:J_FEST + 6] = velocity_filter(jp[J_WE], 1.0, info.control_dt)
             jp[J_EST] = laws[law]
-            # the hydraulic estimator's block (the filter corner was read into its first slot above)
-            jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = velocity_filter(jp[J_HE + hest.HP_FIL], 1.0,
-                                                                             info.control_dt)
+            # the hydraulic estimator's block
+            jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = velocity_filter(jp[J_WH], 1.0, info.control_dt)
             jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
             jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]

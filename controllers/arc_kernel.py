@@ -56,8 +56,8 @@ H_SIZE = H_RB + RB_SIZE
 # ---- per joint block
 (J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
  J_BMIN, J_BMAX, J_QMIN, J_QMAX, J_WP, J_WF, J_ZF, J_M0, J_D0, J_B0, J_KP, J_KI, J_KD, J_KV, J_UDB,
- J_NSEG, J_EST, J_WE, J_GME, J_UFG) = range(36)
-J_FIL = 36                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
+ J_NSEG, J_EST, J_WE, J_GME, J_UFG, J_WH) = range(37)
+J_FIL = 37                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
 J_FEST = J_FIL + 6                          # the estimator's regressor filter, same form
 J_HE = J_FEST + 6                           # the hydraulic estimator's block (controllers.hydraulic_estimator)
 J_CK = J_HE + hest.HP_SIZE                  # cylinder kinematics row
