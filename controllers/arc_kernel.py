@@ -316,11 +316,12 @@ def controller_step(t, sensors, state, params, volts, tele):
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
         force = (p1 - pt) * a1 - (p2 - pt) * a2
+        m0, g0, le2, lg = rigid_body(rb, joint, q)
         # one payload, one estimate: every joint's law moves it (applied after the loop). The boom's gravity
         # regressor is strong where the stick's is near zero (stick near vertical)
         if jp[J_EST] == EST_PREDICTION:
             dm_payload += dt * _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, r * force,
-                                                      first)
+                                                      m0, g0, le2, lg, first)
         else:
             dm_payload -= dt * jp[J_GM] * phi_m * z2
         m_lo, m_hi = max(m_lo, jp[J_MMIN]), min(m_hi, jp[J_MMAX])
@@ -329,7 +330,6 @@ def controller_step(t, sensors, state, params, volts, tele):
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
         z3 = force - f_d
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
-        _, g0, _, lg = rigid_body(rb, joint, q)
         qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
         h = 1e-4
         qp = q.copy()
@@ -445,18 +445,17 @@ def _filtered_acceleration(we, st, q_now):
 
 
 @njit(cache=True)
-def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torque, first):
+def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torque, m0, g0, le2, lg, first):
     """Payload rate [kg/s] from the prediction error of the joint's own dynamics (indirect estimation;
     ARC_DERIVATION.md sec. 2). Both sides of M qddot + G = r F + T, filtered by H = we^2 / (s + we)^2:
 
         H[rF - G0] - M0 H[qddot] - M23_0 H[qddot_p] = m (le2 H[qddot] + H[g lg] + m23_1 H[qddot_p])
 
-    (p: the boom-stick partner), normalised gradient on the error eps = left - m_hat (right's regressor).
+    (p: the boom-stick partner; m0, g0, le2, lg: `rigid_body` at q), normalised gradient on the error eps = left - m_hat (right's regressor).
     No torque term: on boom sweeps g lg hardly varies, so a constant torque and the payload are nearly
     collinear and such a term took most of the load (45 kg read as 8 kg, measured)."""
     st = state[i * S_SIZE:(i + 1) * S_SIZE]
     fe = jp[J_FEST:J_FEST + 6]
-    m0, g0, le2, lg = rigid_body(rb, joint, q)
     if first:                               # start the filters in steady state: no start-up transient
         st[S_EQ], st[S_EQD], st[S_EU], st[S_EUD], st[S_EG], st[S_EGD] = \
             q[i], 0.0, torque - g0, 0.0, GRAVITY * lg, 0.0
