@@ -21,7 +21,6 @@ after each update: beta into its bounds, each g_c into [G_MIN, G_MAX].
 
 from __future__ import annotations
 
-import numpy as np
 from numba import njit
 
 from boomsim.hydraulics.orifice import orifice_flow
