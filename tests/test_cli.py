@@ -137,3 +137,33 @@ def test_ctrl_c_leaves_a_valid_recording_marked_interrupted(tmp_path):
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "interrupted" and 0 < summary["sim_time_s"] < 3000
     _rrd_verify(tmp_path / "recording.rrd")
+
+
+def test_compare_writes_figures_and_the_saving_against_the_baseline(tmp_path, capsys):
+    """`boomsim compare`: one scenario, two controllers; figures, comparison.json, and each run's summary
+    carrying its saving against the four-way ARC of the same scenario (0 % for the baseline itself)."""
+    paper = GOOD.parent / "paper_boom_50lb.toml"
+    code = main(["compare", str(paper), "--controllers", "pv-arc,4way-arc", "--out", str(tmp_path), "--quiet",
+                 "--set", "run.duration=4.0"])
+    assert code == 0
+    for name in ("pv-arc", "4way-arc"):
+        assert (tmp_path / name / "figure.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "comparison.png").is_file()
+    rows = {r["controller"]: r for r in json.loads((tmp_path / "comparison.json").read_text())}
+    pv, fw = rows["pv-arc"], rows["4way-arc"]
+    expected = 100.0 * (1.0 - pv["supply_cp_J"] / fw["supply_cp_J"])
+    assert pv["saving_percent"]["4way-arc"]["constant_pressure"] == pytest.approx(expected)
+    assert fw["saving_percent"]["4way-arc"]["constant_pressure"] == pytest.approx(0.0)
+    summary = json.loads((tmp_path / "pv-arc" / "summary.json").read_text())
+    assert summary["energy"]["saving_percent"]["4way-arc"]["constant_pressure"] == pytest.approx(expected)
+    assert "saving vs 4way-arc" in capsys.readouterr().out
+
+
+def test_report_compares_only_runs_of_the_same_scenario(tmp_path):
+    """A four-way run of another payload is no baseline for this one."""
+    for name, scen, ctrl in (("a", "paper_boom_50lb", "pv-arc"), ("b", "paper_boom_0lb", "4way-arc")):
+        assert main(["run", str(GOOD.parent / f"{scen}.toml"), "--out", str(tmp_path / name), "--quiet",
+                     "--no-recording", "--set", "run.duration=1.0", "--set", f'control.controller="{ctrl}"']) == 0
+    assert main(["report", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path)]) == 0
+    rows = {r["controller"]: r for r in json.loads((tmp_path / "comparison.json").read_text())}
+    assert "saving_percent" not in rows["pv-arc"]

@@ -3,7 +3,9 @@
 Per run, `figure.png` in the spirit of the paper's Figs. 3-4 for each moving joint: reference and actual
 angle, tracking error, chamber and supply pressures, valve commands, working mode, and the cumulative supply
 energy with the load-sensing line. For several runs, `comparison.png` and `comparison.json`: energies,
-errors and the saving of each run against the four-way ARC (and PID) baselines when they are present.
+errors and the saving of each run against the four-way ARC (and PID) baselines when they are present. A
+baseline counts only for runs of the same scenario and payload; each such run's summary.json also gets
+`energy.saving_percent` = {baseline: {constant_pressure, load_sensing}}.
 
 Needs matplotlib (the `report` extra).
 """
@@ -16,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from boomsim.errors import InputError
-from boomsim.output import read_signals
+from boomsim.output import read_signals, write_summary
 
 BASELINES = ("4way-arc", "pid")
 
@@ -117,15 +119,21 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
                                           for j in joints if f"ctrl.{j}.q_ref_rad" in sig
                                           and not np.all(np.isnan(sig[f"ctrl.{j}.q_ref_rad"]))},
         })
-    for base in BASELINES:
-        ref = next((r for r in rows if r["controller"] == base), None)
-        if ref is None or ref["supply_cp_J"] <= 0:
-            continue
-        for r in rows:
+    for r in rows:
+        for base in BASELINES:
+            ref = next((b for b in rows if b["controller"] == base and b["scenario"] == r["scenario"]
+                        and b["payload_kg"] == r["payload_kg"]), None)
+            if ref is None or ref["supply_cp_J"] <= 0:
+                continue
             r.setdefault("saving_percent", {})[base] = {
                 "constant_pressure": 100.0 * (1.0 - r["supply_cp_J"] / ref["supply_cp_J"]),
                 "load_sensing": 100.0 * (1.0 - r["supply_ls_J"] / ref["supply_ls_J"]) if ref["supply_ls_J"] > 0 else None,
             }
+        if "saving_percent" in r:
+            path = Path(r["run"]) / "summary.json"
+            summary = json.loads(path.read_text())
+            summary["energy"]["saving_percent"] = r["saving_percent"]
+            write_summary(path, summary)
     fig, (ax_e, ax_err) = plt.subplots(1, 2, figsize=(13, 4.5))
     labels = [f"{r['controller']}\n{r['payload_kg']:.0f} kg" for r in rows]
     x = np.arange(len(rows))
