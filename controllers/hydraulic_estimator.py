@@ -52,10 +52,11 @@ def filter2(fa, st, at, u):
     state st[at], st[at + 1] (value, rate), driven by u."""
     x, v = st[at], st[at + 1]
     x, v = fa[0] * x + fa[1] * v + fa[4] * u, fa[2] * x + fa[3] * v + fa[5] * u
-    # a state decaying towards 0 (a shut valve's flow) would reach subnormal numbers, on which the
-    # arithmetic runs ~100x slower (measured: the controller's cost x4); flush them
-    st[at] = x if abs(x) > 1e-200 else 0.0
-    st[at + 1] = v if abs(v) > 1e-200 else 0.0
+    # a state decaying towards 0 (a shut valve's flow) would reach subnormal numbers, and so would the
+    # RLS products of such regressors; that arithmetic runs ~100x slower (measured: the controller's cost
+    # x4). Flush far above that: 1e-30 is nothing in any unit used here (scaled flows are O(1))
+    st[at] = x if abs(x) > 1e-30 else 0.0
+    st[at + 1] = v if abs(v) > 1e-30 else 0.0
 
 
 @njit(cache=True)
