@@ -28,7 +28,6 @@ design and the derivation of what the paper omits are in `controllers/ARC_DERIVA
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
@@ -40,6 +39,7 @@ from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, 
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from boomsim.hydraulics.valve import VP_SIZE
 from controllers import hydraulic_estimator as hest
+from controllers.filters import coefficients as filter_coefficients
 from controllers.base import PlantInfo, SensorReadings
 from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row
 
@@ -117,14 +117,6 @@ MODES = {
 }
 
 
-def velocity_filter(w: float, zeta: float, dt: float) -> np.ndarray:
-    """Exact zero-order-hold discretisation of xf'' = w^2 (q - xf) - 2 zeta w xf' over the control period dt
-    [s]: (Ad row-major, Bd) with [xf, xf']_{k+1} = Ad [xf, xf']_k + Bd q_k."""
-    a = np.array([[0.0, 1.0, 0.0], [-w * w, -2.0 * zeta * w, w * w], [0.0, 0.0, 0.0]])
-    e = expm(a * dt)                    # augmented matrix: the last column is Bd
-    return np.array([e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]])
-
-
 def _number(value, lo, hi, where, unit):
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
         raise InputError(where, f"got {value!r}; allowed: a number in [{lo:g}, {hi:g}] {unit}".rstrip())
@@ -192,11 +184,11 @@ class ArcController:
                 value = per_joint.get(key, gains.get(key, default))
                 field = f"{where}.gains.{joint}.{key}" if key in per_joint else f"{where}.gains.{key}"
                 jp[idx] = _number(value, lo, hi, field, unit)
-            jp[J_FIL:J_FIL + 6] = velocity_filter(jp[J_WF], jp[J_ZF], info.control_dt)
-            jp[J_FEST:J_FEST + 6] = velocity_filter(jp[J_WE], 1.0, info.control_dt)
+            jp[J_FIL:J_FIL + 6] = filter_coefficients(jp[J_WF], jp[J_ZF], info.control_dt)
+            jp[J_FEST:J_FEST + 6] = filter_coefficients(jp[J_WE], 1.0, info.control_dt)
             jp[J_EST] = laws[law]
             # the hydraulic estimator's block
-            jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = velocity_filter(jp[J_WH], 1.0, info.control_dt)
+            jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = filter_coefficients(jp[J_WH], 1.0, info.control_dt)
             jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
             jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]

@@ -36,7 +36,7 @@ from numba import carray, cfunc, njit
 
 from boomsim.hydraulics.orifice import orifice_flow
 from controllers import hydraulic_estimator as hest
-from controllers.hydraulic_estimator import filter2
+from controllers.filters import filter2
 from controllers.base import KERNEL_SIGNATURE, Kernel
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  GRAVITY,

@@ -25,6 +25,7 @@ from numba import njit
 
 from boomsim.hydraulics.orifice import orifice_flow
 from boomsim.hydraulics.valve import VP_SIZE, opening_step
+from controllers.filters import filter2
 
 N_THETA = 6
 P_VALID = 2.0e5                  # Pa abs: below this a chamber may hold air or vapour
@@ -33,7 +34,7 @@ G_MIN, G_MAX = 0.5, 1.5          # projection of the flow-gain ratios
 
 # ---- parameter block (per joint)
 (HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0) = range(5)
-HP_FIL = 5                       # H: Ad (2x2 row-major), Bd (2), exact zero-order-hold discretisation
+HP_FIL = 5                       # H: controllers.filters.coefficients
 HP_VROWS = HP_FIL + 6            # five nominal cartridge rows (boomsim.hydraulics.valve, VP_* layout)
 HP_SIZE = HP_VROWS + 5 * VP_SIZE
 # ---- state block (per joint)
@@ -44,19 +45,6 @@ HS_X = HS_V + 2                  # poppet observer (opening, rate) x 5
 HS_TH = HS_X + 10                # theta / beta_nom: [beta g_1..g_5, beta]
 HS_P = HS_TH + N_THETA           # covariance, row-major
 HS_SIZE = HS_P + N_THETA * N_THETA
-
-
-@njit(cache=True)
-def filter2(fa, st, at, u):
-    """One step of the second-order filter discretised exactly (Ad = fa[0:4] row-major, Bd = fa[4:6]) on the
-    state st[at], st[at + 1] (value, rate), driven by u."""
-    x, v = st[at], st[at + 1]
-    x, v = fa[0] * x + fa[1] * v + fa[4] * u, fa[2] * x + fa[3] * v + fa[5] * u
-    # a state decaying towards 0 (a shut valve's flow) would reach subnormal numbers, and so would the
-    # RLS products of such regressors; that arithmetic runs ~100x slower (measured: the controller's cost
-    # x4). Flush far above that: 1e-30 is nothing in any unit used here (scaled flows are O(1))
-    st[at] = x if abs(x) > 1e-30 else 0.0
-    st[at + 1] = v if abs(v) > 1e-30 else 0.0
 
 
 @njit(cache=True)

@@ -8,7 +8,7 @@ import pytest
 from boomsim.cosim import Simulation, nominal_hydraulics
 from boomsim.scenario import load_scenario
 from controllers import hydraulic_estimator as hest
-from controllers.arc import velocity_filter
+from controllers.filters import coefficients
 
 from conftest import SCENARIOS
 
@@ -28,7 +28,7 @@ def _estimator_row(scenario, w, dt):
     hp = np.zeros(hest.HP_SIZE)
     hp[hest.HP_BNOM], hp[hest.HP_BMIN], hp[hest.HP_BMAX] = nom.fluid.bulk_modulus, 3e8, 2e9
     hp[hest.HP_NOISE], hp[hest.HP_P0] = 1e-2, 1.0
-    hp[hest.HP_FIL:hest.HP_FIL + 6] = velocity_filter(w, 1.0, dt)
+    hp[hest.HP_FIL:hest.HP_FIL + 6] = coefficients(w, 1.0, dt)
     for k, v in enumerate(nom.valves["boom"]):
         hp[hest.HP_VROWS + 10 * k:hest.HP_VROWS + 10 * (k + 1)] = v.kernel_row(
             dt, nom.fluid.density, nom.fluid.kinematic_viscosity, nom.fluid.critical_reynolds)
