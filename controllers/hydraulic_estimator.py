@@ -31,6 +31,7 @@ N_THETA = 6
 P_VALID = 2.0e5                  # Pa abs: below this a chamber may hold air or vapour
 FLOW_SCALE = 1.0e-4              # m^3/s: regressors are scaled by this (theta then is O(1))
 G_MIN, G_MAX = 0.5, 1.5          # projection of the flow-gain ratios
+G_PRIOR = 0.04                   # prior variance of each gain ratio (sd 0.2: cartridge tolerances ~10 %)
 
 # ---- parameter block (per joint)
 (HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0) = range(5)
@@ -49,14 +50,17 @@ HS_SIZE = HS_P + N_THETA * N_THETA
 
 @njit(cache=True)
 def reset(hp, st, p1, p2):
-    """Start: filters at rest at the measured pressures, valves shut, theta nominal, covariance P0 I."""
+    """Start: filters at rest at the measured pressures, valves shut, theta nominal. The covariance is the
+    prior "beta unknown (variance P0), each gain near 1 (variance G_PRIOR)": P0 1 1^T + G_PRIOR diag(1,..,1,0)
+    in theta = beta [g, 1]. The common part moves every beta g_c with beta, so a cartridge that has not
+    carried flow yet keeps g_c = 1 while beta is learnt (with P0 I alone its g_c drifted as 1 / beta_hat)."""
     st[:] = 0.0
     st[HS_P1], st[HS_P2] = p1, p2
-    for c in range(5):
+    for c in range(N_THETA):
         st[HS_TH + c] = 1.0
-    st[HS_TH + 5] = 1.0
-    for k in range(N_THETA):
-        st[HS_P + k * N_THETA + k] = hp[HP_P0]
+    for j in range(N_THETA):
+        for k in range(N_THETA):
+            st[HS_P + j * N_THETA + k] = hp[HP_P0] + (G_PRIOR if (j == k and j < 5) else 0.0)
 
 
 @njit(cache=True)
