@@ -66,7 +66,7 @@ GAINS = {
     "identification_noise": (J_HE + hest.HP_NOISE, "1", 1.0e-2, 1e-12, 1e6,
                              "prediction law: RLS measurement variance (scaled units, module doc)"),
     "identification_covariance": (J_HE + hest.HP_P0, "1", 1.0, 0.0, 1e6,
-                                  "prediction law: RLS initial covariance (prior spread of theta / beta_nom)"),
+                                  "prediction law: prior variance of beta / beta_nom (gains: sd 0.2 about 1)"),
     "use_flow_gains": (J_UFG, "1", 1.0, 0.0, 1.0,
                        "prediction law: 1 = inverse valve maps use the identified flow gains, 0 = nominal"),
     "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
