@@ -291,11 +291,6 @@ def controller_step(t, sensors, state, params, volts, tele):
         v2 = ck[CK_VD2] + a2 * (ck[CK_STROKE] - x)
         xdot = r * qdot
         vp = jp[J_VALVES:J_VALVES + 20]
-        if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
-            # the inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known)
-            vp = vp.copy()
-            for c in range(5):
-                vp[4 * c] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
         for c in range(5):
             volts[i, c] = 0.0
         if jp[J_ACTIVE] == 0.0:              # passive: valves shut, nothing to track
@@ -312,6 +307,11 @@ def controller_step(t, sensors, state, params, volts, tele):
             _linked_pair(vp, volts, i, min(max(u, -1.0), 1.0) * (1.0 if r > 0.0 else -1.0), jp[J_UDB])
             te[1] = M_FOURWAY
             continue
+        if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
+            # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known)
+            vp = vp.copy()
+            for c in range(5):
+                vp[4 * c] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
@@ -363,7 +363,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             if jp[J_EST] == EST_PREDICTION:
                 _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot)
             else:
-                st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
+                _tracking_beta(jp, st, beta, psi, z3, dt)
             te[1] = M_FOURWAY
             continue
         # 3a. task level: the mode, from the load force the model predicts along the reference (F_d at z1 = z2
@@ -423,18 +423,18 @@ def controller_step(t, sensors, state, params, volts, tele):
             volts[i, 0] = flow_to_volts(vp[0:4], -q_head, p1 - pt, qdz)
             volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz)
             volts[i, 4] = flow_to_volts(vp[16:20], -q_rod, p2 - pt, qdz)
-        # beta adaptation only while the working flow is realisable: well above the dead zone and no cartridge
-        # saturated (flow the valves cannot deliver would otherwise read as a softer fluid and drive beta_hat
-        # to its bound)
-        q_work = q_head if head_works else q_rod
-        saturated = False
-        for c in range(5):
-            if c != 4 or mode != M_ROR:
-                saturated = saturated or volts[i, c] >= vp[4 * c + 3]
         if jp[J_EST] == EST_PREDICTION:
             _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot)
-        elif abs(q_work) > 3.0 * qdz and not saturated:
-            st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
+        else:
+            # the tracking law only while the working flow is realisable: well above the dead zone and no
+            # cartridge saturated (flow the valves cannot deliver would read as a softer fluid)
+            q_work = q_head if head_works else q_rod
+            saturated = False
+            for c in range(5):
+                if c != 4 or mode != M_ROR:
+                    saturated = saturated or volts[i, c] >= vp[4 * c + 3]
+            if abs(q_work) > 3.0 * qdz and not saturated:
+                _tracking_beta(jp, st, beta, psi, z3, dt)
     _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
 
 
@@ -475,6 +475,12 @@ def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torqu
     eps = y - phi * st[S_M]
     norm = 1.0 + phi * phi / (PHI_NORM * PHI_NORM)
     return jp[J_GME] * phi * eps / norm
+
+
+@njit(cache=True)
+def _tracking_beta(jp, st, beta, psi, z3, dt):
+    """The paper's gradient law for theta_3: beta_hat' = Proj(gamma_b psi z3) (ARC_DERIVATION.md sec. 3)."""
+    st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
 
 
 @njit(cache=True)
