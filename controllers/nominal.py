@@ -18,14 +18,18 @@ Only the diagonal of the mass matrix is used (the coupling is left to the robust
 Cylinder kinematics, exact for the URDF geometry: with a the base pin relative to the joint origin (parent
 frame), b the rod pin in the child frame and u the joint axis, L(q) = |R_u(q) b - a| and
 dL/dq = ((R b - a) . (u x R b)) / L, the moment arm dx_L/dq of eq. 1.
+
+The URDF is read with MuJoCo's own URDF parser (`MjSpec.from_file`, not compiled, so every link is still a
+body with its URDF origin and inertial): the same reading as any URDF tool, without the second of import
+time that yourdfpy's trimesh costs every run. `tests/test_model.py` checks the kinematics against yourdfpy.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
+import mujoco
 import numpy as np
-import yourdfpy
 
 GRAVITY = 9.81
 
@@ -39,51 +43,58 @@ RB_SIZE = 14
 CK_SIZE = 15
 
 
-def _float(x, default=0.0) -> float:
-    return float(x) if x is not None else default
+def _spec(urdf_path: Path) -> mujoco.MjSpec:
+    return mujoco.MjSpec.from_file(str(urdf_path))
+
+
+def _frame(body) -> tuple[np.ndarray, np.ndarray]:
+    """A link's origin in its parent link's frame: rotation (3, 3) and translation (3,)."""
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(body.quat, dtype=float))
+    return rot.reshape(3, 3), np.asarray(body.pos, dtype=float)
+
+
+def _inertial(body) -> tuple[float, np.ndarray, np.ndarray]:
+    """Mass [kg], centre of mass in the link frame [m], inertia about it [kg m^2] (URDF <inertial>)."""
+    ixx, iyy, izz, ixy, ixz, iyz = np.asarray(body.fullinertia, dtype=float)
+    inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+    return float(body.mass), np.asarray(body.ipos, dtype=float), inertia
 
 
 def rigid_body_row(urdf_path: Path) -> np.ndarray:
     """Nominal link parameters of the swing-boom-stick arm from its URDF (module doc)."""
-    robot = yourdfpy.URDF.load(str(urdf_path), load_meshes=False, build_collision_scene_graph=False)
-    links = robot.link_map
-    joints = robot.joint_map
-
-    def inertial(name):
-        inert = links[name].inertial
-        return (_float(inert.mass), np.asarray(inert.origin)[:3, 3] if inert.origin is not None else np.zeros(3),
-                np.asarray(inert.inertia))
-
-    m_b, c_b, i_b = inertial("boom")
-    m_s, c_s, i_s = inertial("stick")
-    m_t, _, i_t = inertial("payload_mount")
-    m_T, c_T, i_T = inertial("turret")
+    spec = _spec(urdf_path)
+    m_b, c_b, i_b = _inertial(spec.body("boom"))
+    m_s, c_s, i_s = _inertial(spec.body("stick"))
+    m_t, _, i_t = _inertial(spec.body("payload_mount"))
+    m_T, c_T, i_T = _inertial(spec.body("turret"))
     row = np.zeros(RB_SIZE)
     row[RB_MB], row[RB_CB], row[RB_IB] = m_b, c_b[0], i_b[1, 1]
-    row[RB_LB] = np.asarray(joints["stick"].origin)[0, 3]
+    row[RB_LB] = _frame(spec.body("stick"))[1][0]
     row[RB_MS], row[RB_CS], row[RB_IS] = m_s, c_s[0], i_s[1, 1]
-    row[RB_LS] = np.asarray(joints["payload_mount_joint"].origin)[0, 3]
+    row[RB_LS] = _frame(spec.body("payload_mount"))[1][0]
     row[RB_MT], row[RB_IT] = m_t, i_t[1, 1]
     row[RB_MTURRET], row[RB_CTURRET], row[RB_ITURRET] = m_T, float(np.hypot(c_T[0], c_T[1])), i_T[2, 2]
-    row[RB_XB0] = np.asarray(joints["boom"].origin)[0, 3]
+    row[RB_XB0] = _frame(spec.body("boom"))[1][0]
     return row
 
 
 def cylinder_rows(urdf_path: Path, joint_names, cylinders) -> np.ndarray:
-    """Per cylinder: pins and axis (module doc) and the nominal cylinder data (areas, dead volumes, stroke)."""
-    robot = yourdfpy.URDF.load(str(urdf_path), load_meshes=False, build_collision_scene_graph=False)
-    jm = robot.joint_map
+    """Per cylinder: pins and axis (module doc) and the nominal cylinder data (areas, dead volumes, stroke).
+
+    The pins are the links `<joint>_cyl_base` (on the joint's parent) and `<joint>_cyl_rod` (on its child)."""
+    spec = _spec(urdf_path)
     rows = np.zeros((len(joint_names), CK_SIZE))
     for i, name in enumerate(joint_names):
-        joint = jm[name]
-        origin = np.asarray(joint.origin)
-        base_pin = np.asarray(jm[f"{name}_cyl_base_joint"].origin)[:3, 3]
-        rod_pin = np.asarray(jm[f"{name}_cyl_rod_joint"].origin)[:3, 3]
+        joint = spec.joint(name)
+        rot, origin = _frame(joint.parent)             # the joint's child link, in the parent's frame
+        base_pin = _frame(spec.body(f"{name}_cyl_base"))[1]
+        rod_pin = _frame(spec.body(f"{name}_cyl_rod"))[1]
         # the base pin sits on the joint's parent: express it relative to the joint origin, in the joint frame
-        a = origin[:3, :3].T @ (base_pin - origin[:3, 3])
-        rows[i, CK_A:CK_A + 3] = a
+        rows[i, CK_A:CK_A + 3] = rot.T @ (base_pin - origin)
         rows[i, CK_B:CK_B + 3] = rod_pin
-        rows[i, CK_U:CK_U + 3] = np.asarray(joint.axis) / np.linalg.norm(joint.axis)
+        axis = np.asarray(joint.axis, dtype=float)
+        rows[i, CK_U:CK_U + 3] = axis / np.linalg.norm(axis)
         c = cylinders[name]
         vd1, vd2 = c.total_dead_volumes
         rows[i, CK_LCLOSED], rows[i, CK_A1], rows[i, CK_A2] = c.closed_length, c.head_area, c.rod_area

@@ -193,14 +193,24 @@ def test_a_users_python_controller_runs_beside_ours(tmp_path, monkeypatch):
     assert r.summary["status"] == "completed" and sim.controller.samples == 501
 
 
+#: what `controllers/` may use of mujoco: its URDF reader for the nominal drawing, never a model, data or step
+MUJOCO_FOR_CONTROLLERS = {"MjSpec", "from_file", "mju_quat2Mat"}
+
+
 def test_controllers_never_touch_the_plant():
-    """Architecture: the controller package imports neither mujoco nor the plant's hydraulics state."""
+    """Architecture: the controller package imports nothing of the plant (boomsim's model, hydraulics network,
+    co-simulation), and uses mujoco only to read the nominal URDF (no MjModel, MjData, compile or step)."""
     for path in (ROOT / "controllers").glob("*.py"):
         tree = ast.parse(path.read_text())
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert not any(n.startswith("mujoco") or n.startswith("boomsim.cosim") or n.startswith("boomsim.hydraulics.network")
+        assert not any(n.startswith(("boomsim.cosim", "boomsim.hydraulics.network", "boomsim.model"))
                        for n in names), path.name
+        assert not any(isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("mujoco")
+                       for n in ast.walk(tree)), f"{path.name}: use mujoco.<name>, so its use is visible"
+        used = {n.attr for n in ast.walk(tree)
+                if isinstance(n, ast.Attribute) and isinstance(n.value, ast.Name) and n.value.id == "mujoco"}
+        assert used <= MUJOCO_FOR_CONTROLLERS, f"{path.name} uses mujoco.{sorted(used - MUJOCO_FOR_CONTROLLERS)}"
 
 
 def test_controller_rate_is_its_own_and_the_closed_loop_converges_in_the_plant_step():
