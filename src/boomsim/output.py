@@ -15,7 +15,9 @@ def write_signals(path: Path, result) -> None:
     table = pa.table({name: pa.array(result.signals[:, i]) for i, name in enumerate(result.columns)})
     table = table.replace_schema_metadata({"scenario": result.scenario.name,
                                            "units": "SI; the unit is the last part of each column name"})
-    pq.write_table(table, path)
+    # float signals do not repeat: dictionary pages only cost time (60 -> 13 ms for 10k rows x 125 columns)
+    # and size (4.0 -> 3.6 MB); per-page statistics serve no reader of these files
+    pq.write_table(table, path, use_dictionary=False, write_statistics=False)
 
 
 def _clean(obj):
@@ -37,13 +39,13 @@ def write_summary(path: Path, summary: dict) -> None:
 
 def write_run(out_dir: Path, result, recording: bool = True) -> dict[str, Path]:
     """Write the three files of a run into out_dir (created); returns their paths."""
-    from boomsim.recording import write_recording
-
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"signals": out_dir / "signals.parquet", "summary": out_dir / "summary.json"}
     write_signals(paths["signals"], result)
     if recording:
+        from boomsim.recording import write_recording      # rerun costs ~0.4 s of import: only when used
+
         paths["recording"] = out_dir / "recording.rrd"
         write_recording(paths["recording"], result)
     write_summary(paths["summary"], result.summary)
