@@ -258,7 +258,9 @@ class Simulation:
         self.info = info
         self.rng = np.random.default_rng(s.run.seed)
 
-    def run(self, progress: bool = False) -> RunResult:
+    def run(self, progress: bool = False, wall_limit: float | None = None) -> RunResult:
+        """Run the scenario to its end, a divergence, Ctrl-C or, with `wall_limit` [s], that much wall time
+        (status "timeout"; checked every 0.5 s of simulated time). The result keeps what was recorded."""
         s, plant = self.scenario, self.plant
         m, d, net = plant.model, plant.data, plant.net
         ctrl = self.controller
@@ -325,6 +327,10 @@ class Simulation:
                 elif code == _CODE_CHUNK:
                     if d.warning[warn_badqacc].number > 0:
                         status, message = "diverged", f"MuJoCo reported an unstable acceleration by t = {k * dt:.4f} s"
+                        break
+                    if wall_limit is not None and k < n_steps and time.perf_counter() - wall0 > wall_limit:
+                        status, message = "timeout", (f"stopped at the wall-time limit of {wall_limit:g} s "
+                                                      f"at t = {k * dt:.4f} s")
                         break
                     if bar is not None:
                         bar.update(round(k * dt - bar.n, 6))

@@ -123,18 +123,24 @@ def apply_override(raw: dict, assignment: str) -> None:
     if "=" not in assignment:
         raise InputError("--set", f"got {assignment!r}; expected key=value, e.g. plant.payload=22.7")
     key, text = assignment.split("=", 1)
-    parts = [p for p in key.strip().split(".") if p]
-    if not parts:
-        raise InputError("--set", f"got {assignment!r}; the key is empty")
     try:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = text.strip()
+    set_value(raw, key.strip(), value, "--set")
+
+
+def set_value(raw: dict, key: str, value: Any, where: str) -> None:
+    """Set the field at a dotted key (`hydraulics.valves.v3.rated_flow`) of a raw scenario table, creating
+    the tables on the way (the value is validated later with the rest of the scenario)."""
+    parts = [p for p in key.split(".") if p]
+    if not parts:
+        raise InputError(where, f"got {key!r}; the key is empty")
     node = raw
     for p in parts[:-1]:
         node = node.setdefault(p, {})
         if not isinstance(node, dict):
-            raise InputError(f"--set {key}", f"{p!r} is not a table")
+            raise InputError(f"{where} {key}", f"{p!r} is not a table")
     node[parts[-1]] = value
 
 
