@@ -13,7 +13,7 @@ import pytest
 from boomsim.cli import main
 from boomsim.output import read_signals
 
-from conftest import ROOT, SCENARIOS
+from conftest import ROOT, SCENARIOS, assert_input_error
 
 GOOD = SCENARIOS / "open_loop_boom_raise_lower.toml"
 
@@ -73,19 +73,14 @@ BAD_CONTROL = [      # on the paper scenario (pv-arc): the controller's own tabl
 def test_bad_controller_input_is_one_line_naming_the_field_exit_2(override, field, tmp_path, capsys):
     paper = GOOD.parent / "paper_boom_50lb.toml"
     code = main(["run", str(paper), "--out", str(tmp_path / "x"), "--quiet", "--set", override])
-    err = capsys.readouterr().err.strip()
-    assert code == 2
-    assert len(err.splitlines()) == 1 and "Traceback" not in err
-    assert field in err and "allowed" in err, err
+    assert "allowed" in assert_input_error(code, capsys, field)
 
 
 @pytest.mark.parametrize("override,field", BAD)
 def test_bad_input_is_one_line_naming_the_field_exit_2(override, field, tmp_path, capsys):
     code = main(["run", str(GOOD), "--out", str(tmp_path / "x"), "--quiet", "--set", override])
-    err = capsys.readouterr().err.strip()
-    assert code == 2
-    assert len(err.splitlines()) == 1 and "Traceback" not in err
-    assert field in err and ("allowed" in err or "required" in err or "not found" in err), err
+    err = assert_input_error(code, capsys, field)
+    assert "allowed" in err or "required" in err or "not found" in err, err
     assert not (tmp_path / "x").exists()
 
 

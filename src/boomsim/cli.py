@@ -4,8 +4,11 @@
     boomsim check SCENARIO.toml [--set key=value ...]      validate only
     boomsim compare SCENARIO.toml [--controllers a,b,c] [--out DIR]   one scenario, several controllers, report
     boomsim report RUN_DIR [RUN_DIR ...] [--out DIR]       figures; a comparison for several runs
+    boomsim sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--limit N] [--dry-run]
+    boomsim sweep-report DIR                               redraw a sweep's figures from its results table
 
-Exit status: 0 completed; 1 the run diverged or was interrupted (its files are still written);
+Exit status: 0 completed (a sweep: every run has its row, whatever its status); 1 the run diverged or was
+interrupted (its files are still written; a sweep: interrupted, the finished runs are kept);
 2 bad input (one line on stderr naming the field and the allowed values).
 """
 
@@ -14,6 +17,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+import time
 from pathlib import Path
 
 from boomsim.errors import InputError
@@ -38,6 +42,18 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario name>)")
     cmp_.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     cmp_.add_argument("--quiet", action="store_true")
+    sw = sub.add_parser("sweep", help="run a sweep file: a scenario over axes, controllers and seeds")
+    sw.add_argument("sweep", type=Path)
+    sw.add_argument("--out", type=Path, default=None, help="output folder (default runs/<sweep name>)")
+    sw.add_argument("--workers", type=int, default=None,
+                    help="local worker processes (default: one per core; 0: run in this process)")
+    sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="run on the Dask cluster at ADDRESS (default: $DASK_SCHEDULER_ADDRESS if set)")
+    sw.add_argument("--limit", type=int, default=None, metavar="N", help="run at most N of the runs still to run")
+    sw.add_argument("--dry-run", action="store_true", help="validate every run and list them; run nothing")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    swr = sub.add_parser("sweep-report", help="redraw a sweep's figures and percentiles from results.parquet")
+    swr.add_argument("dir", type=Path, metavar="DIR")
     check = sub.add_parser("check", help="validate a scenario without running it")
     check.add_argument("scenario", type=Path)
     check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
@@ -61,6 +77,10 @@ def _dispatch(args) -> int:
         return _report(args.runs, args.out)
     if args.command == "compare":
         return _compare(args)
+    if args.command == "sweep":
+        return _sweep(args)
+    if args.command == "sweep-report":
+        return _sweep_report(args.dir)
 
     scenario = load_scenario(args.scenario, args.overrides)
     sim = Simulation(scenario)          # builds the plant and controller: every input error surfaces here
@@ -123,6 +143,66 @@ def _compare(args) -> int:
         code = max(code, _run_and_write(sim, out / name, args.quiet))
     _report([out / name for name in names], out)
     return code
+
+
+def _sweep(args) -> int:
+    from boomsim.sweep import expand, load_sweep, run_sweep
+
+    if args.workers is not None and args.workers < 0:
+        raise InputError("--workers", f"got {args.workers}; allowed: 0 (this process) or more")
+    if args.limit is not None and args.limit < 1:
+        raise InputError("--limit", f"got {args.limit}; allowed: 1 or more")
+    sweep = load_sweep(args.sweep)
+    t0 = time.perf_counter()
+    runs = expand(sweep)                          # every run validated before any starts
+    out = args.out or Path("runs") / sweep.name
+    samples = len({r.sample for r in runs})
+    controllers = list(dict.fromkeys(r.controller for r in runs))
+    print(f"{sweep.name}: {len(runs)} runs = {samples} plant samples x {len(controllers)} controllers "
+          f"({', '.join(controllers)}), validated in {time.perf_counter() - t0:.1f} s")
+    if args.dry_run:
+        from boomsim.sweep import _finished
+        done = sum(_finished(out, r, sweep) is not None for r in runs)
+        print(f"{done} finished in {out}, {len(runs) - done} to run")
+        for r in runs[:10]:
+            vals = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v!r}"
+                             for k, v in r.axis_values.items())
+            print(f"  {r.run_id}  sample {r.sample:>4}  {r.controller:<9} {vals}")
+        if len(runs) > 10:
+            print(f"  ... {len(runs) - 10} more")
+        return 0
+    outcome = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, limit=args.limit,
+                        progress=not args.quiet, runs=runs)
+    counts: dict[str, int] = {}
+    for s in outcome.summaries.values():
+        counts[s.get("status", "?")] = counts.get(s.get("status", "?"), 0) + 1
+    print(f"{sweep.name}: ran {outcome.ran}, found {outcome.skipped} finished; "
+          + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) + f"; {outcome.timing['wall_s']:.1f} s wall")
+    failed = [s for s in outcome.summaries.values() if s.get("status") != "completed"]
+    for s in failed[:10]:
+        meta = s.get("sweep", {})
+        print(f"  {meta.get('run_id', '?')} {meta.get('controller', '')}: {s.get('status')}: {s.get('message', '')}")
+    if len(failed) > 10:
+        print(f"  ... {len(failed) - 10} more not completed: see the status and message columns of results.csv")
+    if outcome.table_path is not None:
+        print(f"wrote {outcome.table_path}, {out / 'results.csv'}, {out / 'sweep.json'}")
+    if outcome.interrupted:
+        print("boomsim: sweep interrupted; the finished runs are kept: run the same command to go on",
+              file=sys.stderr)
+        return 1
+    return 0
+
+
+def _sweep_report(folder: Path) -> int:
+    from boomsim.report import percentile_table, sweep_figures
+
+    for path in sweep_figures(folder):
+        print(f"wrote {path}")
+    for row in percentile_table(folder):
+        parts = [f"{m} median {v['median']:.4g} / p95 {v['p95']:.4g} / worst {v['worst']:.4g}"
+                 for m, v in row.items() if isinstance(v, dict)]
+        print(f"{row['controller']} ({row['runs']} runs, {row['not_completed']} not completed): " + "; ".join(parts))
+    return 0
 
 
 if __name__ == "__main__":

@@ -20,12 +20,12 @@ def write_signals(path: Path, result) -> None:
     pq.write_table(table, path, use_dictionary=False, write_statistics=False)
 
 
-def _clean(obj):
+def clean_json(obj):
     """JSON has no NaN/inf: write them as null."""
     if isinstance(obj, dict):
-        return {k: _clean(v) for k, v in obj.items()}
+        return {k: clean_json(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_clean(v) for v in obj]
+        return [clean_json(v) for v in obj]
     if isinstance(obj, (float, np.floating)):
         return float(obj) if math.isfinite(obj) else None
     if isinstance(obj, np.integer):
@@ -34,7 +34,7 @@ def _clean(obj):
 
 
 def write_summary(path: Path, summary: dict) -> None:
-    path.write_text(json.dumps(_clean(summary), indent=2) + "\n")
+    path.write_text(json.dumps(clean_json(summary), indent=2) + "\n")
 
 
 def write_run(out_dir: Path, result, recording: bool = True) -> dict[str, Path]:

@@ -158,3 +158,147 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
     clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
     (out_dir / "comparison.json").write_text(json.dumps(clean, indent=2) + "\n")
     return {"runs": clean}
+
+
+# ---------------------------------------------------------------------------------------------------- sweeps
+
+def _sweep_table(out_dir: Path) -> tuple[dict[str, np.ndarray], dict]:
+    import pyarrow.parquet as pq
+
+    path = Path(out_dir) / "results.parquet"
+    if not path.is_file():
+        raise InputError(str(out_dir), "not a sweep folder: results.parquet expected")
+    try:
+        table = pq.read_table(path)
+        info = json.loads((table.schema.metadata or {}).get(b"boomsim.sweep", b"{}"))
+    except Exception as exc:    # pyarrow raises several kinds for a truncated or foreign file
+        raise InputError(str(path), f"cannot read the results table: {str(exc).splitlines()[0]}") from None
+    return {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}, info
+
+
+def sweep_metrics(columns, info: dict) -> list[str]:
+    """The figures' metrics: the sweep's [report] metrics, else every joint's max error that was measured,
+    both supply energies and the paired savings against each baseline."""
+    if info.get("metrics"):
+        return [m for m in info["metrics"] if m in columns]
+    out = [c for c in columns if c.startswith("joints.") and c.endswith(".max_abs_error_rad")
+           and np.any(np.isfinite(columns[c].astype(float)))]
+    out += [c for c in ("energy.supply_cp_J", "energy.supply_ls_J") if c in columns]
+    out += [c for c in columns if c.startswith("saving_vs.") and np.any(np.isfinite(columns[c].astype(float)))]
+    return out
+
+
+def _self_saving(metric: str, controller: str) -> bool:
+    """A baseline's saving against itself (always 0): kept in the table, left out of figures and percentiles."""
+    return metric.startswith(f"saving_vs.{controller}.")
+
+
+def sweep_figures(out_dir: Path) -> list[Path]:
+    """Figures of a sweep from its results table alone (`boomsim sweep-report DIR`):
+
+    - `sweep_<axis>.png` for each numeric grid axis: every metric against the axis, one line per controller
+      (the median over the other axes, shaded between their least and largest value);
+    - `sweep_distributions.png` when there are random axes: each metric's distribution per controller (box:
+      quartiles, whiskers 5th-95th percentile, dots beyond), savings paired on the same plant sample."""
+    plt = _pyplot()
+    cols, info = _sweep_table(out_dir)
+    ok = cols["status"] == "completed"
+    controllers = info.get("controllers") or sorted(set(cols["controller"]))
+    metrics = sweep_metrics(cols, info)
+    paths = []
+    if not metrics or not np.any(ok):
+        return paths
+
+    def grid(n):
+        ncol = 2 if n > 1 else 1
+        nrow = (n + ncol - 1) // ncol
+        fig, axes = plt.subplots(nrow, ncol, figsize=(6.2 * ncol, 3.4 * nrow), squeeze=False)
+        for a in axes.flat[n:]:
+            a.set_visible(False)
+        return fig, axes.flat
+
+    for axis in info.get("axes", []):
+        if axis["random"] or not axis["numeric"]:
+            continue
+        xcol = f"axis.{axis['name']}"
+        xs = np.unique(cols[xcol][ok].astype(float))
+        if len(xs) < 2:
+            continue
+        fig, axes = grid(len(metrics))
+        for ax, m in zip(axes, metrics):
+            for c in controllers:
+                if _self_saving(m, c):
+                    continue
+                sel = ok & (cols["controller"] == c)
+                y = cols[m].astype(float)
+                med, lo, hi = [], [], []
+                for x in xs:
+                    v = y[sel & (cols[xcol].astype(float) == x)]
+                    v = v[np.isfinite(v)]
+                    med.append(np.median(v) if len(v) else np.nan)
+                    lo.append(v.min() if len(v) else np.nan)
+                    hi.append(v.max() if len(v) else np.nan)
+                if np.all(np.isnan(med)):
+                    continue
+                line, = ax.plot(xs, med, "o-", ms=3, label=c)
+                if np.any(np.array(hi) > np.array(lo)):
+                    ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.15)
+            ax.set_xlabel(f"{axis['name']} ({', '.join(axis['keys'])}{', factor' if axis['scale'] else ''})",
+                          fontsize=8)
+            ax.set_ylabel(m, fontsize=8)
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7)
+        fig.suptitle(f"sweep {info.get('name', '')}: metrics against {axis['name']}", fontsize=10)
+        fig.tight_layout()
+        path = Path(out_dir) / f"sweep_{axis['name']}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        paths.append(path)
+    if any(a["random"] for a in info.get("axes", [])):
+        fig, axes = grid(len(metrics))
+        for ax, m in zip(axes, metrics):
+            data, labels = [], []
+            for c in controllers:
+                v = cols[m].astype(float)[ok & (cols["controller"] == c)]
+                v = v[np.isfinite(v)]
+                if len(v) and not _self_saving(m, c):
+                    data.append(v)
+                    labels.append(f"{c}\n(n={len(v)})")
+            if data:
+                ax.boxplot(data, whis=(5, 95), sym=".")
+                ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
+            ax.set_ylabel(m, fontsize=8)
+            ax.grid(True, alpha=0.3)
+        n_samples = len(np.unique(cols["sample"]))
+        fig.suptitle(f"sweep {info.get('name', '')}: {n_samples} plant samples; box = quartiles, whiskers "
+                     "5th-95th percentile", fontsize=10)
+        fig.tight_layout()
+        path = Path(out_dir) / "sweep_distributions.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def percentile_table(out_dir: Path, metrics: list[str] | None = None) -> list[dict]:
+    """Median, 95th percentile and worst value of each metric per controller over the completed runs
+    (the worst of a saving is its least value), with the count of runs and of runs not completed."""
+    cols, info = _sweep_table(out_dir)
+    metrics = metrics or sweep_metrics(cols, info)
+    rows = []
+    for c in info.get("controllers") or sorted(set(cols["controller"])):
+        mine = cols["controller"] == c
+        ok = mine & (cols["status"] == "completed")
+        row = {"controller": c, "runs": int(np.count_nonzero(mine)),
+               "not_completed": int(np.count_nonzero(mine & ~ok))}
+        for m in metrics:
+            v = cols[m].astype(float)[ok]
+            v = v[np.isfinite(v)]
+            if not len(v) or _self_saving(m, c):
+                continue
+            saving = m.startswith("saving_vs.")
+            row[m] = {"median": float(np.median(v)),
+                      "p95": float(np.percentile(v, 5 if saving else 95)),
+                      "worst": float(v.min() if saving else v.max())}
+        rows.append(row)
+    return rows

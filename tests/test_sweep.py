@@ -1,0 +1,305 @@
+"""`boomsim sweep`: axes, validation, ids and resume, failure rows, determinism across executors, results."""
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from boomsim.cli import main
+from boomsim.sweep import NONDETERMINISTIC_COLUMNS, expand, load_sweep, run_sweep
+
+from conftest import ROOT, SCENARIOS, assert_input_error
+
+PAPER = SCENARIOS / "paper_boom_50lb.toml"
+
+
+def _sweep(tmp_path: Path, body: str, name: str = "s") -> Path:
+    path = tmp_path / f"{name}.toml"
+    path.write_text(f'name = "{name}"\nscenario = "{PAPER}"\n' + body)
+    return path
+
+
+SHORT = '[set]\n"run.duration" = 1.0\n'
+
+
+def _table(folder: Path) -> dict:
+    t = pq.read_table(folder / "results.parquet")
+    return {c: t.column(c).to_numpy(zero_copy_only=False) for c in t.column_names}
+
+
+def test_axis_kinds_resolve_to_their_values(tmp_path):
+    s = load_sweep(_sweep(tmp_path, """
+[axes.a]
+key = "plant.payload"
+values = [0.0, 10.0]
+[axes.b]
+key = "hydraulics.fluid.bulk_modulus"
+linspace = { start = 6e8, stop = 1e9, num = 3 }
+[axes.c]
+key = "sensors.pressure_noise"
+logspace = { start = 1e3, stop = 1e5, num = 3 }
+[axes.d]
+key = "run.seed"
+range = { start = 1, stop = 7, step = 3 }
+"""))
+    by = {a.name: a for a in s.axes}
+    assert by["a"].values == (0.0, 10.0)
+    assert by["b"].values == pytest.approx((6e8, 8e8, 1e9))
+    assert by["c"].values == pytest.approx((1e3, 1e4, 1e5))
+    assert by["d"].values == (1, 4)
+    runs = expand(s, validate=False)
+    assert len(runs) == 2 * 3 * 3 * 2                    # a product by default, one controller (the scenario's)
+    assert {r.controller for r in runs} == {"pv-arc"}
+    assert runs[1].values["run.seed"] == 4 and runs[0].values["plant.payload"] == 0.0   # last axis fastest
+
+
+def test_random_axes_are_reproducible_distinct_streams_and_zip(tmp_path):
+    body = """
+zip = [["g1", "g2", "n"]]
+[axes.g1]
+key = "hydraulics.valves.v1.rated_flow"
+uniform = { low = 2.64e-4, high = 3.96e-4 }
+samples = 50
+[axes.g2]
+key = "hydraulics.valves.v2.rated_flow"
+uniform = { low = 2.64e-4, high = 3.96e-4 }
+samples = 50
+[axes.n]
+key = "sensors.pressure_noise"
+normal = { mean = 1e4, std = 1e4, low = 0.0, high = 2e4 }
+samples = 50
+[axes.m]
+key = "plant.payload"
+lognormal = { median = 10.0, sigma = 0.3 }
+samples = 2
+seed = 7
+"""
+    a, b = load_sweep(_sweep(tmp_path, body)), load_sweep(_sweep(tmp_path, body))
+    assert [x.values for x in a.axes] == [x.values for x in b.axes]            # the same file, the same draws
+    g1, g2, n, m = a.axes
+    assert g1.values != g2.values                  # same distribution, no seed given: streams of their own
+    assert all(2.64e-4 <= v <= 3.96e-4 for v in g1.values)
+    assert all(0.0 <= v <= 2e4 for v in n.values) and np.std(n.values) > 2e3   # truncated by redrawing
+    rng = np.random.default_rng(7)
+    assert m.values == pytest.approx(tuple(10.0 * np.exp(0.3 * rng.standard_normal(2))))
+    runs = expand(a, validate=False)
+    assert len(runs) == 50 * 2                       # the zipped group (50) times the product axis (2)
+    assert runs[0].values["hydraulics.valves.v1.rated_flow"] == g1.values[0]
+    assert runs[2].values["hydraulics.valves.v2.rated_flow"] == g2.values[1]
+
+
+def test_scale_axis_multiplies_the_resolved_base_value(tmp_path):
+    s = load_sweep(_sweep(tmp_path, """
+[axes.friction]
+keys = ["hydraulics.cylinders.boom.coulomb_friction", "hydraulics.valves.v3.rated_flow", "sensors.pressure_noise"]
+scale = true
+values = [0.5, 1.5]
+"""))
+    runs = expand(s, validate=False)
+    # coulomb friction from the model's hydraulics.toml (100 N), v3 and the noise from the scenario file
+    assert runs[1].values == {"hydraulics.cylinders.boom.coulomb_friction": 150.0,
+                              "hydraulics.valves.v3.rated_flow": pytest.approx(4.2e-4),
+                              "sensors.pressure_noise": 1.5e4}
+
+
+BAD_SWEEPS = [
+    ("colour = 1\n", "colour"),
+    ("[axes.a]\nkey = \"plant.payload\"\n", "axes.a"),
+    ("[axes.a]\nkey = \"plant.payload\"\nvalues = [1.0]\nlinspace = { start = 0, stop = 1, num = 2 }\n", "axes.a"),
+    ("[axes.a]\nkey = \"plant.payload\"\nlinspace = { start = 0, stop = 1, num = 0 }\n", "axes.a.linspace.num"),
+    ("[axes.a]\nkey = \"plant.payload\"\nuniform = { low = 0, high = 1 }\n", "axes.a.samples"),
+    ("[axes.a]\nkey = \"plant.payload\"\nvalues = []\n", "axes.a.values"),
+    ("zip = [[\"a\", \"b\"]]\n[axes.a]\nkey = \"plant.payload\"\nvalues = [1.0]\n"
+     "[axes.b]\nkey = \"run.seed\"\nvalues = [1, 2]\n", "zip[0]"),
+    ("zip = [[\"nope\"]]\n", "zip[0]"),
+    ("controllers = [\"pv-arc\", \"nope\"]\n", "control.controller"),
+    ("[axes.a]\nkey = \"plant.payload\"\nvalues = [10.0, -5.0]\n", "plant.payload"),
+    ("[axes.a]\nkey = \"plant.colour\"\nvalues = [1.0]\n", "plant.colour"),
+    ("[axes.a]\nkey = \"control.pv-arc.gains.k3\"\nvalues = [-1.0]\n", "control.pv-arc.gains.k3"),
+    ("[axes.a]\nkey = \"plant.nothing\"\nscale = true\nvalues = [2.0]\n", "axes.a.keys"),
+    ("[options]\ntime_limit = 0\n", "options.time_limit"),
+    ("[set]\n\"run.dt\" = 0.5\n", "run.dt"),
+    ("[set]\ncontrollers = [\"pid\"]\n", "set: controllers"),
+]
+
+
+@pytest.mark.parametrize("body,field", BAD_SWEEPS)
+def test_bad_sweep_is_one_line_naming_the_field_before_anything_runs(body, field, tmp_path, capsys):
+    code = main(["sweep", str(_sweep(tmp_path, body)), "--out", str(tmp_path / "out"), "--quiet"])
+    assert_input_error(code, capsys, field)
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_sweep_name_and_missing_scenario(tmp_path, capsys):
+    (tmp_path / "a.toml").write_text(f'name = "../up"\nscenario = "{PAPER}"\n')
+    (tmp_path / "b.toml").write_text('name = "b"\nscenario = "nowhere.toml"\n')
+    assert main(["sweep", str(tmp_path / "a.toml")]) == 2
+    assert main(["sweep", str(tmp_path / "b.toml")]) == 2
+    errs = capsys.readouterr().err.strip().splitlines()
+    assert errs[0].startswith("boomsim: error: name") and "scenario" in errs[1] and "not found" in errs[1]
+
+
+PAIRED = 'controllers = ["pv-arc", "4way-arc"]\n' + SHORT + """
+[axes.payload]
+key = "plant.payload"
+values = [0.0, 22.68]
+"""
+
+
+def test_results_table_columns_and_paired_savings(tmp_path, capsys):
+    sweep = _sweep(tmp_path, PAIRED)
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "out"), "--workers", "0", "--quiet"]) == 0
+    t = _table(tmp_path / "out")
+    assert list(t["controller"]) == ["pv-arc", "4way-arc", "pv-arc", "4way-arc"]
+    assert list(t["sample"]) == [0, 0, 1, 1]
+    assert list(t["plant.payload"]) == [0.0, 0.0, 22.68, 22.68] and list(t["axis.payload"]) == list(t["plant.payload"])
+    assert set(t["status"]) == {"completed"}
+    for col in ("run_id", "message", "sim_time_s", "wall_time_s", "joints.boom.max_abs_error_rad",
+                "energy.supply_cp_J", "energy.supply_ls_J", "guards.cavitation_steps",
+                "joints.boom.throttle_loss_J.v3"):
+        assert col in t, col
+    cp = t["energy.supply_cp_J"]
+    saving = t["saving_vs.4way-arc.constant_pressure_percent"]
+    assert saving[0] == pytest.approx(100 * (1 - cp[0] / cp[1])) and saving[1] == 0.0
+    assert saving[2] == pytest.approx(100 * (1 - cp[2] / cp[3]))
+    # each run's folder keeps its summary, with the sweep's record of it
+    summary = json.loads((tmp_path / "out" / "runs" / t["run_id"][2] / "summary.json").read_text())
+    assert summary["sweep"]["values"] == {"plant.payload": 22.68} and summary["payload_kg"] == 22.68
+    assert not (tmp_path / "out" / "runs" / t["run_id"][2] / "signals.parquet").exists()   # off by default
+    meta = json.loads((tmp_path / "out" / "sweep.json").read_text())
+    assert meta["runs_total"] == 4 and meta["status_counts"] == {"completed": 4}
+    assert meta["versions"]["mujoco"] and meta["executor"]["kind"] == "inline"
+    assert meta["timing"]["workers"][0]["startup_s"] > 0          # the worker's one-time start-up is recorded
+    assert (tmp_path / "out" / "results.csv").read_text().splitlines()[0].startswith('"run_id"')
+    # the figures come from the table alone
+    (tmp_path / "out" / "sweep_payload.png").unlink()
+    (tmp_path / "out" / "sweep.json").unlink()
+    assert main(["sweep-report", str(tmp_path / "out")]) == 0
+    assert (tmp_path / "out" / "sweep_payload.png").read_bytes()[:4] == b"\x89PNG"
+    assert "pv-arc (2 runs, 0 not completed)" in capsys.readouterr().out
+
+
+def test_resume_reruns_nothing_finished_and_only_what_an_axis_change_changes(tmp_path):
+    path = _sweep(tmp_path, PAIRED)
+    out = tmp_path / "out"
+    first = run_sweep(load_sweep(path), out, workers=0, limit=3, progress=False)
+    assert (first.ran, first.skipped) == (3, 0) and len(_table(out)["run_id"]) == 3
+    second = run_sweep(load_sweep(path), out, workers=0, progress=False)
+    assert (second.ran, second.skipped) == (1, 3)
+    third = run_sweep(load_sweep(path), out, workers=0, progress=False)
+    assert (third.ran, third.skipped) == (0, 4)
+    path.write_text(path.read_text().replace("values = [0.0, 22.68]", "values = [0.0, 30.0]"))
+    fourth = run_sweep(load_sweep(path), out, workers=0, progress=False)
+    assert (fourth.ran, fourth.skipped) == (2, 2)                 # only the changed sample's two runs
+
+
+def test_failures_become_rows_and_never_stop_the_sweep(tmp_path, capsys):
+    # a user's controller raising at t = 0.2 s, and a run past its wall-time limit (checked every 0.5 s of
+    # simulated time and not at the end: the 0.4 s run meets none, the 2 s run three)
+    body = 'controllers = ["pv-arc", "tests_sweep_helpers:RaisingController"]\n' + SHORT + """
+[options]
+time_limit = 1e-9
+[axes.d]
+key = "run.duration"
+values = [0.4, 2.0]
+"""
+    sys.path.insert(0, str(Path(__file__).parent))
+    try:
+        assert main(["sweep", str(_sweep(tmp_path, body)), "--out", str(tmp_path / "out"), "--workers", "0",
+                     "--quiet"]) == 0
+    finally:
+        sys.path.remove(str(Path(__file__).parent))
+    t = _table(tmp_path / "out")
+    status = dict(zip(zip(t["sample"], t["controller"]), t["status"]))
+    message = dict(zip(zip(t["sample"], t["controller"]), t["message"]))
+    assert status[(0, "pv-arc")] == "completed"            # 0.4 s: ends before the first check
+    assert status[(1, "pv-arc")] == "timeout" and "wall-time limit" in message[(1, "pv-arc")]
+    for sample in (0, 1):
+        key = (sample, "tests_sweep_helpers:RaisingController")
+        assert status[key] == "failed" and "RuntimeError: valve driver fault" in message[key]
+    assert "2 failed" in capsys.readouterr().out
+
+
+def _comparable(t: dict) -> dict:
+    return {c: v for c, v in t.items() if c not in NONDETERMINISTIC_COLUMNS}
+
+
+def _assert_same_tables(a: dict, b: dict) -> None:
+    a, b = _comparable(a), _comparable(b)
+    assert list(a) == list(b)
+    for c in a:
+        if a[c].dtype.kind == "f":
+            assert np.array_equal(a[c], b[c], equal_nan=True), c       # bit for bit, NaN where NaN
+        else:
+            assert list(a[c]) == list(b[c]), c
+
+
+def test_same_table_serially_on_a_process_pool_and_on_a_dask_cluster(tmp_path):
+    from distributed import LocalCluster
+
+    path = _sweep(tmp_path, PAIRED + """[axes.noise]
+key = "sensors.pressure_noise"
+uniform = { low = 0.0, high = 3e4 }
+samples = 2
+""")
+    sweep = load_sweep(path)
+    run_sweep(sweep, tmp_path / "serial", workers=0, progress=False)
+    pool = run_sweep(sweep, tmp_path / "pool", workers=2, progress=False)
+    assert pool.ran == 8 and len(pool.timing["workers"]) == 2
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        dask = run_sweep(sweep, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False)
+    assert dask.ran == 8
+    assert json.loads((tmp_path / "dask" / "sweep.json").read_text())["executor"]["kind"] == "dask"
+    serial = _table(tmp_path / "serial")
+    _assert_same_tables(serial, _table(tmp_path / "pool"))
+    _assert_same_tables(serial, _table(tmp_path / "dask"))
+
+
+def test_ctrl_c_keeps_finished_runs_and_the_same_command_carries_on(tmp_path):
+    path = _sweep(tmp_path, """[set]
+"run.duration" = 12.0
+"run.record_rate" = 100.0
+[axes.seed]
+key = "run.seed"
+range = { start = 0, stop = 16 }
+""")
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "boomsim.cli", "sweep", str(path), "--out", str(out), "--workers", "1", "--quiet"]
+    # a terminal's Ctrl-C goes to the whole process group: the driver and its worker
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while len(list(out.glob("runs/*/summary.json"))) < 3 and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "interrupted" in err and "Traceback" not in err
+    finished = len(list(out.glob("runs/*/summary.json")))
+    assert 3 <= finished < 16
+    assert len(_table(out)["run_id"]) == finished              # the table of what finished is written
+    again = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr
+    assert f"ran {16 - finished}, found {finished} finished" in again.stdout
+    assert len(_table(out)["run_id"]) == 16
+
+
+@pytest.mark.parametrize("name", ["payload_0_100lb", "plant_uncertainty"])
+def test_shipped_sweeps_validate(name):
+    sweep = load_sweep(ROOT / "sweeps" / f"{name}.toml")
+    runs = expand(sweep)
+    controllers = {"pv-arc", "4way-arc", "pid"}
+    assert {r.controller for r in runs} == controllers
+    samples = len({r.sample for r in runs})
+    assert samples == (10 if name == "payload_0_100lb" else 200) and len(runs) == 3 * samples
+    assert len({r.run_id for r in runs}) == len(runs)
+    if name == "payload_0_100lb":
+        assert sorted({r.values["plant.payload"] for r in runs}) == pytest.approx(list(np.linspace(0, 45.36, 10)))
