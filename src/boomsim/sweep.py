@@ -649,7 +649,9 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
               limit: int | None = None, progress: bool = True, runs: list[RunSpec] | None = None) -> SweepOutcome:
     """Run every run of the sweep not already finished in `out` (module doc); write the results table."""
     out = Path(out)
+    t_start = time.perf_counter()
     runs = runs if runs is not None else expand(sweep)
+    validate_s = time.perf_counter() - t_start
     summaries: dict[str, dict] = {}
     pending: list[RunSpec] = []
     queued: set[str] = set()
@@ -729,12 +731,14 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - wall0
-    timing = {"wall_s": wall, "runs_executed": len(run_walls), "runs_skipped": skipped,
+    timing = {"wall_s": wall, "validate_s": validate_s, "runs_executed": len(run_walls), "runs_skipped": skipped,
               "run_wall_sum_s": float(sum(run_walls)),
               "run_wall_median_s": float(np.median(run_walls)) if run_walls else None,
               "run_wall_max_s": float(max(run_walls)) if run_walls else None,
               "workers": sorted(workers_seen.values(), key=lambda w: w["worker"])}
+    t_table = time.perf_counter()
     table_path = write_results(sweep, runs, summaries, out, backend_info, timing, interrupted)
+    timing["results_s"] = time.perf_counter() - t_table     # (sweep.json has it from the next invocation on)
     return SweepOutcome(runs, summaries, len(run_walls), skipped, interrupted, table_path, timing)
 
 
