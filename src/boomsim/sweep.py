@@ -575,7 +575,11 @@ def open_backend(workers: int | None, scheduler: str | None):
         try:
             n = len(client.scheduler_info().get("workers", {}))
             if n == 0:
-                client.wait_for_workers(1, timeout=30)
+                try:
+                    client.wait_for_workers(1, timeout=30)
+                except TimeoutError:
+                    raise InputError("--scheduler", f"no worker joined the Dask scheduler at {scheduler!r} "
+                                     "within 30 s; start one: dask worker ADDRESS --nthreads 1") from None
                 n = len(client.scheduler_info().get("workers", {}))
             yield Backend(client.get_executor(pure=False), "dask", n, scheduler)
         finally:
@@ -667,7 +671,6 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
     skipped = len(summaries)
     if limit is not None:
         pending = pending[:limit]
-    out.mkdir(parents=True, exist_ok=True)
     workers_seen: dict[str, dict] = {}
     failures = sum(1 for s in summaries.values() if s.get("status") != "completed")
     interrupted = False
@@ -685,6 +688,7 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
     try:
         with open_backend(workers, scheduler) as backend:
             backend_info = {"kind": backend.kind, "workers": backend.workers, "address": backend.address}
+            out.mkdir(parents=True, exist_ok=True)       # only once there is somewhere to run
             window = max(2, 2 * backend.workers)
             todo = iter(pending)
             inflight: dict[cf.Future, RunSpec] = {}
