@@ -117,6 +117,13 @@ MODES = {
 }
 
 
+def _table(params: dict, key: str, where: str) -> dict:
+    value = params.get(key, {})
+    if not isinstance(value, dict):
+        raise InputError(f"{where}.{key}", f"expected a table, got {value!r}")
+    return value
+
+
 def _number(value, lo, hi, where, unit):
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
         raise InputError(where, f"got {value!r}; allowed: a number in [{lo:g}, {hi:g}] {unit}".rstrip())
@@ -129,6 +136,7 @@ class ArcController:
     name = "pv-arc"
     kind = KIND_PV
     uses_task = True
+    task_fields = ("trajectory", "passive")
     mode_names = MODE_NAMES            # telemetry `<joint>.mode` indexes this
 
     def __init__(self, params: dict, info: PlantInfo):
@@ -145,7 +153,7 @@ class ArcController:
         header = np.zeros(H_SIZE)
         header[H_N], header[H_KIND], header[H_DT] = n, self.kind, info.control_dt
         header[H_PTANK] = nominal.fluid.tank_pressure
-        modes = params.get("modes", {})
+        modes = _table(params, "modes", where)
         for key in modes:
             if key not in MODES:
                 raise InputError(f"{where}.modes.{key}", f"unknown field; allowed: {', '.join(MODES)}")
@@ -153,19 +161,23 @@ class ArcController:
             header[idx] = _number(modes.get(key, default), lo, hi, f"{where}.modes.{key}", unit)
         header[H_RB:H_RB + RB_SIZE] = rigid_body_row(info.urdf)
         ck = cylinder_rows(info.urdf, info.cylinders, nominal.cylinders)
-        traj = params.get("trajectory", {})
+        traj = params.get("trajectory", {})          # trajectory and passive are the scenario's [task]
         if not isinstance(traj, dict):
-            raise InputError(f"{where}.trajectory", "expected a table of joint = [ {t0, t1, q}, ... ]")
+            raise InputError("task.trajectory", "expected a table of joint = [ {t0, t1, q}, ... ]")
         for key in traj:
             if key not in info.cylinders:
-                raise InputError(f"{where}.trajectory.{key}", f"unknown joint; allowed: {', '.join(info.cylinders)}")
+                raise InputError(f"task.trajectory.{key}", f"unknown joint; allowed: {', '.join(info.cylinders)}")
         passive = params.get("passive", [])
-        if not isinstance(passive, list) or any(p not in info.cylinders for p in passive):
-            raise InputError(f"{where}.passive", f"got {passive!r}; allowed: a list of {', '.join(info.cylinders)}")
-        gains = params.get("gains", {})
+        if not isinstance(passive, list) or any(not isinstance(p, str) or p not in info.cylinders for p in passive):
+            raise InputError("task.passive", f"got {passive!r}; allowed: a list of {', '.join(info.cylinders)}")
+        gains = _table(params, "gains", where)
+        for joint in info.cylinders:
+            if joint in gains and not isinstance(gains[joint], dict):
+                raise InputError(f"{where}.gains.{joint}", f"got {gains[joint]!r}; allowed: a table of gains for "
+                                 f"the {joint} joint, e.g. [{where}.gains.{joint}] k1 = 15.0")
         laws = {"tracking": EST_TRACKING, "prediction": EST_PREDICTION}
         law = params.get("adaptation", "prediction")
-        if law not in laws:
+        if not isinstance(law, str) or law not in laws:
             raise InputError(f"{where}.adaptation", f"got {law!r}; allowed: {', '.join(laws)}")
         blocks = []
         for i, joint in enumerate(info.cylinders):
@@ -173,7 +185,7 @@ class ArcController:
             jp[J_INDEX] = ARM_JOINTS.index(joint)
             jp[J_ACTIVE] = 0.0 if joint in passive else 1.0
             jp[J_B0] = nominal.fluid.bulk_modulus
-            per_joint = gains.get(joint, {}) if isinstance(gains.get(joint, {}), dict) else {}
+            per_joint = gains.get(joint, {})
             for key in gains:
                 if key not in GAINS and key not in info.cylinders:
                     raise InputError(f"{where}.gains.{key}", f"unknown gain; allowed: {', '.join(GAINS)}")
@@ -199,10 +211,10 @@ class ArcController:
                 jp[J_HE + hest.HP_VROWS + VP_SIZE * c:J_HE + hest.HP_VROWS + VP_SIZE * (c + 1)] = row
             segments = traj.get(joint, [])
             if not isinstance(segments, list) or len(segments) > MAX_SEG:
-                raise InputError(f"{where}.trajectory.{joint}", f"expected a list of at most {MAX_SEG} segments")
+                raise InputError(f"task.trajectory.{joint}", f"expected a list of at most {MAX_SEG} segments")
             t_last = 0.0
             for k, seg in enumerate(segments):
-                w = f"{where}.trajectory.{joint}[{k}]"
+                w = f"task.trajectory.{joint}[{k}]"
                 if not isinstance(seg, dict) or set(seg) != {"t0", "t1", "q"}:
                     raise InputError(w, "expected { t0 = s, t1 = s, q = rad }")
                 t0 = _number(seg["t0"], t_last, 1e6, f"{w}.t0", "s (not before the previous segment's end)")

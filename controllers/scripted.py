@@ -11,6 +11,8 @@ A cylinder not listed keeps all five cartridges closed (0 V).
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import carray, cfunc, njit
 
@@ -47,15 +49,13 @@ class ScriptedValves:
                 if not isinstance(pt, dict) or set(pt) != {"t", "volts"}:
                     raise InputError(w, "expected { t = s, volts = [v1, v2, v3, v4, v5] }")
                 t = pt["t"]
-                if isinstance(t, bool) or not isinstance(t, (int, float)) or t < 0 or (times and t <= times[-1]):
+                if (isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t) or t < 0
+                        or (times and t <= times[-1])):
                     raise InputError(f"{w}.t", f"got {t!r}; allowed: a number >= 0 s, increasing")
                 v = pt["volts"]
                 if not isinstance(v, list) or len(v) != 5:
                     raise InputError(f"{w}.volts", f"got {v!r}; allowed: a list of 5 voltages")
-                for c, x in enumerate(v):
-                    hi = float(info.command_max[i, c])
-                    if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0.0 <= x <= hi:
-                        raise InputError(f"{w}.volts[{c}]", f"got {x!r}; allowed: a number in [0, {hi:g}] V")
+                check_volts(v, info.command_max[i], f"{w}.volts")
                 times.append(float(t))
                 volts.append([float(x) for x in v])
             self._schedules.append((np.array(times), np.array(volts)))
@@ -111,14 +111,35 @@ def _scripted_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, n
 SCRIPTED_KERNEL = Kernel(_scripted_cfunc)
 
 
+def check_volts(v, command_max, where: str) -> None:
+    """Five cartridge commands, each a number in [0, command_max] V."""
+    if not isinstance(v, (list, tuple)) or len(v) != 5:
+        raise InputError(where, f"got {v!r}; allowed: a list of 5 voltages")
+    for c, x in enumerate(v):
+        hi = float(command_max[c])
+        if isinstance(x, bool) or not isinstance(x, (int, float)) or not 0.0 <= x <= hi:
+            raise InputError(f"{where}[{c}]", f"got {x!r}; allowed: a number in [0, {hi:g}] V")
+
+
 class ConstantValves:
-    """Fixed cartridge commands (the bench's fixed orifices): params = {"volts": (N, 5) array}."""
+    """Fixed cartridge commands: params = {"volts": [[v1..v5] per cylinder]} (the bench's fixed orifices;
+    on the arm: [control.constant] volts = [[0, 0, 0, 0, 0], [...], [...]], swing, boom, stick)."""
 
     name = "constant"
     telemetry_names: tuple[str, ...] = ()
 
     def __init__(self, params: dict, info: PlantInfo):
-        self.kernel_params = np.asarray(params["volts"], dtype=float).reshape(len(info.cylinders), 5).ravel().copy()
+        n = len(info.cylinders)
+        for key in params:
+            if key != "volts":
+                raise InputError(f"control.constant.{key}", "unknown field; allowed fields: volts")
+        volts = params.get("volts")
+        if not isinstance(volts, (list, tuple)) or len(volts) != n:
+            raise InputError("control.constant.volts", f"got {volts!r}; required: a list of {n} lists of 5 "
+                             f"voltages, one per cylinder ({', '.join(info.cylinders)})")
+        for i, row in enumerate(volts):
+            check_volts(row, info.command_max[i], f"control.constant.volts[{i}]")
+        self.kernel_params = np.asarray(volts, dtype=float).ravel().copy()
         self.kernel_state = np.zeros(0)
         self.kernel = CONSTANT_KERNEL
 

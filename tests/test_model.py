@@ -74,6 +74,6 @@ def test_cylinder_end_stops_engage_inside_the_joint_limits(plant):
 
 def test_mass_check_reports_too_coarse_a_step():
     from boomsim.errors import InputError
-    with pytest.raises(InputError, match="plant.dt"):
+    with pytest.raises(InputError, match="run.dt"):
         Plant(load_scenario(SCENARIOS / "bench_natural_frequency.toml", ["run.dt=0.01", "run.control_rate=100.0",
                                                                           "run.record_rate=100.0"]))

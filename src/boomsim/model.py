@@ -171,10 +171,10 @@ def check_step_size(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cy
         cyl = cylinders[name]
         w_h = max(cyl.natural_frequency(0.0, mass, bulk_modulus), cyl.natural_frequency(cyl.stroke, mass, bulk_modulus))
         if w_h * dt > 1.0:
-            raise InputError("plant.dt", f"got {dt:g} s; allowed: <= {1.0 / w_h:.3g} s for the {name} cylinder "
+            raise InputError("run.dt", f"got {dt:g} s; allowed: <= {1.0 / w_h:.3g} s for the {name} cylinder "
                              f"(hydraulic natural frequency {w_h:.4g} rad/s with {mass:.4g} kg)")
         slope = cyl.viscous_friction + cyl.coulomb_friction / (0.1 * cyl.breakaway_velocity) + \
             2.331643981597124 * (cyl.breakaway_friction - cyl.coulomb_friction) / (math.sqrt(2) * cyl.breakaway_velocity)
         if slope * dt / mass > 1.0:
-            raise InputError("plant.dt", f"got {dt:g} s; allowed: <= {mass / slope:.3g} s for the {name} cylinder's "
+            raise InputError("run.dt", f"got {dt:g} s; allowed: <= {mass / slope:.3g} s for the {name} cylinder's "
                              f"friction (slope {slope:.4g} N s/m on {mass:.4g} kg)")

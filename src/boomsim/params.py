@@ -58,8 +58,8 @@ def check_value(value: Any, meta: Mapping[str, Any], where: str, typ: Any = floa
         return value
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(where, f"got {value!r}; allowed: {describe_range(meta)}")
-    if typ is int and not float(value).is_integer():
-        raise InputError(where, f"got {value!r}; allowed: a whole number, {describe_range(meta)}")
+    if typ is int:
+        return _check_int(value, meta, where)
     x = float(value)
     lo, hi = meta.get("lo"), meta.get("hi")
     bad = not math.isfinite(x)
@@ -69,14 +69,30 @@ def check_value(value: Any, meta: Mapping[str, Any], where: str, typ: Any = floa
         bad |= x >= hi if meta.get("hi_open") else x > hi
     if bad:
         raise InputError(where, f"got {value!r}; allowed: {describe_range(meta)}")
-    return int(x) if typ is int else x
+    return x
+
+
+def _check_int(value: int | float, meta: Mapping[str, Any], where: str) -> int:
+    """Whole numbers are compared exactly: a seed of 2**62 + 1 is not 2**62 (a float cannot tell them)."""
+    if isinstance(value, float):
+        if not math.isfinite(value) or not value.is_integer():
+            raise InputError(where, f"got {value!r}; allowed: a whole number, {describe_range(meta)}")
+        value = int(value)
+    lo, hi = meta.get("lo"), meta.get("hi")
+    bad = (lo is not None and (value <= lo if meta.get("lo_open") else value < lo)) or \
+          (hi is not None and (value >= hi if meta.get("hi_open") else value > hi))
+    if bad:
+        raise InputError(where, f"got {value!r}; allowed: a whole number in [{lo}, {hi}]")
+    return value
 
 
 def build(cls: type, table: Mapping[str, Any] | None, where: str, **fixed: Any) -> Any:
     """Build the dataclass `cls` from a TOML table, validating every field (see module doc)."""
-    table = dict(table or {})
-    if not isinstance(table, dict):
-        raise InputError(where, f"expected a table, got {type(table).__name__}")
+    if table is None:
+        table = {}
+    if not isinstance(table, Mapping):
+        raise InputError(where, f"expected a table, got {table!r}")
+    table = dict(table)
     hints = typing.get_type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for key in table:

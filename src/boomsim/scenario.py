@@ -116,6 +116,8 @@ def read_toml(path: Path, where: str) -> dict:
         raise InputError(str(path), f"not valid TOML: {exc}") from None
     except UnicodeDecodeError:
         raise InputError(str(path), "not a text file") from None
+    except OSError as exc:
+        raise InputError(str(path), f"cannot read the file: {exc.strerror or exc}") from None
 
 
 def apply_override(raw: dict, assignment: str) -> None:
@@ -181,8 +183,16 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
     if with_valves:
         valves_t = dict(_table(table, "valves", f"{where}."))
         per_valve = {k: valves_t.pop(k) for k in [k for k in valves_t if k in ("v1", "v2", "v3", "v4", "v5")]}
-        valves = tuple(build(CartridgeValve, merge(valves_t, per_valve.get(f"v{i + 1}", {})), f"{where}.valves")
-                       for i in range(5))
+        # each table is checked under its own name first: a bad v3 entry is reported as valves.v3.<field>
+        build(CartridgeValve, merge(valves_t, {"rated_flow": 1.0, "rated_pressure_drop": 1.0}), f"{where}.valves")
+        valves = []
+        for i in range(5):
+            own = _table(per_valve, f"v{i + 1}", f"{where}.valves.")
+            fields = {f.name for f in dataclasses.fields(CartridgeValve)}
+            _reject_unknown(own, fields, f"{where}.valves.v{i + 1}.")
+            valves.append(build(CartridgeValve, merge(valves_t, own), f"{where}.valves.v{i + 1}" if own else
+                                f"{where}.valves"))
+        valves = tuple(valves)
     cyl_t = _table(table, "cylinders", f"{where}.")
     _reject_unknown(cyl_t, set(names), f"{where}.cylinders.")
     cylinders = {}
@@ -227,6 +237,9 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
     if "name" not in raw:
         raise InputError("name", "missing; required: a string")
     name = check_value(raw["name"], {}, "name", str)
+    if not name.strip() or name in (".", "..") or any(c in name for c in "/\\\0"):
+        raise InputError("name", f"got {name!r}; allowed: a folder name (it names runs/<name>), without "
+                         "separators")
     description = check_value(raw.get("description", ""), {}, "description", str)
     kind = check_value(raw.get("kind", "arm"), {"choices": SCENARIO_KINDS}, "kind")
     if "run" not in raw:
@@ -276,6 +289,8 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
             raise InputError("plant.model", f"got {model!r}; allowed: one of {', '.join(models)}")
         urdf = folder / f"{folder.name}.urdf"
         hyd_base_path = folder / "hydraulics.toml"
+    if not urdf.is_file():
+        raise InputError("plant.urdf" if urdf_text is not None else "plant.model", f"file not found: {urdf}")
     if hyd_text is not None:
         hyd_base_path = (common["source"].parent / check_value(hyd_text, {}, "plant.hydraulics", str)).resolve()
     arm = build(ArmSetup, plant, "plant")
