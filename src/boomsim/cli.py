@@ -9,12 +9,14 @@
 
 Exit status: 0 completed (a sweep: every run has its row, whatever its status); 1 the run diverged or was
 interrupted (its files are still written; a sweep: interrupted, the finished runs are kept);
-2 bad input (one line on stderr naming the field and the allowed values).
+2 bad input (one line on stderr naming the field and the allowed values); 3 a fault of boomsim's own (one
+line; BOOMSIM_DEBUG=1 shows the traceback).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 import time
@@ -60,13 +62,72 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+class _Interrupts:
+    """Ctrl-C and SIGTERM for one command: the first stops the simulation loop (a KeyboardInterrupt the loop
+    turns into status "interrupted"); once the loop has ended (`hold`), every further one is held back until
+    the files are written, so an interrupt ends in whole files or, before the run starts, in none."""
+
+    def __init__(self):
+        self.armed = True
+        self.fired = False           # an interrupt came: the command stops after the files it owes
+        self.previous = {}
+
+    def handler(self, signum, frame):
+        self.fired = True
+        if self.armed:
+            self.armed = False
+            raise KeyboardInterrupt
+
+    def hold(self) -> None:
+        self.armed = False
+
+    def rearm(self) -> None:
+        """For the next run of the same command (compare), unless the user has already interrupted."""
+        self.armed = not self.fired
+
+    def __enter__(self):
+        import threading
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                self.previous[sig] = signal.signal(sig, self.handler)
+        return self
+
+    def __exit__(self, *exc):
+        for sig, old in self.previous.items():
+            signal.signal(sig, old)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    if args.command in ("sweep", "sweep-report"):      # the sweep driver handles its own interrupts
+        return _guarded(_dispatch, args)
+    with _Interrupts() as interrupts:
+        args.interrupts = interrupts
+        return _guarded(_dispatch, args)
+
+
+_INTERRUPTED_AT_START = False
+
+
+def _guarded(fn, args) -> int:
+    global _INTERRUPTED_AT_START
     try:
-        return _dispatch(args)
+        return fn(args)
+    except KeyboardInterrupt:
+        _INTERRUPTED_AT_START = True
+        print("boomsim: interrupted before the run started; nothing written", file=sys.stderr)
+        return 1
     except InputError as exc:
         print(f"boomsim: error: {exc}", file=sys.stderr)
         return 2
+    except Exception as exc:
+        # a fault of boomsim's, not of the input: one line (BOOMSIM_DEBUG=1 shows the traceback), exit 3
+        if os.environ.get("BOOMSIM_DEBUG"):
+            raise
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        print(f"boomsim: internal error: {type(exc).__name__}: {detail} (please report it; BOOMSIM_DEBUG=1 shows "
+              "the traceback)", file=sys.stderr)
+        return 3
 
 
 def _dispatch(args) -> int:
@@ -88,19 +149,18 @@ def _dispatch(args) -> int:
         print(f"{scenario.name}: ok ({scenario.kind}, {scenario.run.duration:g} s, controller {scenario.controller})")
         return 0
     out = args.out or Path("runs") / scenario.name
-    return _run_and_write(sim, out, args.quiet, not args.no_recording)
+    return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts)
 
 
-def _run_and_write(sim, out: Path, quiet: bool, recording: bool = True) -> int:
-    from boomsim.output import write_run
+def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _Interrupts) -> int:
+    """Check and hold the output folder, run (Ctrl-C or SIGTERM: finish the current step, keep what was
+    recorded), write the files whole, exit 1 unless the run completed."""
+    from boomsim.output import OutputFolder, write_run
 
-    # Ctrl-C: finish the current step, keep what was recorded, write the files, exit 1
-    result = sim.run(progress=not quiet)
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)      # do not lose the files to a second Ctrl-C
-    try:
+    with OutputFolder(out):                 # a bad --out fails now, not after the simulation
+        sim.after_loop = interrupts.hold
+        result = sim.run(progress=not quiet)
         paths = write_run(out, result, recording=recording)
-    finally:
-        signal.signal(signal.SIGINT, previous)
     s = result.summary
     e = s["energy"]
     line = (f"{s['scenario']}: {s['status']} at {s['sim_time_s']:.3f} s in {s['wall_time_s']:.2f} s wall; "
@@ -136,12 +196,21 @@ def _compare(args) -> int:
     from boomsim.scenario import load_scenario
 
     names = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    if not names:
+        raise InputError("--controllers", f"got {args.controllers!r}; allowed: comma-separated controller names, "
+                         "e.g. pv-arc,4way-arc,pid")
     sims = [Simulation(load_scenario(args.scenario, args.overrides + [f'control.controller="{c}"'])) for c in names]
     out = args.out or Path("runs") / sims[0].scenario.name
-    code = 0
+    code, done = 0, []
     for name, sim in zip(names, sims):
-        code = max(code, _run_and_write(sim, out / name, args.quiet))
-    _report([out / name for name in names], out)
+        code = max(code, _run_and_write(sim, out / name, args.quiet, True, args.interrupts))
+        done.append(out / name)
+        if args.interrupts.fired:           # interrupted: the runs not started are not started
+            print(f"boomsim: compare stopped after {name}; not run: {', '.join(names[len(done):]) or 'none'}",
+                  file=sys.stderr)
+            break
+        args.interrupts.rearm()
+    _report(done, out)
     return code
 
 
@@ -205,5 +274,18 @@ def _sweep_report(folder: Path) -> int:
     return 0
 
 
+def console_main() -> None:
+    """The `boomsim` command (and `python -m boomsim.cli`)."""
+    code = main()
+    if _INTERRUPTED_AT_START:
+        # a Ctrl-C that landed inside an extension's import code is flagged by CPython as unhandled, and the
+        # interpreter would then end itself by SIGINT (exit -2) although it was handled: nothing is written
+        # yet, so leave with the status we promise
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -145,6 +145,8 @@ def _sense(values, qpos, qadr, p, noise, std_q, res_q, std_p, res_p):
 
 def _whole_ratio(period: float, dt: float, where: str, what: str) -> int:
     n = period / dt
+    if period < dt * (1.0 - 1e-9):
+        raise InputError("run.dt", f"got {dt:g} s; allowed: at most {what} {period:g} s ({where})")
     if abs(n - round(n)) > 1e-6 * max(1.0, n) or round(n) < 1:
         raise InputError(where, f"got a period of {period:g} s; allowed: a whole multiple of the plant step "
                          f"run.dt = {dt:g} s ({what})")
@@ -257,6 +259,9 @@ class Simulation:
         self.controller = controller
         self.info = info
         self.rng = np.random.default_rng(s.run.seed)
+        #: called the moment the loop ends (completed, stopped or interrupted), before the summary is made:
+        #: the CLI holds back further Ctrl-C / SIGTERM from there on, so the files are always written whole
+        self.after_loop = None
 
     def run(self, progress: bool = False, wall_limit: float | None = None) -> RunResult:
         """Run the scenario to its end, a divergence, Ctrl-C or, with `wall_limit` [s], that much wall time
@@ -317,9 +322,19 @@ class Simulation:
                 resume = False
                 if code == _CODE_CONTROL:               # a Python controller's sample (sensors are filled)
                     sensors.t = k * dt
-                    ctrl.step(sensors.t, sensors, volts)
-                    if tele_names:
-                        ctrl.telemetry(tele)
+                    try:
+                        ctrl.step(sensors.t, sensors, volts)
+                        if tele_names:
+                            ctrl.telemetry(tele)
+                    except Exception as exc:            # a user's controller: the run ends, its files are kept
+                        status = "failed"
+                        message = (f"controller {getattr(ctrl, 'name', type(ctrl).__name__)!r} raised at "
+                                   f"t = {k * dt:.4f} s: {type(exc).__name__}: "
+                                   f"{str(exc).splitlines()[0] if str(exc) else ''}")
+                        break
+                    if not np.all(np.isfinite(volts)):
+                        status, message = "diverged", self._bad_command_message(k * dt, volts)
+                        break
                     resume = True
                 elif code == _CODE_NOISE:
                     noise[:] = self.rng.standard_normal(noise.shape)
@@ -342,6 +357,9 @@ class Simulation:
                     message = (f"hydraulics diverged at t = {k * dt:.4f} s: {node} pressure {p[worst]:.4g} Pa "
                                f"(limit fluid.divergence_pressure = {net.fluid.divergence_pressure:g} Pa)")
                     break
+                elif code == _CODE_BAD_COMMAND:
+                    status, message = "diverged", self._bad_command_message(k * dt, volts)
+                    break
                 elif code == _CODE_NAN:
                     status, message = "diverged", f"joint state became non-finite at t = {k * dt:.4f} s"
                     break
@@ -349,6 +367,9 @@ class Simulation:
                     break
         except KeyboardInterrupt:
             status, message = "interrupted", f"interrupted by the user at t = {k * dt:.4f} s"
+        finally:
+            if self.after_loop is not None:
+                self.after_loop()
         wall = time.perf_counter() - wall0
         if bar is not None:
             bar.close()
@@ -359,7 +380,14 @@ class Simulation:
         return result
 
 
-_CODE_END, _CODE_CHUNK, _CODE_CONTROL, _CODE_NOISE, _CODE_DIVERGED, _CODE_NAN = range(6)
+    def _bad_command_message(self, t: float, volts: np.ndarray) -> str:
+        i, c = (int(x) for x in np.argwhere(~np.isfinite(volts))[0])
+        name = getattr(self.controller, "name", type(self.controller).__name__)
+        return (f"controller {name!r} commanded a non-finite voltage at t = {t:.4f} s: "
+                f"{self.plant.names[i]} valve {c + 1} = {volts[i, c]} V")
+
+
+_CODE_END, _CODE_CHUNK, _CODE_CONTROL, _CODE_NOISE, _CODE_DIVERGED, _CODE_NAN, _CODE_BAD_COMMAND = range(7)
 
 
 @njit(cache=True)
@@ -375,6 +403,14 @@ def _tip_force(points, t, xfrc):
         xfrc[:3] = (1.0 - a) * points[k, 1:] + a * points[k + 1, 1:]
     else:
         xfrc[:3] = points[k, 1:]
+
+
+@njit(cache=True)
+def _all_finite(a):
+    for x in a.flat:
+        if not math.isfinite(x):
+            return False
+    return True
 
 
 @njit(cache=True)
@@ -406,6 +442,8 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
                 if not compiled:
                     return k, _CODE_CONTROL
                 call_kernel(kernel, t, values, kstate, kparams, volts, tele)
+                if not _all_finite(volts):
+                    return k, _CODE_BAD_COMMAND
         resume = False
         if k % n_rec == 0:
             _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)

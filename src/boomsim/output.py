@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
+
+from boomsim.errors import InputError
 
 
 def write_signals(path: Path, result) -> None:
@@ -34,21 +37,95 @@ def clean_json(obj):
 
 
 def write_summary(path: Path, summary: dict) -> None:
-    path.write_text(json.dumps(clean_json(summary), indent=2) + "\n")
+    """Write summary.json through a temporary file: a reader sees the old file or the new one, never half."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(clean_json(summary), indent=2) + "\n")
+    os.replace(tmp, path)
+
+
+#: every file a run may leave in its folder (report adds figure.png); an earlier run's are removed
+RUN_FILES = ("signals.parquet", "recording.rrd", "summary.json", "figure.png")
+LOCK_NAME = ".boomsim.lock"
+
+
+class OutputFolder:
+    """A run's output folder, checked before the run starts and held (flock) while the run lives.
+
+    `open()` raises a one-line InputError naming `--out` when the folder cannot be made or written, or when
+    another live boomsim run holds it; the lock dies with the process, so a killed run leaves no stale lock.
+    """
+
+    def __init__(self, path: Path, where: str = "--out"):
+        self.path = Path(path)
+        self.where = where
+        self._fd: int | None = None
+
+    def open(self) -> "OutputFolder":
+        path, where = self.path, self.where
+        if "\0" in str(path):
+            raise InputError(where, f"got {str(path)!r}; a path cannot hold a NUL character")
+        try:
+            path.mkdir(parents=True, exist_ok=True)
+        except FileExistsError:
+            raise InputError(where, f"{path} exists and is not a folder") from None
+        except OSError as exc:
+            raise InputError(where, f"cannot create {path}: {exc.strerror or exc}") from None
+        if not path.is_dir():
+            raise InputError(where, f"{path} exists and is not a folder")
+        import fcntl
+        try:
+            self._fd = os.open(path / LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise InputError(where, f"cannot write into {path}: {exc.strerror or exc}") from None
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(self._fd)
+            self._fd = None
+            raise InputError(where, f"{path}: another boomsim run is writing into this folder; wait for it or "
+                             "choose another --out") from None
+        return self
+
+    def close(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)                       # releases the lock
+            self._fd = None
+
+    def __enter__(self) -> "OutputFolder":
+        return self.open()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
 
 def write_run(out_dir: Path, result, recording: bool = True) -> dict[str, Path]:
-    """Write the three files of a run into out_dir (created); returns their paths."""
+    """Write the files of a run into out_dir (created): each to a temporary name, renamed into place, the
+    summary last. The earlier run's summary goes first and its other files are replaced or removed, so the
+    folder never shows an old summary beside new signals; without a summary the folder holds no finished run."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     paths = {"signals": out_dir / "signals.parquet", "summary": out_dir / "summary.json"}
-    write_signals(paths["signals"], result)
     if recording:
-        from boomsim.recording import write_recording      # rerun costs ~0.4 s of import: only when used
-
         paths["recording"] = out_dir / "recording.rrd"
-        write_recording(paths["recording"], result)
-    write_summary(paths["summary"], result.summary)
+    pid = os.getpid()
+    staged = {k: p.with_name(f".{p.name}.{pid}.tmp") for k, p in paths.items() if k != "summary"}
+    try:
+        write_signals(staged["signals"], result)
+        if recording:
+            from boomsim.recording import write_recording      # rerun costs ~0.4 s of import: only when used
+
+            write_recording(staged["recording"], result)
+        (out_dir / "summary.json").unlink(missing_ok=True)
+        for name in RUN_FILES:
+            if name not in {p.name for p in paths.values()}:
+                (out_dir / name).unlink(missing_ok=True)
+        for key, tmp in staged.items():
+            os.replace(tmp, paths[key])
+        write_summary(paths["summary"], result.summary)
+    finally:
+        for tmp in staged.values():
+            tmp.unlink(missing_ok=True)
     return paths
 
 

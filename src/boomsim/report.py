@@ -35,10 +35,28 @@ def _pyplot():
 
 
 def load_run(run_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """A run folder's summary and signals; a damaged or foreign folder is an InputError naming the file."""
     run_dir = Path(run_dir)
     if not (run_dir / "summary.json").is_file() or not (run_dir / "signals.parquet").is_file():
         raise InputError(str(run_dir), "not a run folder: summary.json and signals.parquet expected")
-    return json.loads((run_dir / "summary.json").read_text()), read_signals(run_dir / "signals.parquet")
+    path = run_dir / "summary.json"
+    try:
+        summary = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise InputError(str(path), f"not a readable summary: {str(exc).splitlines()[0]}") from None
+    needed = ("scenario", "controller", "payload_kg", "status", "energy", "joints")
+    if not isinstance(summary, dict) or not all(k in summary for k in needed) \
+            or not isinstance(summary["joints"], dict) or not isinstance(summary["energy"], dict):
+        raise InputError(str(path), f"not a boomsim summary: expected the fields {', '.join(needed)}")
+    try:
+        sig = read_signals(run_dir / "signals.parquet")
+    except Exception as exc:   # pyarrow's errors for a truncated or foreign file are of several kinds
+        raise InputError(str(run_dir / "signals.parquet"), f"not readable: {str(exc).splitlines()[0]}") from None
+    missing = [c for c in ["time_s", "supply.p_Pa", "energy.supply_cp_J"] + [f"{j}.q_rad" for j in summary["joints"]]
+               if c not in sig]
+    if missing:
+        raise InputError(str(run_dir / "signals.parquet"), f"not the signals of this summary: no {missing[0]}")
+    return summary, sig
 
 
 def _moving_joints(summary, sig) -> list[str]:
@@ -112,6 +130,7 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
         rows.append({
             "run": str(d), "scenario": summary["scenario"], "controller": summary.get("controller", ""),
             "payload_kg": summary["payload_kg"], "status": summary["status"],
+            "sim_time_s": summary.get("sim_time_s"),
             "supply_cp_J": summary["energy"]["supply_cp_J"], "supply_ls_J": summary["energy"]["supply_ls_J"],
             "max_abs_error_rad": {j: summary["joints"][j].get("max_abs_error_rad") for j in joints},
             "rms_error_rad": {j: summary["joints"][j].get("rms_error_rad") for j in joints},
@@ -121,9 +140,11 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
         })
     for r in rows:
         for base in BASELINES:
+            # a saving only between completed runs of the same scenario, payload and length
             ref = next((b for b in rows if b["controller"] == base and b["scenario"] == r["scenario"]
-                        and b["payload_kg"] == r["payload_kg"]), None)
-            if ref is None or ref["supply_cp_J"] <= 0:
+                        and b["payload_kg"] == r["payload_kg"] and b["status"] == "completed"
+                        and b["sim_time_s"] == r["sim_time_s"]), None)
+            if ref is None or ref["supply_cp_J"] <= 0 or r["status"] != "completed":
                 continue
             r.setdefault("saving_percent", {})[base] = {
                 "constant_pressure": 100.0 * (1.0 - r["supply_cp_J"] / ref["supply_cp_J"]),

@@ -1,0 +1,282 @@
+"""Nothing lost, never a traceback: bad input (exit 2, one line naming the field), unsafe output folders,
+failing user controllers, interrupts at every stage, damaged run folders (issue 8, sections 1 and 2)."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from boomsim.cli import main
+from boomsim.output import OutputFolder, read_signals
+
+from conftest import ROOT, SCENARIOS, assert_input_error
+
+OPEN = SCENARIOS / "open_loop_boom_raise_lower.toml"
+PAPER = SCENARIOS / "paper_boom_50lb.toml"
+
+BAD_SET = [    # (scenario, override, the field the one line must name)
+    (OPEN, "hydraulics.cylinders.boom=5", "hydraulics.cylinders.boom"),
+    (OPEN, "hydraulics.cylinders.boom=[1]", "hydraulics.cylinders.boom"),
+    (OPEN, 'hydraulics.cylinders.boom="abc"', "hydraulics.cylinders.boom"),
+    (OPEN, "hydraulics.valves.v1=5", "hydraulics.valves.v1"),
+    (OPEN, "hydraulics.valves.v1.x=1", "hydraulics.valves.v1.x"),
+    (OPEN, "hydraulics.valves.v2.order=7", "hydraulics.valves.v2.order"),
+    (OPEN, "hydraulics.valves.x=1", "hydraulics.valves.x"),
+    (OPEN, "hydraulics.fluid=3", "hydraulics.fluid"),
+    (PAPER, "control.pv-arc.gains=[1]", "control.pv-arc.gains"),
+    (PAPER, "control.pv-arc.modes=5", "control.pv-arc.modes"),
+    (PAPER, "control.pv-arc.modes=[{a=1}]", "control.pv-arc.modes"),
+    (PAPER, "control.pv-arc.adaptation=[1]", "control.pv-arc.adaptation"),
+    (PAPER, "control.pv-arc.gains.boom=5", "control.pv-arc.gains.boom"),
+    (PAPER, "control.pv-arc=5", "control.pv-arc"),
+    (PAPER, 'control.controller="os:path"', "control.controller"),
+    (PAPER, 'control.controller=":Foo"', "control.controller"),
+    (PAPER, 'control.controller="os:"', "control.controller"),
+    (PAPER, 'control.controller="nosuchmodule_xyz:Foo"', "control.controller"),
+    (OPEN, 'control.controller="constant"', "control.constant.volts"),
+    (OPEN, "control.scripted.boom=[{t=nan, volts=[0,0,0,0,0]}]", "control.scripted.boom[0].t"),
+    (PAPER, "task.x=1", "task.x"),
+    (PAPER, "task.trajectory.elbow=[]", "task.trajectory.elbow"),
+    (PAPER, "task.passive=[1]", "task.passive"),
+    (PAPER, "run.dt=0.01", "run.dt"),
+    (PAPER, "run.dt=0.006", "run.dt"),                      # the control period is not a whole number of steps
+    (PAPER, "run.seed=-1", "run.seed"),
+    (PAPER, "run.seed=1.5", "run.seed"),
+    (PAPER, "run.seed=9223372036854775808", "run.seed"),
+    (OPEN, 'plant.urdf="nowhere.urdf"', "plant.urdf"),
+    (OPEN, 'plant.model="nowhere"', "plant.model"),
+    (OPEN, 'name="../../escaped"', "name"),
+    (OPEN, 'name="/abs"', "name"),
+    (OPEN, 'name=""', "name"),
+    (OPEN, 'name=".."', "name"),
+]
+
+
+@pytest.mark.parametrize("scenario,override,field", BAD_SET, ids=[b[1][:40] for b in BAD_SET])
+def test_bad_input_is_exit_2_with_one_line_naming_the_field(scenario, override, field, capsys):
+    assert_input_error(main(["check", str(scenario), "--set", override]), capsys, field)
+
+
+def test_the_largest_seed_is_accepted_and_seeds_are_not_rounded_through_a_float(tmp_path):
+    from boomsim.cosim import Simulation
+    from boomsim.scenario import load_scenario
+
+    assert main(["check", str(PAPER), "--set", f"run.seed={2**63 - 1}"]) == 0
+    # the feedback controller reads the noisy transducers: another seed, other valve commands
+    a, b = (Simulation(load_scenario(PAPER, [f"run.seed={s}", "run.duration=0.3"])).run() for s in (2**62, 2**62 + 1))
+    assert a.summary["seed"] == 2**62 and b.summary["seed"] == 2**62 + 1
+    assert not (a.column("boom.u_v2_V") == b.column("boom.u_v2_V")).all()
+
+
+def _module(tmp_path: Path, name: str, source: str) -> None:
+    (tmp_path / f"{name}.py").write_text(textwrap.dedent(source))
+
+
+CONTROLLER = """
+    import math
+    import numpy as np
+
+    class Base:
+        name = "user"
+        telemetry_names = ()
+        def __init__(self, params, info):
+            pass
+        def reset(self, info):
+            pass
+        def telemetry(self, out):
+            pass
+
+    class Raising(Base):
+        name = "raising"
+        def step(self, t, sensors, volts):
+            if t >= 0.2:
+                raise RuntimeError("valve driver fault")
+            volts[:] = 0.0
+
+    class NanVolts(Base):
+        name = "nan-volts"
+        def step(self, t, sensors, volts):
+            volts[:] = 0.0
+            if t >= 0.1:
+                volts[1, 3] = math.nan
+
+    class BadInit(Base):
+        def __init__(self, params, info):
+            raise ValueError("no calibration file")
+"""
+
+
+@pytest.mark.parametrize("ref,words", [
+    ("user_ctl:BadInit", "ValueError: no calibration file"),
+    ("user_ctl:Nothing", "has no 'Nothing'"),
+    ("user_broken:X", "SyntaxError"),
+    ("user_raises:X", "RuntimeError: cannot start"),
+])
+def test_a_users_controller_that_cannot_be_built_is_exit_2(ref, words, tmp_path, monkeypatch, capsys):
+    _module(tmp_path, "user_ctl", CONTROLLER)
+    _module(tmp_path, "user_broken", "def f(:\n")
+    _module(tmp_path, "user_raises", "raise RuntimeError('cannot start')\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    err = assert_input_error(main(["check", str(OPEN), "--set", f'control.controller="{ref}"']), capsys,
+                             "control.controller")
+    assert words in err
+
+
+@pytest.mark.parametrize("ref,status,words", [
+    ("user_ctl:Raising", "failed", "controller 'raising' raised at t = 0.2000 s: RuntimeError: valve driver fault"),
+    ("user_ctl:NanVolts", "diverged", "controller 'nan-volts' commanded a non-finite voltage at t = 0.1000 s: "
+                                      "boom valve 4 = nan V"),
+])
+def test_a_users_controller_failing_mid_run_keeps_the_files_exit_1(ref, status, words, tmp_path, monkeypatch,
+                                                                    capsys):
+    _module(tmp_path, "user_ctl", CONTROLLER)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    out = tmp_path / "out"
+    code = main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", f'control.controller="{ref}"'])
+    assert code == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == status and words in summary["message"], summary["message"]
+    assert words in capsys.readouterr().err
+    sig = read_signals(out / "signals.parquet")
+    assert 0.0 < sig["time_s"][-1] < 0.25 and (out / "recording.rrd").is_file()
+
+
+def test_a_bad_output_folder_fails_before_the_run(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    for out in (afile, afile / "below", tmp_path / ("n" * 300)):
+        t0 = time.perf_counter()
+        code = main(["run", str(PAPER), "--out", str(out), "--quiet"])
+        assert_input_error(code, capsys, "--out")
+        assert time.perf_counter() - t0 < 60          # loose: it must not have simulated the run first
+    assert afile.read_text() == "x"
+
+
+def test_a_folder_another_live_run_writes_is_refused(tmp_path, capsys):
+    out = tmp_path / "out"
+    with OutputFolder(out):                       # stands for a live run's lock (flock, per open file)
+        code = main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.1"])
+        assert "another boomsim run" in assert_input_error(code, capsys, "--out")
+    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.1"]) == 0
+
+
+def test_a_rerun_replaces_the_earlier_runs_files_and_leaves_no_stale_one(tmp_path):
+    out = tmp_path / "out"
+    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.2"]) == 0
+    (out / "figure.png").write_bytes(b"old")
+    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--no-recording", "--set", "run.duration=0.1"]) == 0
+    assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["signals.parquet", "summary.json"]
+    assert len(read_signals(out / "signals.parquet")["time_s"]) == 101
+
+
+def test_a_failure_while_writing_leaves_the_earlier_run_whole(tmp_path, monkeypatch):
+    import boomsim.recording
+    out = tmp_path / "out"
+    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.2"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if not p.name.startswith(".")}
+
+    def broken(path, result, **kw):
+        Path(path).write_bytes(b"half")
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(boomsim.recording, "write_recording", broken)
+    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.1"]) == 3
+    assert {p.name: p.read_bytes() for p in out.iterdir() if not p.name.startswith(".")} == before
+
+
+def _start(args, tmp_path):
+    return subprocess.Popen([sys.executable, "-m", "boomsim.cli", *args], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _wait_running(proc, out: Path, timeout=120):
+    """Until the run is past start-up: its progress is not printed (--quiet), so wait for the lock file."""
+    deadline = time.monotonic() + timeout
+    while not (out / ".boomsim.lock").exists() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(1.0)
+
+
+LONG = ["--set", "run.duration=3000.0", "--set", "run.record_rate=10.0", "--set", "run.visual_rate=1.0"]
+
+
+@pytest.mark.parametrize("signals", [[signal.SIGTERM], [signal.SIGINT, signal.SIGINT], [signal.SIGINT, signal.SIGTERM]],
+                         ids=["sigterm", "double-ctrl-c", "ctrl-c-then-sigterm"])
+def test_interrupts_mid_run_end_in_whole_files(signals, tmp_path):
+    out = tmp_path / "out"
+    proc = _start(["run", str(OPEN), "--out", str(out), "--quiet", *LONG], tmp_path)
+    _wait_running(proc, out)
+    for i, sig in enumerate(signals):
+        proc.send_signal(sig)
+        time.sleep(0.02 if i == 0 else 0.0)      # the second one while the summary and files are made
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err
+    assert "Traceback" not in err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted"
+    assert len(read_signals(out / "signals.parquet")["time_s"]) >= 1
+    rerun = Path(sys.executable).with_name("rerun")
+    assert subprocess.run([str(rerun), "rrd", "verify", str(out / "recording.rrd")], capture_output=True).returncode == 0
+
+
+def test_ctrl_c_during_start_up_writes_nothing_and_prints_no_traceback(tmp_path):
+    out = tmp_path / "out"
+    proc = _start(["run", str(PAPER), "--out", str(out), "--quiet"], tmp_path)
+    time.sleep(0.4)                              # inside the imports and the kernels' loading
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert "Traceback" not in err, err
+    if proc.returncode == 1 and "before the run started" in err:
+        assert not out.exists() or not (out / "summary.json").exists()
+    else:                                        # a fast machine may be past start-up: then whole files
+        assert proc.returncode in (0, 1) and json.loads((out / "summary.json").read_text())["status"]
+
+
+def test_compare_stops_at_ctrl_c_and_reports_no_saving_against_unfinished_runs(tmp_path):
+    out = tmp_path / "out"
+    proc = _start(["compare", str(PAPER), "--out", str(out), "--quiet", "--controllers", "pv-arc,4way-arc,pid",
+                   "--set", "run.duration=3000.0", "--set", "run.record_rate=10.0", "--set", "run.visual_rate=1.0"],
+                  tmp_path)
+    _wait_running(proc, out / "pv-arc")
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 1, err
+    assert "compare stopped after pv-arc; not run: 4way-arc, pid" in err
+    assert not (out / "4way-arc").exists() and not (out / "pid").exists()
+    summary = json.loads((out / "pv-arc" / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and "saving_percent" not in summary["energy"]
+
+
+def test_report_on_damaged_run_folders_is_exit_2(tmp_path, capsys):
+    good = tmp_path / "good"
+    assert main(["run", str(OPEN), "--out", str(good), "--quiet", "--no-recording", "--set", "run.duration=0.1"]) == 0
+    capsys.readouterr()
+    cases = {"corrupt": ("summary.json", "{not json"), "no-joints": ("summary.json", None),
+             "truncated": ("signals.parquet", good.joinpath("signals.parquet").read_bytes()[:3000]),
+             "binary": ("summary.json", b"\xff\xfe\x00")}
+    for name, (file, content) in cases.items():
+        d = tmp_path / name
+        d.mkdir()
+        for f in ("summary.json", "signals.parquet"):
+            (d / f).write_bytes((good / f).read_bytes())
+        if content is None:
+            s = json.loads((good / "summary.json").read_text())
+            del s["joints"]
+            (d / file).write_text(json.dumps(s))
+        elif isinstance(content, bytes):
+            (d / file).write_bytes(content)
+        else:
+            (d / file).write_text(content)
+        assert_input_error(main(["report", str(d)]), capsys, str(d / file))
+
+
+def test_an_unreadable_scenario_is_exit_2(tmp_path, capsys):
+    (tmp_path / "bin.toml").write_bytes(b"\xff\xfe\x00name")
+    (tmp_path / "dir.toml").mkdir()
+    assert_input_error(main(["check", str(tmp_path / "bin.toml")]), capsys, "bin.toml")
+    assert_input_error(main(["check", str(tmp_path / "dir.toml")]), capsys, "scenario")
