@@ -15,8 +15,12 @@ the compression flow V P' / beta, the small difference, so the gains must be est
 beta alone against the nominal flows fails for that reason: the flow error (2.4e-5 m^3/s rms on the paper
 cycle) is 14 times the compression flow (1.7e-6), and the estimate ran to its bound (measured).
 
-A chamber below P_VALID (it may hold vapour, eq. 2 fails) contributes nothing. The estimate is projected
-after each update: beta into its bounds, each g_c into [G_MIN, G_MAX].
+A chamber below P_VALID (it may hold vapour, eq. 2 fails) contributes nothing, and so does a chamber whose
+regressor carries no flow above EXCITATION (1.5 % of a cartridge's rated flow; 3 % already cost valve 4's
+gain on the paper cycle, 1.09 -> 1.03 for a true 1.15): holding, the flows are leakage and cartridges just past their deadband, which the datasheet model does
+not describe, and without forgetting the RLS would let those samples outweigh the motion's (measured: beta
+703 -> 485 MPa over a 600 s hold, true 750). The estimate is projected after each update: beta into its
+bounds, each g_c into [G_MIN, G_MAX].
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ P_VALID = 2.0e5                  # Pa abs: below this a chamber may hold air or 
 FLOW_SCALE = 1.0e-4              # m^3/s: regressors are scaled by this (theta then is O(1))
 G_MIN, G_MAX = 0.5, 1.5          # projection of the flow-gain ratios
 G_PRIOR = 0.04                   # prior variance of each gain ratio (sd 0.2: cartridge tolerances ~10 %)
+EXCITATION = 0.05                # scaled flow (5e-6 m^3/s) below which a chamber's sample is not used
 
 # ---- parameter block (per joint)
 (HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0) = range(5)
@@ -132,9 +137,9 @@ def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
     f0, f1, f2, f3, f4 = st[HS_F], st[HS_F + 2], st[HS_F + 4], st[HS_F + 6], st[HS_F + 8]
     fv = st[HS_V]
     scale = 1.0 / (hp[HP_BNOM] * FLOW_SCALE)
-    if p1 > P_VALID:
+    if p1 > P_VALID and max(abs(f0), abs(f1), abs(f2), abs(a1 * fv)) > EXCITATION:
         _rls(hp, st, (-f0, f1, -f2, 0.0, 0.0, -a1 * fv), v1 * st[HS_P1 + 1] * scale)
-    if p2 > P_VALID:
+    if p2 > P_VALID and max(abs(f2), abs(f3), abs(f4), abs(a2 * fv)) > EXCITATION:
         _rls(hp, st, (0.0, 0.0, f2, f3, -f4, a2 * fv), v2 * st[HS_P2 + 1] * scale)
     _project(hp, st)
     for c in range(5):
