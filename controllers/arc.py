@@ -12,6 +12,7 @@ The scenario's `[task]` table (shared by all three, so one scenario compares the
     trajectory.boom = [ { t0 = 0.5, t1 = 3.5, q = 0.5 },     # quintic move to q [rad] between t0 and t1 [s]
                         { t0 = 5.5, t1 = 8.5, q = -0.2 } ]   # a joint without one holds its initial angle
     passive = ["swing"]                                       # joints left with all valves shut
+    period = 20.0                                             # optional: the moves repeat every 20 s
 
 and each controller's own table, all optional:
 
@@ -35,7 +36,7 @@ from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, 
                                     H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_ACTIVE, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_NSEG, J_QMAX, J_QMIN,
-                                    J_SEG, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    J_SEG, J_PERIOD, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from boomsim.hydraulics.valve import VP_SIZE
 from controllers import hydraulic_estimator as hest
@@ -136,7 +137,7 @@ class ArcController:
     name = "pv-arc"
     kind = KIND_PV
     uses_task = True
-    task_fields = ("trajectory", "passive")
+    task_fields = ("trajectory", "passive", "period")
     mode_names = MODE_NAMES            # telemetry `<joint>.mode` indexes this
 
     def __init__(self, params: dict, info: PlantInfo):
@@ -144,7 +145,7 @@ class ArcController:
         params = dict(params)
         if info.urdf is None:
             raise InputError("control.controller", f"{self.name} drives the arm; a bench scenario has no joints")
-        allowed = {"trajectory", "passive", "gains", "modes", "adaptation"}      # trajectory and passive come from [task]
+        allowed = {*self.task_fields, "gains", "modes", "adaptation"}      # task_fields come from [task]
         for key in params:
             if key not in allowed:
                 raise InputError(f"{where}.{key}", f"unknown field; allowed fields: {', '.join(sorted(allowed))}")
@@ -175,6 +176,7 @@ class ArcController:
             if joint in gains and not isinstance(gains[joint], dict):
                 raise InputError(f"{where}.gains.{joint}", f"got {gains[joint]!r}; allowed: a table of gains for "
                                  f"the {joint} joint, e.g. [{where}.gains.{joint}] k1 = 15.0")
+        period = _number(params.get("period", 0.0), 0.0, 1e6, "task.period", "s (0: the trajectory runs once)")
         laws = {"tracking": EST_TRACKING, "prediction": EST_PREDICTION}
         law = params.get("adaptation", "prediction")
         if not isinstance(law, str) or law not in laws:
@@ -223,6 +225,10 @@ class ArcController:
                 jp[J_SEG + 3 * k:J_SEG + 3 * k + 3] = (t0, t1, q1)
                 t_last = t1
             jp[J_NSEG] = len(segments)
+            if period and segments and t_last > period:
+                raise InputError("task.period", f"got {period:g} s; allowed: 0 or at least the {joint} trajectory's "
+                                 f"end, {t_last:g} s")
+            jp[J_PERIOD] = period
             blocks.append(jp)
         self.kernel_params = np.concatenate([header] + blocks)
         self.kernel_state = np.zeros(n * S_SIZE)

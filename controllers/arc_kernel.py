@@ -64,7 +64,8 @@ J_CK = J_HE + hest.HP_SIZE                  # cylinder kinematics row
 J_VALVES = J_CK + CK_SIZE                   # 5 x (K, p_tr, v_deadband, v_max)
 J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
 MAX_SEG = 16
-J_SIZE = J_SEG + 3 * MAX_SEG
+J_PERIOD = J_SEG + 3 * MAX_SEG              # the segments repeat with this period [s] (0: once)
+J_SIZE = J_PERIOD + 1
 # ---- per joint state
 (S_INIT, S_QF, S_QDF, S_M, S_D, S_B, S_QH, S_QR, S_MODE, S_TSW, S_PREF, S_DIR, S_CLS, S_REGEN, S_SWITCHES,
  S_FD, S_INT, S_Q0, S_EQ, S_EQD, S_EU, S_EUD, S_EG, S_EGD) = range(24)
@@ -128,9 +129,16 @@ def coupling_inertia(rb, q, m_payload):
 
 @njit(cache=True)
 def reference(jp, q0, t):
-    """Quintic point-to-point segments (t0, t1, q1), starting from q0: (q_d, qdot_d, qddot_d)."""
+    """Quintic point-to-point segments (t0, t1, q1), starting from q0: (q_d, qdot_d, qddot_d). With a period
+    P > 0 the segments repeat at t = P, 2P, ..., each repetition starting where the last segment ended (the
+    reference stays continuous whether or not the cycle returns to q0)."""
     q_start = q0
-    for k in range(int(jp[J_NSEG])):
+    n = int(jp[J_NSEG])
+    period = jp[J_PERIOD]
+    if period > 0.0 and n > 0 and t >= period:
+        q_start = jp[J_SEG + 3 * (n - 1) + 2]
+        t = t - period * math.floor(t / period)
+    for k in range(n):
         t0, t1, q1 = jp[J_SEG + 3 * k], jp[J_SEG + 3 * k + 1], jp[J_SEG + 3 * k + 2]
         if t < t0:
             return q_start, 0.0, 0.0
