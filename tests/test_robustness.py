@@ -175,18 +175,26 @@ def test_a_rerun_replaces_the_earlier_runs_files_and_leaves_no_stale_one(tmp_pat
     assert len(read_signals(out / "signals.parquet")["time_s"]) == 101
 
 
-def test_a_failure_while_writing_leaves_the_earlier_run_whole(tmp_path, monkeypatch):
-    import boomsim.recording
+def test_a_failure_while_writing_leaves_no_finished_looking_run(tmp_path, monkeypatch, capsys):
+    """A disk that fills mid-run: one line, exit 1; no summary (the folder holds no finished run, and none of
+    the earlier run's files beside the new ones); the partial signals hold what was written."""
+    import boomsim.output
     out = tmp_path / "out"
     assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.2"]) == 0
-    before = {p.name: p.read_bytes() for p in out.iterdir() if not p.name.startswith(".")}
+    real_write, calls = boomsim.output.RunWriter.write, []
 
-    def broken(path, result, **kw):
-        Path(path).write_bytes(b"half")
-        raise OSError(28, "No space left on device")
-    monkeypatch.setattr(boomsim.recording, "write_recording", broken)
-    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.1"]) == 3
-    assert {p.name: p.read_bytes() for p in out.iterdir() if not p.name.startswith(".")} == before
+    def filling_disk(self, *chunk):
+        calls.append(1)
+        if len(calls) > 2:
+            raise OSError(28, "No space left on device")
+        real_write(self, *chunk)
+    monkeypatch.setattr(boomsim.output.RunWriter, "write", filling_disk)
+    code = main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=3.0"])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and len(err.splitlines()) == 1 and "No space left on device" in err, err
+    names = {p.name for p in out.iterdir() if not p.name.startswith(".")}
+    assert "summary.json" not in names and "signals.parquet" not in names, names
+    assert 0.5 <= read_signals(out / "signals.partial.arrow")["time_s"][-1] < 3.0
 
 
 def _start(args, tmp_path):

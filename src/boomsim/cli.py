@@ -155,12 +155,18 @@ def _dispatch(args) -> int:
 def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _Interrupts) -> int:
     """Check and hold the output folder, run (Ctrl-C or SIGTERM: finish the current step, keep what was
     recorded), write the files whole, exit 1 unless the run completed."""
-    from boomsim.output import OutputFolder, write_run
+    from boomsim.output import OutputFolder, RunWriter
 
     with OutputFolder(out):                 # a bad --out fails now, not after the simulation
         sim.after_loop = interrupts.hold
-        result = sim.run(progress=not quiet)
-        paths = write_run(out, result, recording=recording)
+        try:
+            writer = RunWriter(out, sim, recording=recording)
+            result = sim.run(progress=not quiet, sink=writer, keep=False)      # files stream: memory flat
+            paths = writer.close(result.summary)
+        except OSError as exc:              # the disk, not the input: what was streamed stays readable
+            print(f"boomsim: cannot write the run's files in {out}: {exc.strerror or exc}; what was written so "
+                  f"far stays in its partial files (no summary.json)", file=sys.stderr)
+            return 1
     s = result.summary
     e = s["energy"]
     line = (f"{s['scenario']}: {s['status']} at {s['sim_time_s']:.3f} s in {s['wall_time_s']:.2f} s wall; "

@@ -43,6 +43,7 @@ from boomsim.hydraulics.supply import SP_LSMARGIN
 from boomsim.mjc import mj_step1, mj_step2
 from boomsim.model import build_arm, build_bench, check_step_size, tendon_jacobian
 from boomsim.scenario import Scenario, hydraulics_from_table, read_toml
+from boomsim.stats import RunStats
 from controllers.base import NO_KERNEL, PlantInfo, SensorReadings, call_kernel
 
 #: Per-cylinder signal columns, prefixed "<cylinder>." (units in the name).
@@ -65,6 +66,8 @@ SUPPLY_SIGNALS = (
     ("energy.work_J", "cumulative mechanical work on the arm"),
     ("energy.regen_m3", "cumulative cross-port (valve 3) volume"),
 )
+#: rows the run's signal buffer holds (memory flat in duration: about 1 KB a row)
+ROW_CAPACITY = 4096
 N_CYL_SIGNALS = len(CYLINDER_SIGNALS)          # the blocks `_record_row` writes, in this order
 N_SUPPLY_SIGNALS = len(SUPPLY_SIGNALS)
 
@@ -141,6 +144,22 @@ def _sense(values, qpos, qadr, p, noise, std_q, res_q, std_p, res_p):
     if res_p > 0.0:
         for j in range(n, 3 * n + 1):
             values[j] = res_p * np.round(values[j] / res_p)
+
+
+#: a run's files keep at most this many signal rows by default (run.record_rate = 0): README "Output files"
+DEFAULT_MAX_ROWS = 200_000
+
+
+def auto_decimation(samples: int) -> int:
+    """The default recording period in control samples: 1, 2, 5, 10, 20, 50, ... the first that keeps
+    `samples` control samples to at most DEFAULT_MAX_ROWS rows (10 s at 1 kHz: 1; an hour: 20, i.e. 50 Hz)."""
+    m, ladder = 1, (1, 2, 5)
+    for decade in range(12):
+        for step in ladder:
+            m = step * 10 ** decade
+            if samples // m + 1 <= DEFAULT_MAX_ROWS:
+                return m
+    return m
 
 
 def _whole_ratio(period: float, dt: float, where: str, what: str) -> int:
@@ -245,8 +264,10 @@ class Simulation:
         self.scenario = s = scenario
         dt = s.run.dt
         self.n_ctrl = _whole_ratio(1.0 / s.run.control_rate, dt, "run.control_rate", "the control period")
-        rec_rate = s.run.record_rate or s.run.control_rate
-        self.n_rec = _whole_ratio(1.0 / rec_rate, dt, "run.record_rate", "the recording period")
+        if s.run.record_rate:
+            self.n_rec = _whole_ratio(1.0 / s.run.record_rate, dt, "run.record_rate", "the recording period")
+        else:
+            self.n_rec = self.n_ctrl * auto_decimation(int(round(s.run.duration / dt)) // self.n_ctrl)
         self.n_vis = max(1, int(round(1.0 / (s.run.visual_rate * dt))))
         self.plant = Plant(s)
         info = self.plant.info(self.n_ctrl * dt, nominal_hydraulics(s))
@@ -263,9 +284,16 @@ class Simulation:
         #: the CLI holds back further Ctrl-C / SIGTERM from there on, so the files are always written whole
         self.after_loop = None
 
-    def run(self, progress: bool = False, wall_limit: float | None = None) -> RunResult:
+    def run(self, progress: bool = False, wall_limit: float | None = None, sink=None, keep: bool = True) -> RunResult:
         """Run the scenario to its end, a divergence, Ctrl-C or, with `wall_limit` [s], that much wall time
-        (status "timeout"; checked every 0.5 s of simulated time). The result keeps what was recorded."""
+        (status "timeout"; checked every 0.5 s of simulated time).
+
+        Memory does not grow with the run: the loop records into a buffer of at most `ROW_CAPACITY` rows,
+        handed over every 0.5 s of simulated time (or sooner) to the summary's statistics, to `sink` (an
+        object with `write(rows, vis_t, vis_qpos, vis_sites)`, e.g. `output.RunWriter`) and, with `keep`,
+        to the RunResult (what a library user or a test reads; leave it off for long runs with a sink).
+        Rows are taken at every control sample (and every recording sample if finer) for the statistics;
+        the sink and the result get the recording rate's rows, plus the last row of a run that stopped."""
         s, plant = self.scenario, self.plant
         m, d, net = plant.model, plant.data, plant.net
         ctrl = self.controller
@@ -275,8 +303,13 @@ class Simulation:
         n_steps = int(round(s.run.duration / dt))
         tele_names = tuple(getattr(ctrl, "telemetry_names", ()))
         columns = signal_names(plant.names, tele_names)
-        buf = np.full((n_steps // self.n_rec + 1, len(columns)), np.nan)
-        n_vis_rows = n_steps // self.n_vis + 1
+        n_row = math.gcd(self.n_ctrl, self.n_rec)        # the statistics' row period, in plant steps
+        decimate = self.n_rec // n_row                   # recording rows: every decimate-th row
+        # back to Python every 0.5 s of simulated time (a few ms of wall time), or when the buffer would fill:
+        # warnings, progress, Ctrl-C, the hand-over of rows; each return costs ~20 us, so not more often
+        chunk = max(1, min(int(round(0.5 / dt)), (ROW_CAPACITY - 2) * n_row))
+        buf = np.full((min(ROW_CAPACITY, n_steps // n_row + 2), len(columns)), np.nan)
+        n_vis_rows = min(chunk // self.n_vis + 2, n_steps // self.n_vis + 2)
         vis_t = np.zeros(n_vis_rows)
         vis_q = np.zeros((n_vis_rows, m.nq))
         vis_sites = np.zeros((n_vis_rows, m.nsite, 3))
@@ -296,7 +329,26 @@ class Simulation:
         sense = (sensors.values, float(sens.angle_noise), float(sens.angle_resolution), float(sens.pressure_noise),
                  float(sens.pressure_resolution))
         rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
-        rates = (n_steps, self.n_ctrl, self.n_rec, self.n_vis)
+        rates = (n_steps, self.n_ctrl, n_row, self.n_vis)
+        stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders], getattr(ctrl, "mode_names", None),
+                         net.fluid.tank_pressure, n_row * dt)
+        kept: list = []
+        flushed = [0]                                    # rows handed over so far
+
+        def hand_over(stopped: bool = False) -> None:
+            r, v = int(counters[0]), int(counters[1])
+            rows = buf[:r]
+            stats.update(rows)
+            sel = (flushed[0] + np.arange(r)) % decimate == 0
+            if stopped and r:
+                sel[-1] = True                           # the moment a run stopped is always kept
+            out = (rows[sel], vis_t[:v], vis_q[:v], vis_sites[:v])
+            if sink is not None:
+                sink.write(*out)
+            if keep:
+                kept.append(tuple(a.copy() for a in out))
+            flushed[0] += r
+            counters[0] = counters[1] = 0
         # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
         force_pts = np.array(s.tip_force, dtype=float).reshape(-1, 4)
         tip_body = m.body("payload_mount").id if len(force_pts) else 0
@@ -308,14 +360,14 @@ class Simulation:
             from tqdm import tqdm
             bar = tqdm(total=round(s.run.duration, 6), unit="sim s", disable=None, mininterval=0.5,
                        bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]")
-        # back to Python every 0.5 s of simulated time (a few ms of wall time): warnings, progress, Ctrl-C;
-        # each return costs an argument dispatch of ~20 us, so not more often
-        chunk = max(1, int(round(0.5 / dt)))
+        if sink is not None:
+            sink.start(columns)
         wall0 = time.perf_counter()
         k, resume = 0, False
+        k_stop = min(chunk, n_steps)                     # fixed boundaries, also for a Python controller
         try:
             while True:
-                k, code = _advance(k, min(k + chunk, n_steps), resume, mj_step1, mj_step2, m._address, d._address, dt,
+                k, code = _advance(k, k_stop, resume, mj_step1, mj_step2, m._address, d._address, dt,
                                    rates,
                                    plant_io, hyd, sense, noise, counters, kernel, kstate, kparams, compiled,
                                    volts, tele, rec, disturb)
@@ -340,6 +392,8 @@ class Simulation:
                     noise[:] = self.rng.standard_normal(noise.shape)
                     counters[2] = 0
                 elif code == _CODE_CHUNK:
+                    hand_over()
+                    k_stop = min(k + chunk, n_steps)
                     if d.warning[warn_badqacc].number > 0:
                         status, message = "diverged", f"MuJoCo reported an unstable acceleration by t = {k * dt:.4f} s"
                         break
@@ -373,10 +427,11 @@ class Simulation:
         wall = time.perf_counter() - wall0
         if bar is not None:
             bar.close()
-        rows, vis_rows = int(counters[0]), int(counters[1])
-        result = RunResult(columns, buf[:rows], vis_t[:vis_rows], vis_q[:vis_rows], vis_sites[:vis_rows], {}, s,
-                           plant)
-        result.summary = summarize(result, status, message, wall, self.controller)
+        hand_over(stopped=status != "completed")
+        parts = list(zip(*kept)) if kept else [[np.zeros((0, len(columns)))], [np.zeros(0)],
+                                                [np.zeros((0, m.nq))], [np.zeros((0, m.nsite, 3))]]
+        result = RunResult(columns, *(np.concatenate(p) for p in parts), {}, s, plant)
+        result.summary = summarize(result, status, message, wall, self.controller, stats)
         return result
 
 
@@ -419,7 +474,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
     """Run plant steps k .. k_stop (see module doc) without returning to Python, except for a Python
     controller's sample (_CODE_CONTROL, resumed with resume=True), an exhausted noise block, the end of the
     chunk, the end of the run or a failure. Returns (k, code)."""
-    n_steps, n_ctrl, n_rec, n_vis = rates
+    n_steps, n_ctrl, n_row, n_vis = rates
     ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
     p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
     values, std_q, res_q, std_p, res_p = sense
@@ -445,7 +500,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
                 if not _all_finite(volts):
                     return k, _CODE_BAD_COMMAND
         resume = False
-        if k % n_rec == 0:
+        if k % n_row == 0:                           # a row for the statistics (and the recording)
             _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
             counters[0] += 1
             for j in range(qpos.shape[0]):
@@ -490,47 +545,13 @@ def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
                 stored_change_J=stored, balance_residual=residual, **{f"loss_{k}": v for k, v in losses.items()})
 
 
-def _tracking_metrics(result: RunResult, summary: dict, controller, rec_dt: float) -> None:
-    """Per joint, from the controller's telemetry `<joint>.q_ref_rad` and `<joint>.mode` when it has them:
-    tracking errors, time in each mode, mode switches, and the supply energy each joint's valves drew
-    ((p_s - p_t)(Q_v2 + Q_v4)) in each mode; `energy.per_mode_cp_J` sums the latter over joints."""
-    names = getattr(controller, "mode_names", None)
-    cols = result.columns
-    pt = result.plant.net.fluid.tank_pressure
-    per_mode: dict[str, float] = {}
-    for j in result.plant.names:
-        if f"ctrl.{j}.q_ref_rad" not in cols or not len(result.signals):
-            continue
-        ref = result.column(f"ctrl.{j}.q_ref_rad")
-        if np.all(np.isnan(ref)):                   # a joint the controller leaves passive
-            continue
-        out = summary["joints"][j]
-        err = result.column(f"{j}.q_rad") - ref
-        out["max_abs_error_rad"] = float(np.max(np.abs(err)))
-        out["rms_error_rad"] = float(np.sqrt(np.mean(err ** 2)))
-        if f"ctrl.{j}.mode" not in cols or names is None:
-            continue
-        mode = result.column(f"ctrl.{j}.mode").astype(int)
-        draw = (result.column("supply.p_Pa") - pt) * (result.column(f"{j}.q_v2_m3_s") + result.column(f"{j}.q_v4_m3_s"))
-        out["time_in_mode_s"] = {}
-        out["supply_cp_by_mode_J"] = {}
-        for k in np.unique(mode):
-            name = names[k] if 0 <= k < len(names) else str(k)
-            sel = mode == k
-            out["time_in_mode_s"][name] = float(np.count_nonzero(sel) * rec_dt)
-            out["supply_cp_by_mode_J"][name] = float(np.sum(draw[sel]) * rec_dt)
-            per_mode[name] = per_mode.get(name, 0.0) + out["supply_cp_by_mode_J"][name]
-        out["mode_switches"] = int(np.count_nonzero(np.diff(mode)))
-    if per_mode:
-        summary["energy"]["per_mode_cp_J"] = per_mode
-
-
-def summarize(result: RunResult, status: str, message: str, wall: float, controller) -> dict:
+def summarize(result: RunResult, status: str, message: str, wall: float, controller, stats: RunStats) -> dict:
+    """summary.json (README, "Output files"): the energy balance from the network's ledger, the signal
+    statistics from `stats` (every row of the run, not only the recorded ones)."""
     s, plant = result.scenario, result.plant
     net = plant.net
     e, n = net.energy, net.n
-    rec_dt = 1.0 / (s.run.record_rate or s.run.control_rate)
-    sim_time = float(result.signals[-1, 0]) if len(result.signals) else 0.0
+    sim_time = stats.last_time if stats.rows else 0.0
     summary = {
         "scenario": s.name,
         "kind": s.kind,
@@ -552,15 +573,7 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
     summary["pressure"] = {"max_Pa": float(e[n, E_P_MAX]), "min_Pa": float(e[n, E_P_MIN])}
     joints = {}
     for i, c in enumerate(plant.names):
-        cyl = net.cylinders[i]
-        q = result.column(f"{c}.q_rad")
-        x = result.column(f"{c}.x_m")
-        at_stop = (x < 0.0) | (x > cyl.stroke)
-        joints[c] = {"q_min_rad": float(np.min(q)) if len(q) else math.nan,
-                     "q_max_rad": float(np.max(q)) if len(q) else math.nan,
-                     "end_stop_time_s": float(np.count_nonzero(at_stop) * rec_dt),
-                     "p_head_max_Pa": float(np.max(result.column(f"{c}.p_head_Pa"))) if len(q) else math.nan,
-                     "p_rod_max_Pa": float(np.max(result.column(f"{c}.p_rod_Pa"))) if len(q) else math.nan,
+        joints[c] = {**stats.joint_summary(c),
                      "throttle_loss_J": {f"v{k + 1}": float(e[i, E_THROTTLE1 + k]) for k in range(5)},
                      "friction_loss_J": float(e[i, E_FRICTION]),
                      "work_J": float(e[i, E_WORK]),
@@ -568,7 +581,7 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
                      # when hydraulics and mechanics exchange energy consistently
                      "piston_work_J": float(e[i, E_PISTON])}
     summary["joints"] = joints
-    _tracking_metrics(result, summary, controller, rec_dt)
+    stats.tracking(summary)
     summary["guards"] = {
         "cavitation_steps": int(np.sum(e[:n, E_CAVITATION_STEPS])),
         "max_void_volume_m3": float(np.max(e[:n, E_CAVITATION_VOLUME])),

@@ -129,6 +129,104 @@ def write_run(out_dir: Path, result, recording: bool = True) -> dict[str, Path]:
     return paths
 
 
+SIGNALS_PARTIAL = "signals.partial.arrow"
+RECORDING_PARTIAL = "recording.partial.rrd"
+#: rows per parquet row group when the streamed signals are converted (bounds the memory of the conversion)
+ROW_GROUP = 8192
+
+
+class RunWriter:
+    """A run's files written while it runs (the CLI's sink for `Simulation.run`): memory flat in duration,
+    and a killed run leaves files that hold everything up to the last chunk handed over.
+
+    At the start an earlier run's files in the folder are removed. During the run the signals stream to
+    `signals.partial.arrow` (an Arrow IPC stream, readable up to its last whole batch: `read_signals`) and
+    the recording to `recording.partial.rrd`. `close(summary)` converts the signals to `signals.parquet` in
+    row groups of ROW_GROUP rows, renames the recording into place and writes `summary.json` last. Without
+    a summary (a sweep's worker: the driver writes it) only the signals and recording are finished."""
+
+    def __init__(self, out_dir: Path, sim, signals: bool = True, recording: bool = True):
+        self.out = Path(out_dir)
+        self.out.mkdir(parents=True, exist_ok=True)
+        for name in RUN_FILES + (SIGNALS_PARTIAL, RECORDING_PARTIAL):
+            (self.out / name).unlink(missing_ok=True)
+        self.signals, self.recording = signals, recording
+        self.scenario, self.plant = sim.scenario, sim.plant
+        self._schema = None
+        self._ipc = self._file = self._rec = None
+
+    def start(self, columns: list[str]) -> None:
+        """Called by the run before its first chunk, with the signal column names."""
+        import pyarrow.ipc
+
+        if self.signals:
+            self._schema = pa.schema([(c, pa.float64()) for c in columns],
+                                     metadata={"scenario": self.scenario.name,
+                                               "units": "SI; the unit is the last part of each column name"})
+            self._file = open(self.out / SIGNALS_PARTIAL, "wb")
+            self._ipc = pyarrow.ipc.new_stream(self._file, self._schema)
+        if self.recording:
+            from boomsim.recording import RecordingWriter      # rerun costs ~0.4 s of import: only when used
+            self._rec = RecordingWriter(self.out / RECORDING_PARTIAL, self.scenario, self.plant, columns)
+
+    def write(self, rows: np.ndarray, vis_t: np.ndarray, vis_qpos: np.ndarray, vis_sites: np.ndarray) -> None:
+        if self._ipc is not None and len(rows):
+            batch = pa.record_batch([pa.array(rows[:, i]) for i in range(rows.shape[1])], schema=self._schema)
+            self._ipc.write_batch(batch)
+            self._file.flush()                            # to the OS: a killed process keeps it
+        if self._rec is not None:
+            self._rec.write(rows, vis_t, vis_qpos, vis_sites)
+
+    def close(self, summary: dict | None) -> dict[str, Path]:
+        import pyarrow.ipc
+
+        paths: dict[str, Path] = {}
+        if self._ipc is not None:
+            self._ipc.close()
+            self._file.close()
+            partial, final = self.out / SIGNALS_PARTIAL, self.out / "signals.parquet"
+            tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+            with pa.OSFile(str(partial), "rb") as source:     # read, not mapped: mapped pages count as memory
+                reader = pyarrow.ipc.open_stream(source)
+                schema = reader.schema
+                with pq.ParquetWriter(tmp, schema, use_dictionary=False, write_statistics=False) as writer:
+                    pending, n = [], 0
+                    for batch in reader:
+                        pending.append(batch)
+                        n += batch.num_rows
+                        if n >= ROW_GROUP:
+                            writer.write_table(pa.Table.from_batches(pending, schema))
+                            pending, n = [], 0
+                    if pending:
+                        writer.write_table(pa.Table.from_batches(pending, schema))
+            os.replace(tmp, final)
+            partial.unlink()
+            paths["signals"] = final
+        if self._rec is not None:
+            self._rec.close()
+            os.replace(self.out / RECORDING_PARTIAL, self.out / "recording.rrd")
+            paths["recording"] = self.out / "recording.rrd"
+        if summary is not None:
+            paths["summary"] = self.out / "summary.json"
+            write_summary(paths["summary"], summary)
+        return paths
+
+
 def read_signals(path: Path) -> dict[str, np.ndarray]:
-    table = pq.read_table(path)
+    """The signals of signals.parquet, or of a killed run's signals.partial.arrow up to its last whole batch."""
+    path = Path(path)
+    if path.suffix == ".arrow":
+        import pyarrow.ipc
+        batches = []
+        with pa.OSFile(str(path), "rb") as source:
+            reader = pyarrow.ipc.open_stream(source)
+            schema = reader.schema
+            try:
+                for batch in reader:
+                    batches.append(batch)
+            except (pa.ArrowInvalid, OSError):          # a batch cut off by the kill
+                pass
+        table = pa.Table.from_batches(batches, schema)
+    else:
+        table = pq.read_table(path)
     return {name: table.column(name).to_numpy() for name in table.column_names}

@@ -20,6 +20,7 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -60,16 +61,6 @@ _TELEMETRY_ROUTES = {
 }
 
 
-def _send_group(rec, path, columns, signals, time, cols, names):
-    idx = [columns.index(c) for c in cols if c in columns]
-    if not idx:
-        return
-    rec.log(path, rr.SeriesLines(names=[names[i] for i, c in enumerate(cols) if c in columns]), static=True)
-    data = signals[:, idx]
-    rec.send_columns(path, indexes=[rr.TimeColumn(TIMELINE, duration=time)],
-                     columns=rr.Scalars.columns(scalars=data))
-
-
 def blueprint(cylinders, has_urdf: bool, telemetry: list[str]) -> rrb.Blueprint:
     per_joint = []
     for c in cylinders:
@@ -99,59 +90,105 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str]) -> rrb.Blueprint:
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]), collapse_panels=True)
 
 
-def write_recording(path: Path, result, application_id: str = "boomsim") -> None:
-    """Write `result` (a cosim.RunResult) to `path` as a .rrd file."""
-    s, plant = result.scenario, result.plant
-    columns, signals = result.columns, result.signals
-    time = signals[:, 0] if len(signals) else np.zeros(0)
-    telemetry = [c[len("ctrl."):] for c in columns if c.startswith("ctrl.")]
-    rec = rr.RecordingStream(application_id, recording_id=f"{s.name}-seed{s.run.seed}")
-    rec.save(str(path), default_blueprint=blueprint(plant.names, s.urdf is not None, telemetry))
-    rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-    if len(signals):
+class RecordingWriter:
+    """A run's recording written as it runs: static parts (URDF, layout, series names) at the start, then
+    each chunk of signal rows and 3D poses as columns, flushed to the file about once a second of wall time,
+    so a killed run's file holds everything up to its last flush. `close()` ends the file."""
+
+    FLUSH_EVERY_S = 1.0
+    #: rows (and 3D poses) gathered before they are sent: each send is one rerun chunk per entity, with its
+    #: own metadata, so a chunk per 0.5 s of simulation would multiply the file (measured: 4 KB per row)
+    BATCH_ROWS = 4096
+
+    def __init__(self, path: Path, scenario, plant, columns: list[str], application_id: str = "boomsim"):
+        self.scenario, self.plant, self.columns = scenario, plant, list(columns)
+        self.telemetry = [c[len("ctrl."):] for c in columns if c.startswith("ctrl.")]
+        rec = self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-seed{scenario.run.seed}")
+        rec.save(str(path), default_blueprint=blueprint(plant.names, scenario.urdf is not None, self.telemetry))
+        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        # every time series: its entity path and column indices, and the series names logged once
+        self.series = []
         for c in plant.names:
             for group, cols, names in _GROUPS:
-                _send_group(rec, f"{c}/{group}", columns, signals, time, tuple(f"{c}.{x}" for x in cols), names)
+                self._series(f"{c}/{group}", tuple(f"{c}.{x}" for x in cols), names)
         for path_, cols, names in _SUPPLY:
-            _send_group(rec, path_, columns, signals, time, cols, names)
-        for t in telemetry:
-            head, _, tail = t.partition(".")
+            self._series(path_, cols, names)
+        for tel in self.telemetry:
+            head, _, tail = tel.partition(".")
             if head in plant.names and tail in _TELEMETRY_ROUTES:
                 sub, label = _TELEMETRY_ROUTES[tail]
                 path_ = f"{head}/{sub}"
             else:
                 path_, label = (f"controller/{head}/{tail}" if tail else f"controller/{head}"), (tail or head)
-            _send_group(rec, path_, columns, signals, time, (f"ctrl.{t}",), (label,))
-    _write_3d(rec, result)
-    rec.flush()
-    rec.disconnect()
+            self._series(path_, (f"ctrl.{tel}",), (label,))
+        self.joints = []
+        if scenario.urdf is not None:
+            rec.log_file_from_path(scenario.urdf, static=True)
+            tree = rerun.urdf.UrdfTree.from_file_path(scenario.urdf)
+            self.joints = [(j, plant.pm.qpos_adr[plant.pm.joints.index(j.name)]) for j in tree.joints()
+                           if j.name in plant.pm.joints]
+        for c in plant.names:
+            rec.log(f"cylinders/{c}", rr.LineStrips3D.from_fields(radii=[0.025], colors=[[200, 60, 40]]), static=True)
+        self._flushed = time.perf_counter()
+        self._rows: list = []
+        self._vis: list = []
+        self._n_rows = self._n_vis = 0
 
+    def _series(self, path: str, cols, names) -> None:
+        present = [(c, n) for c, n in zip(cols, names) if c in self.columns]
+        if present:
+            self.rec.log(path, rr.SeriesLines(names=[n for _, n in present]), static=True)
+            self.series.append((path, [self.columns.index(c) for c, _ in present]))
 
-def _write_3d(rec, result) -> None:
-    s, plant = result.scenario, result.plant
-    t = result.vis_time
-    if len(t) == 0:
-        return
-    if s.urdf is not None:
-        rec.log_file_from_path(s.urdf, static=True)
-        tree = rerun.urdf.UrdfTree.from_file_path(s.urdf)
-        for joint in tree.joints():
-            if joint.name in plant.pm.joints:
-                adr = plant.pm.qpos_adr[plant.pm.joints.index(joint.name)]
+    def write(self, rows: np.ndarray, vis_t: np.ndarray, vis_qpos: np.ndarray, vis_sites: np.ndarray) -> None:
+        """Gather a chunk; send what was gathered once it reaches BATCH_ROWS (memory: a few MB)."""
+        if len(rows):
+            self._rows.append(rows.copy())
+            self._n_rows += len(rows)
+        if len(vis_t):
+            self._vis.append((vis_t.copy(), vis_qpos.copy(), vis_sites.copy()))
+            self._n_vis += len(vis_t)
+        if self._n_rows >= self.BATCH_ROWS or self._n_vis >= self.BATCH_ROWS:
+            self._send()
+
+    def _send(self) -> None:
+        rows = np.concatenate(self._rows) if self._rows else np.zeros((0, len(self.columns)))
+        vis_t, vis_qpos, vis_sites = ((np.concatenate(a) for a in zip(*self._vis)) if self._vis
+                                      else (np.zeros(0), None, None))
+        self._rows, self._vis, self._n_rows, self._n_vis = [], [], 0, 0
+        rec, plant = self.rec, self.plant
+        if len(rows):
+            index = [rr.TimeColumn(TIMELINE, duration=rows[:, 0])]
+            for path, idx in self.series:
+                rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=rows[:, idx]))
+        if len(vis_t):
+            index = [rr.TimeColumn(TIMELINE, duration=vis_t)]
+            for joint, adr in self.joints:
                 # soft end stops overshoot the URDF limits slightly: show what happened (clamp=False)
-                rec.send_columns(f"transforms/{joint.name}", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                                 columns=joint.compute_transform_columns(result.vis_qpos[:, adr].tolist(),
-                                                                         clamp=False))
-    else:
-        # the bench: a box for the moving mass
-        adr = plant.pm.qpos_adr[0]
-        x0 = float(plant.model.body("mass").pos[0])
-        centers = np.stack([x0 + result.vis_qpos[:, adr], np.zeros_like(t), np.zeros_like(t)], axis=1)
-        rec.send_columns("bench/mass", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                         columns=rr.Boxes3D.columns(centers=centers, half_sizes=np.full((len(t), 3), 0.05)))
-    for i, c in enumerate(plant.names):
-        base, rod = plant.pm.site_ids[i]
-        strips = np.stack([result.vis_sites[:, base], result.vis_sites[:, rod]], axis=1)     # (T, 2, 3)
-        rec.log(f"cylinders/{c}", rr.LineStrips3D.from_fields(radii=[0.025], colors=[[200, 60, 40]]), static=True)
-        rec.send_columns(f"cylinders/{c}", indexes=[rr.TimeColumn(TIMELINE, duration=t)],
-                         columns=rr.LineStrips3D.columns(strips=strips))
+                rec.send_columns(f"transforms/{joint.name}", indexes=index,
+                                 columns=joint.compute_transform_columns(vis_qpos[:, adr].tolist(), clamp=False))
+            if self.scenario.urdf is None:             # the bench: a box for the moving mass
+                adr = plant.pm.qpos_adr[0]
+                x0 = float(plant.model.body("mass").pos[0])
+                centers = np.stack([x0 + vis_qpos[:, adr], np.zeros_like(vis_t), np.zeros_like(vis_t)], axis=1)
+                rec.send_columns("bench/mass", indexes=index,
+                                 columns=rr.Boxes3D.columns(centers=centers, half_sizes=np.full((len(vis_t), 3), 0.05)))
+            for i, c in enumerate(plant.names):
+                base, rod = plant.pm.site_ids[i]
+                strips = np.stack([vis_sites[:, base], vis_sites[:, rod]], axis=1)     # (T, 2, 3)
+                rec.send_columns(f"cylinders/{c}", indexes=index, columns=rr.LineStrips3D.columns(strips=strips))
+        if time.perf_counter() - self._flushed > self.FLUSH_EVERY_S:
+            rec.flush()
+            self._flushed = time.perf_counter()
+
+    def close(self) -> None:
+        self._send()
+        self.rec.flush()
+        self.rec.disconnect()
+
+
+def write_recording(path: Path, result, application_id: str = "boomsim") -> None:
+    """Write `result` (a cosim.RunResult held in memory) to `path` as a .rrd file."""
+    writer = RecordingWriter(path, result.scenario, result.plant, result.columns, application_id)
+    writer.write(result.signals, result.vis_time, result.vis_qpos, result.vis_sites)
+    writer.close()

@@ -54,10 +54,12 @@ class Sensors:
 class RunSettings:
     duration: float = param("s", 0.0, 1e5, lo_open=True, doc="simulated time")
     seed: int = param("1", 0, 2**63 - 1, doc="seed of the run's one random generator", default=0)
-    dt: float = param("s", 1e-6, 1e-2, doc="plant (MuJoCo and hydraulics) step", default=1e-3)
+    dt: float = param("s", 1e-6, 1e-2, doc="plant (MuJoCo and hydraulics) step; the plant may allow less "
+                      "(hydraulic stiffness, friction): `boomsim check` names its bound", default=1e-3)
     control_rate: float = param("Hz", 1.0, 1e6, doc="controller sampling rate (commands held between samples)",
                                 default=1000.0)
-    record_rate: float = param("Hz", 0.0, 1e6, doc="signals.parquet rate (0 = the control rate)", default=0.0)
+    record_rate: float = param("Hz", 0.0, 1e6, doc="rate of the rows in signals.parquet and the recording (0: the "
+                               "control rate, reduced to keep at most 200000 rows)", default=0.0)
     visual_rate: float = param("Hz", 1.0, 1000.0, doc="rate of 3D poses in the recording", default=50.0)
 
 

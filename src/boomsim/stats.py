@@ -1,0 +1,111 @@
+"""A run's signal statistics, accumulated chunk by chunk, so the summary needs no copy of the whole run.
+
+The run loop hands over each chunk of signal rows (at the run's internal row rate: every control sample,
+and every recording sample if those are finer) and forgets it; `RunStats` keeps, per cylinder, the extremes
+and the time at an end stop, and for a feedback controller's joints the tracking errors (max |e|, RMS),
+the time in each working mode, the mode switches and the supply energy each joint's valves drew in each
+mode ((p_s - p_t)(Q_v2 + Q_v4), summed over rows times the row period). A NaN in a signal propagates to its
+extreme, as a NumPy reduction over the whole run would; a joint whose reference is NaN throughout (passive)
+gets no tracking metrics.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def _nan_min(a: float, b: float) -> float:
+    return float(np.minimum(a, b))            # NaN propagates, as np.min over the whole run
+
+
+def _nan_max(a: float, b: float) -> float:
+    return float(np.maximum(a, b))
+
+
+class RunStats:
+    """Accumulates the statistics `cosim.summarize` reports (module doc). `update(rows)` per chunk."""
+
+    def __init__(self, columns: list[str], cylinders, strokes, mode_names, p_tank: float, row_dt: float):
+        self.columns = columns
+        self.ix = {name: i for i, name in enumerate(columns)}
+        self.cylinders = tuple(cylinders)
+        self.strokes = dict(zip(self.cylinders, strokes))
+        self.mode_names = mode_names
+        self.p_tank = p_tank
+        self.row_dt = row_dt
+        self.rows = 0
+        self.last_time = 0.0
+        self.joint = {c: {"q_min": math.inf, "q_max": -math.inf, "ph_max": -math.inf, "pr_max": -math.inf,
+                          "at_stop": 0} for c in self.cylinders}
+        self.track = {c: {"any_ref": False, "err_max": -math.inf, "err_sq": 0.0, "n": 0, "modes": {},
+                          "draw": {}, "switches": 0, "last_mode": None}
+                      for c in self.cylinders if f"ctrl.{c}.q_ref_rad" in self.ix}
+
+    def update(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        ix = self.ix
+        self.rows += len(rows)
+        self.last_time = float(rows[-1, 0])
+        for c in self.cylinders:
+            j = self.joint[c]
+            q = rows[:, ix[f"{c}.q_rad"]]
+            x = rows[:, ix[f"{c}.x_m"]]
+            j["q_min"] = _nan_min(j["q_min"], np.min(q))
+            j["q_max"] = _nan_max(j["q_max"], np.max(q))
+            j["ph_max"] = _nan_max(j["ph_max"], np.max(rows[:, ix[f"{c}.p_head_Pa"]]))
+            j["pr_max"] = _nan_max(j["pr_max"], np.max(rows[:, ix[f"{c}.p_rod_Pa"]]))
+            j["at_stop"] += int(np.count_nonzero((x < 0.0) | (x > self.strokes[c])))
+        for c, tr in self.track.items():
+            ref = rows[:, ix[f"ctrl.{c}.q_ref_rad"]]
+            if np.all(np.isnan(ref)):                 # a passive joint (no reference): no tracking metrics
+                continue
+            tr["any_ref"] = True
+            err = rows[:, ix[f"{c}.q_rad"]] - ref
+            tr["err_max"] = _nan_max(tr["err_max"], np.max(np.abs(err)))
+            tr["err_sq"] += float(np.sum(err ** 2))
+            tr["n"] += len(err)
+            if f"ctrl.{c}.mode" not in ix or self.mode_names is None:
+                continue
+            mode = rows[:, ix[f"ctrl.{c}.mode"]].astype(int)
+            draw = (rows[:, ix["supply.p_Pa"]] - self.p_tank) * (rows[:, ix[f"{c}.q_v2_m3_s"]]
+                                                                  + rows[:, ix[f"{c}.q_v4_m3_s"]])
+            for k in np.unique(mode):
+                sel = mode == k
+                tr["modes"][int(k)] = tr["modes"].get(int(k), 0) + int(np.count_nonzero(sel))
+                tr["draw"][int(k)] = tr["draw"].get(int(k), 0.0) + float(np.sum(draw[sel]))
+            tr["switches"] += int(np.count_nonzero(np.diff(mode)))
+            if tr["last_mode"] is not None and tr["last_mode"] != mode[0]:
+                tr["switches"] += 1
+            tr["last_mode"] = int(mode[-1])
+
+    def joint_summary(self, c: str) -> dict:
+        """q_min_rad, q_max_rad, end_stop_time_s, p_head_max_Pa, p_rod_max_Pa (NaN without rows)."""
+        j = self.joint[c]
+        none = self.rows == 0
+        return {"q_min_rad": math.nan if none else j["q_min"], "q_max_rad": math.nan if none else j["q_max"],
+                "end_stop_time_s": j["at_stop"] * self.row_dt,
+                "p_head_max_Pa": math.nan if none else j["ph_max"], "p_rod_max_Pa": math.nan if none else j["pr_max"]}
+
+    def tracking(self, summary: dict) -> None:
+        """Add the tracking and mode metrics to summary["joints"], and energy.per_mode_cp_J."""
+        per_mode: dict[str, float] = {}
+        for c, tr in self.track.items():
+            if not tr["any_ref"] or tr["n"] == 0:
+                continue
+            out = summary["joints"][c]
+            out["max_abs_error_rad"] = tr["err_max"]
+            out["rms_error_rad"] = math.sqrt(tr["err_sq"] / tr["n"])
+            if not tr["modes"]:
+                continue
+            out["time_in_mode_s"], out["supply_cp_by_mode_J"] = {}, {}
+            for k in sorted(tr["modes"]):
+                name = self.mode_names[k] if 0 <= k < len(self.mode_names) else str(k)
+                out["time_in_mode_s"][name] = tr["modes"][k] * self.row_dt
+                out["supply_cp_by_mode_J"][name] = tr["draw"][k] * self.row_dt
+                per_mode[name] = per_mode.get(name, 0.0) + out["supply_cp_by_mode_J"][name]
+            out["mode_switches"] = tr["switches"]
+        if per_mode:
+            summary["energy"]["per_mode_cp_J"] = per_mode

@@ -1,0 +1,107 @@
+"""Long runs: memory flat in duration (streamed files), nothing drifts over an hour of work cycles, and a
+killed run's files hold what it ran (issue 8, section 3). `benchmarks/memory.py` measures the RSS."""
+
+import json
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from boomsim.cli import main
+from boomsim.cosim import ROW_CAPACITY, Simulation, auto_decimation
+from boomsim.output import read_signals
+from boomsim.scenario import load_scenario
+
+from conftest import ROOT, SCENARIOS
+
+SOAK = SCENARIOS / "soak_three_joints_1h.toml"
+PAPER = SCENARIOS / "paper_boom_50lb.toml"
+
+
+def test_the_default_file_rate_keeps_long_runs_bounded():
+    assert auto_decimation(10_000) == 1 and auto_decimation(3_600_000) == 20 and auto_decimation(36_000_000) == 200
+    sim = Simulation(load_scenario(SOAK))
+    assert sim.n_rec == 20 * sim.n_ctrl                       # an hour at 1 kHz: 50 Hz rows, 180001 of them
+
+
+def test_streamed_and_kept_runs_give_the_same_numbers(tmp_path):
+    """The CLI streams (keep=False, rows handed over and forgotten); a library run keeps them: the same
+    summary and the same file rows, and the run's buffer never held more than ROW_CAPACITY rows."""
+    out = tmp_path / "out"
+    assert main(["run", str(PAPER), "--out", str(out), "--quiet", "--set", "run.duration=6.0"]) == 0
+    streamed = json.loads((out / "summary.json").read_text())
+    kept = Simulation(load_scenario(PAPER, ["run.duration=6.0"])).run()
+    for key in ("sim_time_s", "energy", "pressure", "joints", "guards"):
+        assert json.dumps(streamed[key], sort_keys=True) == json.dumps(
+            json.loads(json.dumps(kept.summary[key], default=float)), sort_keys=True), key
+    sig = read_signals(out / "signals.parquet")
+    assert np.array_equal(sig["boom.p_head_Pa"], kept.column("boom.p_head_Pa"))
+    assert len(sig["time_s"]) == 6001 > ROW_CAPACITY
+
+
+def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
+    """120 cycles of the three joints (out and back, then a 22 s hold): the energy balance closes, the hold
+    and tracking errors of the last ten cycles are those of the first ten, the estimates settle and stay
+    (each bound a margin over what was measured; README 'Long runs')."""
+    out = tmp_path / "soak"
+    assert main(["run", str(SOAK), "--out", str(out), "--quiet", "--no-recording"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["sim_time_s"] == pytest.approx(3600.0)
+    assert abs(summary["energy"]["balance_residual"]) < 1e-4          # measured 1.4e-5
+    s = read_signals(out / "signals.parquet")
+    t = s["time_s"]
+    cycle = (t // 30.0).astype(int)
+    hold = (t % 30.0 > 9.0) & (t % 30.0 < 29.5)
+    i30 = np.searchsorted(t, 30.0)
+    for j in ("swing", "boom", "stick"):
+        js = summary["joints"][j]
+        assert js["max_abs_error_rad"] < 0.003                          # measured 0.0010 / 0.0021 / 0.0024
+        assert js["mode_switches"] <= 2 * 120 + 2                       # two per cycle (out, back)
+        e = np.abs(s[f"{j}.q_rad"] - s[f"ctrl.{j}.q_ref_rad"])
+        first, last = e[hold & (cycle < 10)].max(), e[hold & (cycle >= 110)].max()
+        assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.14-0.45 mrad, no growth
+        beta = s[f"ctrl.{j}.beta_hat_Pa"]
+        assert abs(beta[-1] / beta[i30] - 1.0) < 0.05, (j, beta[i30], beta[-1])
+        assert 6.0e8 < beta[-1] < 8.5e8                                 # true 7.5e8, nominal 1e9
+        m = s[f"ctrl.{j}.payload_hat_kg"]
+        assert abs(m[-1] - m[i30]) < 2.0 and abs(m[-1] - 22.68) < 4.0  # measured 21.3 -> 21.2 kg
+        for k in range(1, 6):
+            assert 0.5 <= s[f"ctrl.{j}.flow_gain_v{k}"][-1] <= 1.5
+
+
+def test_a_600_s_hold_does_not_move_the_estimates():
+    """Issue 8: beta_hat fell from 703 to 485 MPa (true 750) over a 600 s hold; the estimator now uses only
+    samples whose regressor carries flow (controllers/hydraulic_estimator.py, EXCITATION)."""
+    r = Simulation(load_scenario(PAPER, ["run.duration=600.0", "run.record_rate=10.0"])).run()
+    t, beta = r.column("time_s"), r.column("ctrl.boom.beta_hat_Pa")
+    i10 = np.searchsorted(t, 10.0)
+    assert abs(beta[-1] / beta[i10] - 1.0) < 0.01, (beta[i10], beta[-1])
+    assert 6.5e8 < beta[-1] < 8.0e8                                     # measured 707 MPa
+    for k in range(1, 6):
+        g = r.column(f"ctrl.boom.flow_gain_v{k}")
+        assert abs(g[-1] - g[i10]) < 0.01, k
+
+
+def test_a_killed_run_leaves_readable_partial_files(tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.Popen([sys.executable, "-m", "boomsim.cli", "run", str(PAPER), "--out", str(out), "--quiet",
+                             "--set", "run.duration=3000.0"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    partial = out / "signals.partial.arrow"
+    while time.monotonic() < deadline and (not partial.exists() or partial.stat().st_size < 2_000_000):
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=60)
+    assert not (out / "summary.json").exists() and not (out / "signals.parquet").exists()
+    sig = read_signals(partial)
+    assert len(sig["time_s"]) > 1000 and np.all(np.diff(sig["time_s"]) > 0)
+    assert np.all(np.isfinite(sig["boom.p_head_Pa"]))
+    rerun = ROOT / ".venv" / "bin" / "rerun"
+    rerun = rerun if rerun.exists() else type(rerun)(sys.executable).with_name("rerun")
+    printed = subprocess.run([str(rerun), "rrd", "print", str(out / "recording.partial.rrd")], capture_output=True,
+                             text=True)
+    assert "boom" in printed.stdout, printed.stderr[-500:]
