@@ -136,6 +136,7 @@ class ArcController:
 
     name = "pv-arc"
     kind = KIND_PV
+    produces = TELEMETRY
     uses_task = True
     task_fields = ("trajectory", "passive", "period")
     mode_names = MODE_NAMES            # telemetry `<joint>.mode` indexes this
@@ -233,7 +234,10 @@ class ArcController:
         self.kernel_params = np.concatenate([header] + blocks)
         self.kernel_state = np.zeros(n * S_SIZE)
         self.kernel = ARC_KERNEL
-        self.telemetry_names = tuple(f"{j}.{t}" for j in info.cylinders for t in TELEMETRY)
+        self.telemetry_names = tuple(f"{j}.{t}" for j in info.cylinders for t in TELEMETRY)   # the kernel's layout
+        # what this kind actually produces, for the recording's panels (passive joints: none); the rest is NaN
+        self.telemetry_shown = tuple(f"{j}.{t}" for j in info.cylinders if j not in passive for t in TELEMETRY
+                                     if t in self.produces)
         self._tele = np.zeros(n * T_SIZE)
 
     def reset(self, info: PlantInfo) -> None:
@@ -249,11 +253,13 @@ class ArcController:
 class FourWayArc(ArcController):
     name = "4way-arc"
     kind = KIND_FOUR_WAY
+    produces = tuple(t for t in TELEMETRY if t not in ("mode", "p_offside_ref_Pa"))   # one mode, no off-side loop
 
 
 class Pid(ArcController):
     name = "pid"
     kind = KIND_PID
+    produces = ("q_ref_rad",)
 
 
 __all__ = ["ArcController", "FourWayArc", "Pid", "GAINS", "MODES", "MODE_NAMES"]

@@ -252,6 +252,7 @@ class RunResult:
     summary: dict
     scenario: Scenario
     plant: Plant = field(repr=False, default=None)
+    telemetry_shown: tuple | None = None         # the controller's telemetry worth a panel (None: all)
 
     def column(self, name: str) -> np.ndarray:
         return self.signals[:, self.columns.index(name)]
@@ -313,7 +314,7 @@ class Simulation:
         vis_t = np.zeros(n_vis_rows)
         vis_q = np.zeros((n_vis_rows, m.nq))
         vis_sites = np.zeros((n_vis_rows, m.nsite, 3))
-        tele = np.zeros(len(tele_names))
+        tele = np.full(len(tele_names), np.nan)          # telemetry a controller never writes stays NaN
         volts = np.zeros((n, 5))
         sensors = SensorReadings(n)
         sens = s.sensors
@@ -430,7 +431,8 @@ class Simulation:
         hand_over(stopped=status != "completed")
         parts = list(zip(*kept)) if kept else [[np.zeros((0, len(columns)))], [np.zeros(0)],
                                                 [np.zeros((0, m.nq))], [np.zeros((0, m.nsite, 3))]]
-        result = RunResult(columns, *(np.concatenate(p) for p in parts), {}, s, plant)
+        result = RunResult(columns, *(np.concatenate(p) for p in parts), {}, s, plant,
+                           getattr(ctrl, "telemetry_shown", None))
         result.summary = summarize(result, status, message, wall, self.controller, stats)
         return result
 

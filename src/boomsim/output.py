@@ -151,7 +151,7 @@ class RunWriter:
         for name in RUN_FILES + (SIGNALS_PARTIAL, RECORDING_PARTIAL):
             (self.out / name).unlink(missing_ok=True)
         self.signals, self.recording = signals, recording
-        self.scenario, self.plant = sim.scenario, sim.plant
+        self.scenario, self.plant, self.controller = sim.scenario, sim.plant, sim.controller
         self._schema = None
         self._ipc = self._file = self._rec = None
 
@@ -167,7 +167,8 @@ class RunWriter:
             self._ipc = pyarrow.ipc.new_stream(self._file, self._schema)
         if self.recording:
             from boomsim.recording import RecordingWriter      # rerun costs ~0.4 s of import: only when used
-            self._rec = RecordingWriter(self.out / RECORDING_PARTIAL, self.scenario, self.plant, columns)
+            self._rec = RecordingWriter(self.out / RECORDING_PARTIAL, self.scenario, self.plant, columns,
+                                        getattr(self.controller, "telemetry_shown", None))
 
     def write(self, rows: np.ndarray, vis_t: np.ndarray, vis_qpos: np.ndarray, vis_sites: np.ndarray) -> None:
         if self._ipc is not None and len(rows):

@@ -61,7 +61,37 @@ _TELEMETRY_ROUTES = {
 }
 
 
-def blueprint(cylinders, has_urdf: bool, telemetry: list[str]) -> rrb.Blueprint:
+def moving_joints(scenario) -> list[str]:
+    """The joints the scenario moves: a feedback task's trajectories (not passive), or the cylinders a
+    scripted controller opens a valve of; the first cylinder if neither says."""
+    names = list(scenario.cylinder_names)
+    task = scenario.task or {}
+    traj, passive = task.get("trajectory", {}) or {}, task.get("passive", []) or []
+    moving = [c for c in names if traj.get(c) and c not in passive]
+    if not moving and scenario.controller == "scripted":
+        table = scenario.controller_params
+        moving = [c for c in names if any(any(v > 0 for v in pt.get("volts", [])) for pt in table.get(c, []))]
+    return moving or names[:1]
+
+
+def workspace(plant) -> tuple[np.ndarray, float]:
+    """A sphere that holds the arm in any pose: centred on the first moving link's pivot, with the radius the
+    chain can reach from it (the sum of the link offsets to the farthest body, a bound for every angle)."""
+    m = plant.model
+    chain = np.zeros(m.nbody)
+    for b in range(1, m.nbody):                          # bodies are stored parents first
+        chain[b] = chain[m.body_parentid[b]] + float(np.linalg.norm(m.body_pos[b]))
+    pivot_body = m.jnt_bodyid[m.joint(plant.pm.joints[1 if len(plant.pm.joints) > 1 else 0]).id]
+    data = plant.data
+    centre = np.array(data.xpos[pivot_body]) if np.any(data.xpos[pivot_body]) else np.array(m.body_pos[pivot_body])
+    reach = float(max(chain[b] - chain[pivot_body] for b in range(m.nbody))) + 0.3
+    return centre, reach
+
+
+def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | None = None,
+              camera: tuple[np.ndarray, float] | None = None) -> rrb.Blueprint:
+    """The default layout: the arm in 3D (the camera framing `camera` = (centre, radius) from the side)
+    beside one tab per joint, `active` open, with only the panels of what the run recorded."""
     per_joint = []
     for c in cylinders:
         mine = {t.partition(".")[2] for t in telemetry if t.startswith(f"{c}.")}
@@ -72,21 +102,31 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str]) -> rrb.Blueprint:
             views.append(rrb.TimeSeriesView(origin=f"/{c}/force", name=f"{c}: cylinder force [N]"))
         views += [rrb.TimeSeriesView(origin=f"/{c}/pressure", name=f"{c}: pressures [Pa]"),
                   rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: valve openings")]
-        if "payload_hat_kg" in mine:
-            views.append(rrb.Horizontal(rrb.TimeSeriesView(origin=f"/{c}/estimates/payload_kg", name="payload [kg]"),
-                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/torque_Nm", name="torque [N m]"),
-                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/beta_Pa", name="beta [Pa]"),
-                                        rrb.TimeSeriesView(origin=f"/{c}/estimates/flow_gain",
-                                                           name="flow gains [1]")))
+        estimates = [rrb.TimeSeriesView(origin=f"/{c}/estimates/{sub}", name=label) for key, sub, label in (
+            ("payload_hat_kg", "payload_kg", "payload [kg]"), ("torque_hat_Nm", "torque_Nm", "torque [N m]"),
+            ("beta_hat_Pa", "beta_Pa", "beta [Pa]"), ("flow_gain_v1", "flow_gain", "flow gains [1]")) if key in mine]
+        if estimates:
+            views.append(rrb.Horizontal(*estimates))
         views.append(rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: flows [m^3/s]"))
         per_joint.append(rrb.Vertical(*views, name=c))
+    tabs = rrb.Tabs(*per_joint, active_tab=list(cylinders).index(active) if active in cylinders else 0)
     right = rrb.Vertical(
-        rrb.Tabs(*per_joint),
+        tabs,
         rrb.Horizontal(rrb.TimeSeriesView(origin="/supply", name="supply"),
                        rrb.TimeSeriesView(origin="/power", name="power [W]"),
                        rrb.TimeSeriesView(origin="/energy", name="energy [J]")),
         row_shares=[3, 1])
-    left = rrb.Spatial3DView(origin="/", name="arm", contents=["/**", "- /supply/**", "- /power/**"])
+    eye = None
+    if camera is not None:
+        centre, radius = camera
+        # from the front, to the side the boom and stick swing in (the x-z plane), a little above; far enough
+        # that the whole sphere fits the view's ~60 degree field
+        direction = np.array([0.45, -1.0, 0.35])
+        direction /= np.linalg.norm(direction)
+        eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=(centre + 2.0 * radius * direction).tolist(),
+                                look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0])
+    left = rrb.Spatial3DView(origin="/", name="arm", contents=["/**", "- /supply/**", "- /power/**"],
+                             eye_controls=eye)
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]), collapse_panels=True)
 
 
@@ -100,11 +140,16 @@ class RecordingWriter:
     #: own metadata, so a chunk per 0.5 s of simulation would multiply the file (measured: 4 KB per row)
     BATCH_ROWS = 4096
 
-    def __init__(self, path: Path, scenario, plant, columns: list[str], application_id: str = "boomsim"):
+    def __init__(self, path: Path, scenario, plant, columns: list[str], telemetry_shown=None,
+                 application_id: str = "boomsim"):
         self.scenario, self.plant, self.columns = scenario, plant, list(columns)
-        self.telemetry = [c[len("ctrl."):] for c in columns if c.startswith("ctrl.")]
+        recorded = [c[len("ctrl."):] for c in columns if c.startswith("ctrl.")]
+        # only what the controller produces gets a series and a panel (a PID has no estimates to show)
+        self.telemetry = [t for t in recorded if telemetry_shown is None or t in set(telemetry_shown)]
         rec = self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-seed{scenario.run.seed}")
-        rec.save(str(path), default_blueprint=blueprint(plant.names, scenario.urdf is not None, self.telemetry))
+        camera = workspace(plant) if scenario.urdf is not None else None
+        rec.save(str(path), default_blueprint=blueprint(plant.names, scenario.urdf is not None, self.telemetry,
+                                                        moving_joints(scenario)[0], camera))
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         # every time series: its entity path and column indices, and the series names logged once
         self.series = []
@@ -122,13 +167,19 @@ class RecordingWriter:
                 path_, label = (f"controller/{head}/{tail}" if tail else f"controller/{head}"), (tail or head)
             self._series(path_, (f"ctrl.{tel}",), (label,))
         self.joints = []
+        root_frame = None
         if scenario.urdf is not None:
             rec.log_file_from_path(scenario.urdf, static=True)
             tree = rerun.urdf.UrdfTree.from_file_path(scenario.urdf)
             self.joints = [(j, plant.pm.qpos_adr[plant.pm.joints.index(j.name)]) for j in tree.joints()
                            if j.name in plant.pm.joints]
+            # the URDF's links are named transform frames; the cylinders' pins come from MuJoCo in world
+            # coordinates, which are the root link's (MuJoCo merges the root link into the world)
+            root_frame = tree.root_link().name
         for c in plant.names:
             rec.log(f"cylinders/{c}", rr.LineStrips3D.from_fields(radii=[0.025], colors=[[200, 60, 40]]), static=True)
+            if root_frame is not None:
+                rec.log(f"cylinders/{c}", rr.CoordinateFrame(root_frame), static=True)
         self._flushed = time.perf_counter()
         self._rows: list = []
         self._vis: list = []
@@ -189,6 +240,7 @@ class RecordingWriter:
 
 def write_recording(path: Path, result, application_id: str = "boomsim") -> None:
     """Write `result` (a cosim.RunResult held in memory) to `path` as a .rrd file."""
-    writer = RecordingWriter(path, result.scenario, result.plant, result.columns, application_id)
+    writer = RecordingWriter(path, result.scenario, result.plant, result.columns, result.telemetry_shown,
+                             application_id)
     writer.write(result.signals, result.vis_time, result.vis_qpos, result.vis_sites)
     writer.close()

@@ -1,0 +1,121 @@
+"""The recording as the viewer resolves it, read back with rerun's own reader (rerun.chunk.RrdReader):
+every entity drawn in 3D names a transform frame that reaches the URDF's root, the blueprint has a tab for
+each joint with the first moving joint open and a camera framing the arm, and a run shows only what its
+controller produces (issue 8, section 4). `../shared/tools/rrd-screenshot` shows the same in the viewer."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import rerun.chunk
+
+from boomsim.cli import main
+
+from conftest import SCENARIOS
+
+GEOMETRY = ("Boxes3D:", "Cylinders3D:", "LineStrips3D:", "Points3D:", "Mesh3D:", "Asset3D:", "Ellipsoids3D:")
+
+
+def _record(tmp_path: Path, scenario: str, *overrides: str) -> Path:
+    out = tmp_path / scenario
+    args = ["run", str(SCENARIOS / f"{scenario}.toml"), "--out", str(out), "--quiet", "--set", "run.duration=0.2"]
+    for o in overrides:
+        args += ["--set", o]
+    assert main(args) == 0
+    return out / "recording.rrd"
+
+
+def _data(path: Path):
+    """entity -> components; entity -> its named frame; frame edges child -> parent."""
+    comps, frames, edges = {}, {}, {}
+    for chunk in rerun.chunk.RrdReader(path).stream():
+        rb = chunk.to_record_batch()
+        e = chunk.entity_path
+        comps.setdefault(e, set()).update(n for n in rb.schema.names if ":" in n)
+        if "CoordinateFrame:frame" in rb.schema.names:
+            frames[e] = rb.column("CoordinateFrame:frame").to_pylist()[-1][0]
+        if "Transform3D:child_frame" in rb.schema.names:
+            for child, parent in zip(rb.column("Transform3D:child_frame").to_pylist(),
+                                     rb.column("Transform3D:parent_frame").to_pylist()):
+                edges[child[0]] = parent[0]
+    return comps, frames, edges
+
+
+def _blueprint(path: Path):
+    """Containers and views of the default blueprint: id -> {field: value}."""
+    reader = rerun.chunk.RrdReader(path)
+    items = {}
+    for chunk in reader.stream(store=reader.blueprints()[0]):
+        rb = chunk.to_record_batch()
+        fields = items.setdefault(chunk.entity_path.strip("/"), {})
+        for n in rb.schema.names:
+            if ":" in n:
+                fields[n.split(":", 1)[1]] = rb.column(n).to_pylist()[-1]
+    return items
+
+
+def _tabs(bp: dict) -> tuple[dict[str, list[str]], str]:
+    """{joint tab name: its views' space origins}, and the name of the open tab."""
+    tabs = next(v for v in bp.values() if "active_tab" in v)
+    names = {cid: bp[cid]["display_name"][0] for cid in tabs["contents"]}
+
+    def origins(cid):
+        out = []
+        for item in bp[cid]["contents"]:
+            out += origins(item) if item.startswith("container/") else [bp[item]["space_origin"][0]]
+        return out
+    return {names[cid]: origins(cid) for cid in tabs["contents"]}, names[tabs["active_tab"][0]]
+
+
+def test_every_3d_entity_reaches_the_urdf_root_and_the_boom_tab_is_open(tmp_path):
+    path = _record(tmp_path, "paper_boom_50lb")
+    comps, frames, edges = _data(path)
+    drawn = [e for e, c in comps.items() if any(k.startswith(GEOMETRY) for k in c)]
+    assert {"/cylinders/swing", "/cylinders/boom", "/cylinders/stick"} <= set(drawn)
+    assert len(drawn) >= 10                                     # the URDF's visuals and the three cylinders
+    for e in drawn:
+        frame, seen = frames.get(e), set()
+        assert frame is not None, f"{e} has no transform frame: the viewer cannot place it"
+        while frame != "base_link":
+            assert frame in edges and frame not in seen, f"{e}: no transform path from {frames[e]!r} to base_link"
+            seen.add(frame)
+            frame = edges[frame]
+    tabs, active = _tabs(_blueprint(path))
+    assert set(tabs) == {"swing", "boom", "stick"} and active == "boom"
+    assert {"/boom/mode", "/boom/force", "/boom/estimates/beta_Pa"} <= set(tabs["boom"])
+    # the paper's swing and stick are passive: the plant's panels, no empty controller panels
+    assert not any(o.startswith(("/swing/mode", "/swing/force", "/swing/estimates")) for o in tabs["swing"])
+    assert "/swing/pressure" in tabs["swing"] and not any(e.startswith("/swing/estimates") for e in comps)
+
+
+def test_the_camera_frames_the_whole_workspace(tmp_path):
+    path = _record(tmp_path, "paper_boom_50lb")
+    eye = next(v for v in _blueprint(path).values() if "position" in v and "look_target" in v)
+    position, target = np.array(eye["position"]).reshape(3), np.array(eye["look_target"]).reshape(3)
+    comps, _, _ = _data(path)
+    # the boom pivot (0.15, 0, 0.85) is the centre; the arm reaches ~2.5 m from it: the eye stands outside
+    assert np.allclose(target, [0.15, 0.0, 0.85], atol=0.05)
+    assert 4.0 < np.linalg.norm(position - target) < 8.0 and position[1] < 0.0 and position[2] > target[2]
+
+
+@pytest.mark.parametrize("controller,absent,present", [
+    ("pid", ("/boom/mode", "/boom/force", "/boom/estimates"), ("/boom/angle",)),
+    ("4way-arc", ("/boom/mode", "/boom/pressure/offside_reference"), ("/boom/force", "/boom/estimates/beta_Pa")),
+])
+def test_a_run_shows_only_what_its_controller_produces(controller, absent, present, tmp_path):
+    path = _record(tmp_path, "paper_boom_50lb", f'control.controller="{controller}"')
+    comps, _, _ = _data(path)
+    tabs, active = _tabs(_blueprint(path))
+    for prefix in absent:
+        assert not any(e.startswith(prefix) for e in comps), prefix
+        assert not any(o.startswith(prefix) for o in tabs["boom"]), prefix
+    for prefix in present:
+        assert any(e.startswith(prefix) for e in comps), prefix
+    assert active == "boom"
+
+
+def test_open_loop_and_bench_recordings(tmp_path):
+    _, active = _tabs(_blueprint(_record(tmp_path, "open_loop_boom_raise_lower")))
+    assert active == "boom"                                     # the scripted valves move the boom
+    comps, frames, _ = _data(_record(tmp_path, "bench_orifice_flow"))
+    assert "/bench/mass" in comps and "/cylinders/bench" in comps and not frames   # implicit frames, one root
