@@ -32,7 +32,7 @@ Axis kinds (exactly one per axis): `values = [...]`; `linspace = {start, stop, n
 friction x0.5-x3 over three friction fields).
 
 Each run is identified by a hash of its fully resolved scenario table (controller included), of the model
-files it reads and of boomsim's version: a finished run is found by that id and not run again, and changing
+files it reads, of boomsim's version and of the source code that computes it: a finished run is found by that id and not run again, and changing
 one axis value reruns only the runs it changes. Runs go to a `concurrent.futures.Executor`: a local process
 pool (default), an existing Dask cluster (`Client(address).get_executor()`), or this process (`workers = 0`);
 another backend needs only that interface.
@@ -391,10 +391,38 @@ def _version() -> str:
         return "unknown"
 
 
+_CODE_DIGESTS: dict[str, str] = {}
+
+
+def code_digest(controller: str = "") -> str:
+    """Hash of the source that computes a run: every .py file of boomsim and controllers, and the module of
+    a user's controller named by import path. The version alone stays the same across commits, and a
+    changed estimator must not find the old results 'finished' (computed once per process)."""
+    import importlib.util
+
+    import boomsim
+    import controllers
+    key = controller if ":" in controller else ""
+    if key not in _CODE_DIGESTS:
+        h = hashlib.sha256()
+        files = sorted(Path(boomsim.__file__).parent.rglob("*.py")) + sorted(Path(controllers.__file__).parent.rglob("*.py"))
+        if key:
+            spec = importlib.util.find_spec(key.partition(":")[0])
+            if spec is not None and spec.origin and Path(spec.origin).is_file():
+                files.append(Path(spec.origin))
+        for f in files:
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+        _CODE_DIGESTS[key] = h.hexdigest()
+    return _CODE_DIGESTS[key]
+
+
 def run_id(raw: dict, scenario) -> str:
-    """Hash of the resolved scenario table, the files it reads (URDF, hydraulics) and boomsim's version."""
+    """Hash of the resolved scenario table, the files it reads (URDF, hydraulics), boomsim's version and the
+    source code that computes it (`code_digest`)."""
     ident = {"scenario": raw, "urdf": _file_digest(scenario.urdf),
-             "hydraulics": _file_digest(scenario.hydraulics_file), "boomsim": _version()}
+             "hydraulics": _file_digest(scenario.hydraulics_file), "boomsim": _version(),
+             "code": code_digest(scenario.controller)}
     text = json.dumps(ident, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
