@@ -120,6 +120,11 @@ def _guarded(fn, args) -> int:
     except InputError as exc:
         print(f"boomsim: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:
+        # the reader went away (`boomsim ... | head`): not a fault; keep Python from complaining at exit
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 1
     except Exception as exc:
         # a fault of boomsim's, not of the input: one line (BOOMSIM_DEBUG=1 shows the traceback), exit 3
         if os.environ.get("BOOMSIM_DEBUG"):
@@ -230,11 +235,12 @@ def _sweep(args) -> int:
     sweep = load_sweep(args.sweep)
     t0 = time.perf_counter()
     runs = expand(sweep)                          # every run validated before any starts
+    validated_in = time.perf_counter() - t0
     out = args.out or Path("runs") / sweep.name
     samples = len({r.sample for r in runs})
     controllers = list(dict.fromkeys(r.controller for r in runs))
     print(f"{sweep.name}: {len(runs)} runs = {samples} plant samples x {len(controllers)} controllers "
-          f"({', '.join(controllers)}), validated in {time.perf_counter() - t0:.1f} s")
+          f"({', '.join(controllers)}), validated in {validated_in:.1f} s")
     if args.dry_run:
         from boomsim.sweep import _finished
         done = sum(_finished(out, r, sweep) is not None for r in runs)
@@ -247,7 +253,7 @@ def _sweep(args) -> int:
             print(f"  ... {len(runs) - 10} more")
         return 0
     outcome = run_sweep(sweep, out, workers=args.workers, scheduler=args.scheduler, limit=args.limit,
-                        progress=not args.quiet, runs=runs)
+                        progress=not args.quiet, runs=runs, validated_in=validated_in)
     counts: dict[str, int] = {}
     for s in outcome.summaries.values():
         counts[s.get("status", "?")] = counts.get(s.get("status", "?"), 0) + 1

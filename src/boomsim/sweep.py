@@ -678,12 +678,16 @@ class SweepOutcome:
 
 
 def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: str | None = None,
-              limit: int | None = None, progress: bool = True, runs: list[RunSpec] | None = None) -> SweepOutcome:
-    """Run every run of the sweep not already finished in `out` (module doc); write the results table."""
+              limit: int | None = None, progress: bool = True, runs: list[RunSpec] | None = None,
+              validated_in: float | None = None) -> SweepOutcome:
+    """Run every run of the sweep not already finished in `out` (module doc); write the results table.
+    `runs` (with the seconds `validated_in`) when the caller has expanded and validated them already."""
     out = Path(out)
     t_start = time.perf_counter()
-    runs = runs if runs is not None else expand(sweep)
-    validate_s = time.perf_counter() - t_start
+    if runs is None:
+        runs = expand(sweep)
+        validated_in = time.perf_counter() - t_start
+    validate_s = validated_in
     summaries: dict[str, dict] = {}
     pending: list[RunSpec] = []
     queued: set[str] = set()
