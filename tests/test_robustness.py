@@ -156,6 +156,7 @@ def test_a_bad_output_folder_fails_before_the_run(tmp_path, capsys):
         assert_input_error(code, capsys, "--out")
         assert time.perf_counter() - t0 < 60          # loose: it must not have simulated the run first
     assert afile.read_text() == "x"
+    assert_input_error(main(["run", str(PAPER), "--out", str(tmp_path / "a\0b"), "--quiet"]), capsys, "--out")
 
 
 def test_a_folder_another_live_run_writes_is_refused(tmp_path, capsys):

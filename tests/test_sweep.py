@@ -14,6 +14,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from boomsim.cli import main
+from boomsim.output import read_signals
 from boomsim.sweep import NONDETERMINISTIC_COLUMNS, expand, load_sweep, run_sweep
 
 from conftest import ROOT, SCENARIOS, assert_input_error
@@ -174,6 +175,13 @@ def test_results_table_columns_and_paired_savings(tmp_path, capsys):
     summary = json.loads((tmp_path / "out" / "runs" / t["run_id"][2] / "summary.json").read_text())
     assert summary["sweep"]["values"] == {"plant.payload": 22.68} and summary["payload_kg"] == 22.68
     assert not (tmp_path / "out" / "runs" / t["run_id"][2] / "signals.parquet").exists()   # off by default
+    kept = _sweep(tmp_path, PAIRED.replace("[axes.payload]", "[options]\nsignals = true\nrecording = true\n"
+                                           "[axes.payload]"), name="kept")
+    assert main(["sweep", str(kept), "--out", str(tmp_path / "kept"), "--workers", "0", "--quiet"]) == 0
+    run_dir = next((tmp_path / "kept" / "runs").iterdir())
+    assert sorted(p.name for p in run_dir.iterdir() if not p.name.startswith(".")) == \
+        ["recording.rrd", "signals.parquet", "summary.json"]
+    assert len(read_signals(run_dir / "signals.parquet")["time_s"]) == 1001
     meta = json.loads((tmp_path / "out" / "sweep.json").read_text())
     assert meta["runs_total"] == 4 and meta["status_counts"] == {"completed": 4}
     assert meta["versions"]["mujoco"] and meta["executor"]["kind"] == "inline"

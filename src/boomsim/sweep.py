@@ -535,17 +535,14 @@ def execute(task: dict) -> dict:
         from boomsim.cosim import Simulation
         from boomsim.scenario import scenario_from_table
         sim = Simulation(scenario_from_table(copy.deepcopy(task["raw"]), source))
-        result = sim.run(wall_limit=task["time_limit"])
+        writer = None
+        if task["signals"] or task["recording"]:       # streamed like a single run's (the driver writes the summary)
+            from boomsim.output import RunWriter
+            writer = RunWriter(Path(task["out_dir"]), sim, signals=task["signals"], recording=task["recording"])
+        result = sim.run(wall_limit=task["time_limit"], sink=writer, keep=False)   # memory flat in duration
         summary = result.summary
-        if task["signals"] or task["recording"]:
-            out = Path(task["out_dir"])
-            out.mkdir(parents=True, exist_ok=True)
-            if task["signals"]:
-                from boomsim.output import write_signals
-                write_signals(out / "signals.parquet", result)
-            if task["recording"]:
-                from boomsim.recording import write_recording
-                write_recording(out / "recording.rrd", result)
+        if writer is not None:
+            writer.close(None)
     except InputError as exc:
         summary = {"status": "failed", "message": str(exc)}
     except Exception as exc:   # a run must never stop the sweep: its row says what happened
