@@ -73,19 +73,55 @@ def test_end_stops_hold_the_stroke():
     assert -0.005 < x.min() and x.max() < stroke + 0.005                   # soft stop: < 5 mm overshoot
 
 
-@pytest.mark.parametrize("name", ["open_loop_boom_raise_lower", "open_loop_boom_raise_lower_no_payload",
-                                  "open_loop_regeneration", "bench_orifice_flow"])
-def test_energy_balance_closes(name):
-    """supply = work + losses + stored change within 1% (see cosim.energy_terms), and per cylinder the work
-    the fluid does on the piston equals what MuJoCo's motion received (work + friction) within 1% of the
-    run's energy budget (the explicit coupling books them at the two ends of each step: O(dt), see below)."""
-    s = run(name).summary
+ALL = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_energy_balance_closes_in_every_shipped_scenario(name):
+    """supply = work + losses + stored change within 0.1 % of the budget (measured: 0.016 % at most; the
+    lossless bench 1e-7), and each joint's piston work = its mechanical work + friction within 0.5 %
+    (booked at each step's midpoint on both sides: exactly equal, measured). Before the midpoint booking
+    the lossless bench was -11.8 % out while its amplitude stayed constant."""
+    from boomsim.cosim import Simulation
+    overrides = ["run.duration=60.0"] if name.startswith("soak") else []
+    s = Simulation(load_scenario(SCENARIOS / f"{name}.toml", overrides)).run(keep=False).summary
     e = s["energy"]
-    assert abs(e["balance_residual"]) < 0.01, e
-    budget = max(e["supply_cp_J"], abs(e["work_J"]), e["losses_J"])
+    assert abs(e["balance_residual"]) < 1e-3, e
+    budget = max(e["supply_cp_J"], abs(e["work_J"]), e["losses_J"], abs(e["stored_change_J"]))
     for j, js in s["joints"].items():
         received = js["work_J"] + js["friction_loss_J"]
-        assert abs(js["piston_work_J"] - received) < 0.01 * budget, (j, js["piston_work_J"], received)
+        assert abs(js["piston_work_J"] - received) < 5e-3 * budget, (j, js["piston_work_J"], received)
+    if name == "bench_natural_frequency":
+        assert abs(e["balance_residual"]) < 1e-5
+
+
+def test_the_residual_is_integration_error():
+    """It falls with the step (first order: measured 0.0155 % -> 0.0041 % from 1 ms to 0.25 ms); the
+    difference to the state function sum V g^2 / (2 beta) is the linear model's and does not."""
+    from boomsim.cosim import Simulation
+    res, model = [], []
+    for dt in (1e-3, 2.5e-4):
+        e = Simulation(load_scenario(SCENARIOS / "open_loop_boom_raise_lower_no_payload.toml",
+                                     [f"run.dt={dt}"])).run(keep=False).summary["energy"]
+        res.append(abs(e["balance_residual"]))
+        model.append(e["stored_state_change_J"] - e["stored_change_J"])
+    assert res[1] < 0.4 * res[0], res
+    assert model[1] == pytest.approx(model[0], rel=0.05) and abs(model[0]) > 0.1
+
+
+def test_load_sensing_energy_and_cavitation_loss_are_booked_as_defined():
+    """The summary's load-sensing energy is the integral of (p_LS + margin - p_t) Q_valves over the run,
+    recomputed here from the recorded signals (without the 500 kPa margin it would be 21 % less); the void
+    growing against a chamber's pressure is a loss, positive (measured 0.223 J in the open-loop run)."""
+    from boomsim.cosim import Simulation
+    r = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml")).run()
+    pt = r.plant.net.fluid.tank_pressure
+    margin = r.scenario.hydraulics.supply.ls_margin
+    pls, q = r.column("supply.p_ls_Pa"), r.column("supply.q_valves_m3_s")
+    power = np.where((q > 0.0) & (pls > 0.0), (pls + margin - pt) * q, 0.0)
+    assert np.sum(power) * 1e-3 == pytest.approx(r.summary["energy"]["supply_ls_J"], rel=0.01)
+    cav = run("open_loop_boom_raise_lower").summary
+    assert 0.15 < cav["energy"]["loss_cavitation_J"] < 0.35 and cav["guards"]["cavitation_steps"] > 100
 
 
 def test_regeneration_needs_no_pump_flow():
@@ -109,10 +145,11 @@ def test_step_size_convergence():
         assert np.sqrt(np.mean(d ** 2)) < 0.01 * ps, c
         assert np.max(d[away]) < 0.01 * ps, c
     assert np.max(np.abs(coarse.column("boom.q_rad") - fine.column("boom.q_rad"))) < 1e-3
-    # the interface work mismatch (fluid vs MuJoCo) is an integration error: first order in dt
-    gap = [abs(r.summary["joints"]["boom"]["piston_work_J"] - r.summary["joints"]["boom"]["work_J"]
-               - r.summary["joints"]["boom"]["friction_loss_J"]) for r in (coarse, fine)]
-    assert gap[1] < 0.5 * gap[0]
+    # the fluid's work on the piston and what MuJoCo's motion received, both booked at each step's midpoint:
+    # equal to round-off at either step (with F_(k-1) dx_k on the mechanical side they parted by O(dt))
+    for r in (coarse, fine):
+        b = r.summary["joints"]["boom"]
+        assert abs(b["piston_work_J"] - b["work_J"] - b["friction_loss_J"]) < 1e-9 * abs(b["piston_work_J"])
 
 
 def test_same_seed_same_numbers():

@@ -32,7 +32,7 @@ from numba import njit
 
 import controllers
 from boomsim.errors import InputError
-from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
+from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, E_SUPPLY_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
                                         E_LS, E_NEWTON_MAX, E_NOT_CONVERGED, E_P_MAX, E_P_MIN, E_PISTON, E_PUMP, E_PUMP_VOLUME,
                                         E_REGEN_VOLUME,
                                         E_RELIEF_VOLUME,
@@ -538,13 +538,15 @@ def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
     }
     supply = float(e[n, E_PUMP])
     work = float(np.sum(e[:n, E_WORK]))
-    stored = net.stored_energy() - stored0
+    # what eq. 2 stores (hydraulics.network module doc), not the change of sum V g^2 / (2 beta)
+    stored = float(np.sum(e[:n, E_COMPRESSION]) + e[n, E_SUPPLY_COMPRESSION])
     total_losses = sum(losses.values())
     # fraction of the supply energy; of the largest term when the pump delivered (almost) nothing
     scale = max(supply, abs(work), total_losses, abs(stored))
     residual = (supply - work - total_losses - stored) / scale if scale > 0 else 0.0
     return dict(supply_cp_J=supply, supply_ls_J=float(e[n, E_LS]), work_J=work, losses_J=total_losses,
-                stored_change_J=stored, balance_residual=residual, **{f"loss_{k}": v for k, v in losses.items()})
+                stored_change_J=stored, stored_state_change_J=net.stored_energy() - stored0,
+                balance_residual=residual, **{f"loss_{k}": v for k, v in losses.items()})
 
 
 def summarize(result: RunResult, status: str, message: str, wall: float, controller, stats: RunStats) -> dict:

@@ -26,7 +26,12 @@ w_h dt <= 1 (checked when a model is built).
 Energy is accounted per step from the converged pressures (gauge pressures g = p - p_t, as in the paper):
 pump energy g_s Q_pump dt, relief loss g_s Q_relief dt, throttling loss dp_v Q_v dt per cartridge, leakage and
 void (vacuum) work, friction loss F_f dx and mechanical work F dx on the arm (F and dx from MuJoCo's motion over the
-step). The stored compression energy is sum V g^2 / (2 beta) (`stored_energy`).
+step). The interface is booked at each step's midpoint on both sides: mechanical work 1/2 (F_(k-1) + F_k) dx_k
+(what MuJoCo's symplectic Euler gives the arm, summed) and the piston work 1/2 (g_(k-1) + g_k) dV_k. The
+compression energy is what eq. 2 itself stores: multiplied by the midpoint pressure, the discrete eq. 2 of a
+node gives V_k (g_k^2 - g_(k-1)^2) / (2 beta) per step (E_COMPRESSION). It is not the change of
+sum V g^2 / (2 beta) (`stored_energy`) once volumes move: the two differ by g^2 dV / (2 beta), a relative
+g / (2 beta) (0.17 % holding 100 lb), the linear model's own, not integration error.
 """
 
 from __future__ import annotations
@@ -45,10 +50,10 @@ from boomsim.hydraulics.valve import VP_K, VP_PTR, opening_step
 
 # Per-cylinder energy accumulators, e[i, :] (J unless noted); the supply's are in row N.
 (E_THROTTLE1, E_THROTTLE2, E_THROTTLE3, E_THROTTLE4, E_THROTTLE5, E_LEAK, E_FRICTION, E_WORK, E_CAVITATION,
- E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS, E_PISTON) = range(14)
+ E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS, E_PISTON, E_COMPRESSION) = range(15)
 (E_PUMP, E_LS, E_RELIEF, E_PUMP_VOLUME, E_RELIEF_VOLUME, E_SUPPLY_VOLUME, E_NEWTON_MAX, E_P_MAX, E_P_MIN,
- E_NOT_CONVERGED) = range(10)
-E_SIZE = 14
+ E_NOT_CONVERGED, E_SUPPLY_COMPRESSION) = range(11)
+E_SIZE = 15
 
 # Per-cylinder outputs, o[i, :]; supply outputs in row N.
 (O_FORCE, O_X, O_V, O_P1, O_P2, O_Q1, O_Q2, O_Q3, O_Q4, O_Q5, O_QHEAD, O_QROD, O_FRICTION, O_VOID1,
@@ -266,13 +271,16 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
         if xv[i, 3] > 0.0:
             p_ls_now = max(p_ls_now, p2)
 
-        # mechanics: work of the force applied over the last MuJoCo step, then the new force
+        # mechanics: the new force, and the work over the last step booked at the step's midpoint,
+        # 1/2 (F_(k-1) + F_k) dx_k. MuJoCo's symplectic Euler changes kinetic energy by F_(k-1) (dx_(k-1) +
+        # dx_k) / 2 per step, whose sum is this one up to the ends; booking F_(k-1) dx_k instead left the
+        # lossless bench -11.8 % out of balance after 0.5 s while its amplitude stayed constant
         x = lengths[i] - cyl[i, CP_LCLOSED]
         dx = x - mech[i, 0]
-        e[i, E_WORK] += mech[i, 1] * dx
-        e[i, E_FRICTION] += mech[i, 2] * dx
         f_fric = friction_force(cyl[i], velocities[i])
         f_net = (p1 - pt) * cyl[i, CP_A1] - (p2 - pt) * cyl[i, CP_A2] - f_fric
+        e[i, E_WORK] += 0.5 * (mech[i, 1] + f_net) * dx
+        e[i, E_FRICTION] += 0.5 * (mech[i, 2] + f_fric) * dx
         mech[i, 0], mech[i, 1], mech[i, 2] = x, f_net, f_fric
         force_out[i] = f_net
         o[i, O_FORCE], o[i, O_X], o[i, O_V], o[i, O_P1], o[i, O_P2] = f_net, x, velocities[i], p1, p2
@@ -307,8 +315,13 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
             e[n_cyl, E_P_MIN] = min(e[n_cyl, E_P_MIN], y[j])
     for j in range(n):
         void_new = dt * r[j] if (j != s and y[j] <= pcav and r[j] > 0.0) else 0.0
-        if j != s:
-            e[j // 2, E_PISTON] += (y[j] - pt) * (vol_new[j] - vol[j])     # g_k dV_k: work done on the piston
+        compression = vol_new[j] * ((y[j] - pt) ** 2 - (p[j] - pt) ** 2) / (2.0 * beta)
+        if j == s:
+            e[n_cyl, E_SUPPLY_COMPRESSION] += compression
+        else:
+            e[j // 2, E_COMPRESSION] += compression
+            # work done on the piston, at the step's midpoint like the mechanical side: 1/2 (g_(k-1) + g_k) dV_k
+            e[j // 2, E_PISTON] += (0.5 * (p[j] + y[j]) - pt) * (vol_new[j] - vol[j])
             # -g dvoid: work of a void growing against (or collapsing under) the chamber pressure
             e[j // 2, E_CAVITATION] -= (y[j] - pt) * (void_new - void[j])
         void[j] = void_new
