@@ -239,8 +239,10 @@ def test_three_joints_on_one_flow_limited_supply_hold_the_target():
     assert p_supply.min() < 6.996325e6 - 0.5e6                        # ... as a sag of the supply pressure
     for joint in ("swing", "boom", "stick"):
         j = s["joints"][joint]
-        assert j["max_abs_error_rad"] <= 0.01, joint
-        assert j["mode_switches"] <= 3 * 2, joint                     # <= 3 per motion segment, two segments
+        # a margin over what is measured (0.0007 / 0.0022 / 0.0024 rad; 2 / 1 / 2 switches), not the 0.01
+        # target: with the off-side reference ignoring the load's need the stick ran at 0.0099 and passed
+        assert j["max_abs_error_rad"] <= {"swing": 0.0012, "boom": 0.0035, "stick": 0.0036}[joint], joint
+        assert j["mode_switches"] <= 3, joint
 
 
 def test_tip_force_disturbance_is_rejected():

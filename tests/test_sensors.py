@@ -1,0 +1,61 @@
+"""The sensors a controller reads: transducer noise of the set standard deviation, encoder quantisation by
+rounding (not floor), read at the control sample from the plant's state (cosim._sense)."""
+
+import numpy as np
+import pytest
+
+from boomsim.cosim import Simulation
+from boomsim.scenario import load_scenario
+
+from conftest import SCENARIOS
+
+
+class Recorder:
+    """A Python controller that keeps every reading it is given and shuts every valve."""
+
+    name = "recorder"
+    telemetry_names = ()
+
+    def __init__(self):
+        self.rows = []
+
+    def reset(self, info):
+        self.rows.clear()
+
+    def step(self, t, sensors, volts):
+        self.rows.append(sensors.values.copy())
+        volts[:] = 0.0
+
+    def telemetry(self, out):
+        pass
+
+
+def _readings(*overrides):
+    s = load_scenario(SCENARIOS / "valves_closed_hold.toml", ["run.duration=2.0", *overrides])
+    rec = Recorder()
+    r = Simulation(s, controller=rec).run()
+    return np.array(rec.rows), r
+
+
+def test_pressure_noise_has_the_set_standard_deviation_and_no_bias():
+    std = 2.0e4
+    sensed, r = _readings(f"sensors.pressure_noise={std}")
+    n = len(r.plant.names)
+    for i, c in enumerate(r.plant.names):
+        err = sensed[:, n + i] - r.column(f"{c}.p_head_Pa")
+        assert np.std(err) == pytest.approx(std, rel=0.05), c          # 2001 samples: sd within ~3 %
+        assert abs(np.mean(err)) < 4 * std / np.sqrt(len(err)), c
+    clean, r0 = _readings()
+    assert np.array_equal(clean[:, n], r0.column(f"{r0.plant.names[0]}.p_head_Pa"))   # no noise: the plant's
+
+
+def test_encoder_quantisation_rounds_to_the_nearest_step():
+    res = 1.0e-3
+    sensed, r = _readings(f"sensors.angle_resolution={res}")
+    for i, c in enumerate(r.plant.names):
+        err = sensed[:, i] - r.column(f"{c}.q_rad")
+        assert np.all(np.abs(err) <= res / 2 + 1e-12), c                # floor would reach a whole step
+        assert np.allclose(sensed[:, i] / res, np.round(sensed[:, i] / res))
+    # the three joints' quantisation errors together: rounding is unbiased, floor biased by -res/2
+    all_err = np.concatenate([sensed[:, i] - r.column(f"{c}.q_rad") for i, c in enumerate(r.plant.names)])
+    assert abs(np.mean(all_err)) < 0.25 * res
