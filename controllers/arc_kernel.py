@@ -401,7 +401,11 @@ def controller_step(t, sensors, state, params, volts, tele):
             e_p = p2 - st[S_PREF]
             kp = v2 * jp[J_WP] / beta
             q_rod = -a2 * xdot + v2 * pref_dot / beta - st[S_QR] - kp * e_p
-            st[S_QR] = min(max(st[S_QR] + dt * jp[J_GQ] * e_p / v2, jp[J_QMIN]), jp[J_QMAX])
+            # in retract-overrunning regeneration valve 5 vents the rod: nothing regulates p2, so theta_Q
+            # (eq. 18) is held; integrating p2 - P_ref there wound it to its bound in every paper run, and
+            # on the next cycles the rod sat 114 kPa above its reference (measured)
+            if mode != M_ROR:
+                st[S_QR] = min(max(st[S_QR] + dt * jp[J_GQ] * e_p / v2, jp[J_QMIN]), jp[J_QMAX])
         else:
             q_rod = -a2 * xdot + v2 * (a1 * pref_dot - fdot_target) / (a2 * beta)
             psi = -a2 * (q_rod + a2 * xdot) / v2

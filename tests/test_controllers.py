@@ -259,3 +259,20 @@ def test_readme_lists_every_controller_field_with_its_default():
     for table in (GAINS, MODES):
         for key, (_, unit, default, *_rest) in table.items():
             assert f"| `{key}` | {unit} | {default:g} |" in readme, key
+
+
+def test_offside_adaptation_holds_while_regeneration_vents_the_rod():
+    """Issue 9: in retract-overrunning regeneration valve 5 vents the rod, and theta_Q (eq. 18) integrated
+    p2 - P_ref there up to its bound: on the next cycles the rod sat 114 kPa above its reference while
+    extending. Held in that mode, theta_Q ends at 1 % of its bound and the rod is regulated every cycle."""
+    from controllers.arc_kernel import S_QR, S_SIZE
+    sim = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", ["run.duration=30.0", "task.period=10.0"]))
+    r = sim.run()
+    boom = list(sim.plant.names).index("boom")
+    theta_q = sim.controller.kernel_state[boom * S_SIZE + S_QR]
+    assert abs(theta_q) < 0.1 * 3.0e-5, theta_q                     # measured 6e-7 (was at the bound, -3e-5)
+    t = r.column("time_s")
+    err = r.column("boom.p_rod_Pa") - r.column("ctrl.boom.p_offside_ref_Pa")
+    for cycle in range(3):
+        sel = (t > 10.0 * cycle + 1.0) & (t < 10.0 * cycle + 3.0)    # extending: the rod is the off-side
+        assert abs(np.mean(err[sel])) < 30e3, (cycle, np.mean(err[sel]))   # measured -5 / -3 / -5 kPa
