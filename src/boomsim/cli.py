@@ -63,27 +63,31 @@ def _parser() -> argparse.ArgumentParser:
 
 
 class _Interrupts:
-    """Ctrl-C and SIGTERM for one command: the first stops the simulation loop (a KeyboardInterrupt the loop
-    turns into status "interrupted"); once the loop has ended (`hold`), every further one is held back until
-    the files are written, so an interrupt ends in whole files or, before the run starts, in none."""
+    """Ctrl-C and SIGTERM for one command, in three phases. Before a run (imports, building): a
+    KeyboardInterrupt, nothing is written yet. During a run (`running`): only a flag, which the simulation
+    checks where its compiled loop returns to Python and stops there, so no interrupt ever lands inside the
+    writing of a chunk. Once the loop has ended (`hold`): held back until the files are written."""
 
     def __init__(self):
-        self.armed = True
+        self.phase = "raise"
         self.fired = False           # an interrupt came: the command stops after the files it owes
         self.previous = {}
 
     def handler(self, signum, frame):
         self.fired = True
-        if self.armed:
-            self.armed = False
+        if self.phase == "raise":
+            self.phase = "hold"
             raise KeyboardInterrupt
 
+    def running(self) -> None:
+        self.phase = "flag"
+
     def hold(self) -> None:
-        self.armed = False
+        self.phase = "hold"
 
     def rearm(self) -> None:
         """For the next run of the same command (compare), unless the user has already interrupted."""
-        self.armed = not self.fired
+        self.phase = "hold" if self.fired else "raise"
 
     def __enter__(self):
         import threading
@@ -164,6 +168,8 @@ def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _In
 
     with OutputFolder(out):                 # a bad --out fails now, not after the simulation
         sim.after_loop = interrupts.hold
+        sim.stop_requested = lambda: interrupts.fired
+        interrupts.running()
         try:
             writer = RunWriter(out, sim, recording=recording)
             result = sim.run(progress=not quiet, sink=writer, keep=False)      # files stream: memory flat

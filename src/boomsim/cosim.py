@@ -284,6 +284,9 @@ class Simulation:
         #: called the moment the loop ends (completed, stopped or interrupted), before the summary is made:
         #: the CLI holds back further Ctrl-C / SIGTERM from there on, so the files are always written whole
         self.after_loop = None
+        #: asked where the loop returns to Python (every 0.5 s simulated, or every sample of a Python
+        #: controller): True stops the run as "interrupted" there (the CLI's Ctrl-C, never mid-write)
+        self.stop_requested = None
 
     def run(self, progress: bool = False, wall_limit: float | None = None, sink=None, keep: bool = True) -> RunResult:
         """Run the scenario to its end, a divergence, Ctrl-C or, with `wall_limit` [s], that much wall time
@@ -373,6 +376,9 @@ class Simulation:
                                    plant_io, hyd, sense, noise, counters, kernel, kstate, kparams, compiled,
                                    volts, tele, rec, disturb)
                 resume = False
+                if self.stop_requested is not None and self.stop_requested():
+                    status, message = "interrupted", f"interrupted by the user at t = {k * dt:.4f} s"
+                    break
                 if code == _CODE_CONTROL:               # a Python controller's sample (sensors are filled)
                     sensors.t = k * dt
                     try:

@@ -770,7 +770,14 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
               "run_wall_max_s": float(max(run_walls)) if run_walls else None,
               "workers": sorted(workers_seen.values(), key=lambda w: w["worker"])}
     t_table = time.perf_counter()
-    table_path = write_results(sweep, runs, summaries, out, backend_info, timing, interrupted)
+    held = {}
+    if _main_thread():                       # the table is written whole: further interrupts wait for it
+        held = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        table_path = write_results(sweep, runs, summaries, out, backend_info, timing, interrupted)
+    finally:
+        for sig, old in held.items():
+            signal.signal(sig, old)
     timing["results_s"] = time.perf_counter() - t_table     # (sweep.json has it from the next invocation on)
     return SweepOutcome(runs, summaries, len(run_walls), skipped, interrupted, table_path, timing)
 
