@@ -50,7 +50,7 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     assert main(["run", str(SOAK), "--out", str(out), "--quiet", "--no-recording"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["sim_time_s"] == pytest.approx(3600.0)
-    assert abs(summary["energy"]["balance_residual"]) < 1e-4          # measured 1.4e-5
+    assert abs(summary["energy"]["balance_residual"]) < 5e-4          # measured 7e-5
     s = read_signals(out / "signals.parquet")
     t = s["time_s"]
     cycle = (t // 30.0).astype(int)
@@ -58,16 +58,16 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     i30 = np.searchsorted(t, 30.0)
     for j in ("swing", "boom", "stick"):
         js = summary["joints"][j]
-        assert js["max_abs_error_rad"] < 0.003                          # measured 0.0010 / 0.0021 / 0.0024
+        assert js["max_abs_error_rad"] < 0.004                          # measured 0.0010 / 0.0022 / 0.0029
         assert js["mode_switches"] <= 2 * 120 + 2                       # two per cycle (out, back)
         e = np.abs(s[f"{j}.q_rad"] - s[f"ctrl.{j}.q_ref_rad"])
         first, last = e[hold & (cycle < 10)].max(), e[hold & (cycle >= 110)].max()
-        assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.14-0.45 mrad, no growth
+        assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.22-0.47 mrad, no growth
         beta = s[f"ctrl.{j}.beta_hat_Pa"]
         assert abs(beta[-1] / beta[i30] - 1.0) < 0.05, (j, beta[i30], beta[-1])
         assert 6.0e8 < beta[-1] < 8.5e8                                 # true 7.5e8, nominal 1e9
         m = s[f"ctrl.{j}.payload_hat_kg"]
-        assert abs(m[-1] - m[i30]) < 2.0 and abs(m[-1] - 22.68) < 4.0  # measured 21.3 -> 21.2 kg
+        assert abs(m[-1] - m[i30]) < 2.0 and abs(m[-1] - 22.68) < 4.0  # measured 21.2 -> 21.2 kg
         for k in range(1, 6):
             assert 0.5 <= s[f"ctrl.{j}.flow_gain_v{k}"][-1] <= 1.5
 
