@@ -77,3 +77,23 @@ def test_mass_check_reports_too_coarse_a_step():
     with pytest.raises(InputError, match="run.dt"):
         Plant(load_scenario(SCENARIOS / "bench_natural_frequency.toml", ["run.dt=0.01", "run.control_rate=100.0",
                                                                           "run.record_rate=100.0"]))
+
+
+def test_the_step_size_is_checked_over_the_whole_workspace():
+    """The effective mass a cylinder drives varies over the workspace (measured: swing 1121 kg at the paper's
+    start pose, 643 kg at its least; boom 1866 / 1057 kg): a step the start pose allows can be unstable
+    elsewhere. 5.5 ms passes the start pose (the stick's bound there is 5.67 ms) and is refused."""
+    from boomsim.cosim import Simulation
+    from boomsim.errors import InputError
+    from boomsim.model import effective_masses, least_effective_masses
+    from boomsim.scenario import load_scenario
+    from conftest import SCENARIOS
+
+    paper = SCENARIOS / "paper_boom_50lb.toml"
+    sim = Simulation(load_scenario(paper))
+    start = effective_masses(sim.plant.pm, sim.plant.data)
+    least = least_effective_masses(sim.plant.pm, sim.plant.data, sim.scenario.hydraulics.cylinders)
+    assert np.all(least <= start) and least[0] < 0.7 * start[0] and least[1] < 0.7 * start[1]
+    with pytest.raises(InputError, match="run.dt.*least over the workspace"):
+        Simulation(load_scenario(paper, ["run.dt=0.0055", f"run.control_rate={1 / 0.0055!r}"]))
+    Simulation(load_scenario(paper, ["run.dt=0.005", "run.control_rate=200.0"]))      # 5 ms is within it

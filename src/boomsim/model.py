@@ -159,22 +159,60 @@ def effective_masses(pm: PlantModel, data: mujoco.MjData) -> np.ndarray:
     return out
 
 
+def least_effective_masses(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder],
+                           points: int = 5) -> np.ndarray:
+    """The least mass [kg] each cylinder sees over the workspace: `effective_masses` at the current pose and
+    on a grid of `points` angles per limited joint across the range its own cylinder's stroke allows (found
+    by a scan of that joint alone). Measured on the Purdue arm: the boom cylinder's mass is 1866 kg at the
+    paper's start pose and 1164 kg at its least, the swing's 1121 and 746 kg, so a step checked at the start
+    pose alone can be unstable elsewhere. Uses its own MjData (about 10 ms)."""
+    import itertools
+
+    m = pm.model
+    least = effective_masses(pm, data)
+    scratch = mujoco.MjData(m)
+    grids = []
+    for i, (j, adr) in enumerate(zip(pm.joints, pm.qpos_adr)):
+        jid = m.joint(j).id
+        if not m.jnt_limited[jid]:
+            grids.append([data.qpos[adr]])
+            continue
+        cyl = cylinders[pm.cylinders[i]]
+        scan = np.linspace(*m.jnt_range[jid], 41)
+        inside = []
+        for q in scan:                                       # this joint alone moves its own cylinder
+            scratch.qpos[:] = data.qpos
+            scratch.qpos[adr] = q
+            mujoco.mj_kinematics(m, scratch)
+            mujoco.mj_tendon(m, scratch)
+            if cyl.closed_length <= scratch.ten_length[pm.tendon_ids[i]] <= cyl.closed_length + cyl.stroke:
+                inside.append(q)
+        grids.append(np.linspace(min(inside), max(inside), points) if inside else [data.qpos[adr]])
+    for pose in itertools.product(*grids):
+        scratch.qpos[:] = data.qpos
+        for adr, q in zip(pm.qpos_adr, pose):
+            scratch.qpos[adr] = q
+        least = np.minimum(least, effective_masses(pm, scratch))
+    return least
+
+
 def check_step_size(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder], bulk_modulus: float,
                     dt: float) -> None:
     """Reject a plant step too coarse for the explicit hydraulic-mechanical coupling (see network doc).
 
-    The hydraulic natural frequency w_h (Merritt) is taken at its worst over the stroke (either end) and the
-    friction slope at its steepest (zero velocity); both must satisfy w_h dt <= 1 and c dt / M <= 1.
+    The hydraulic natural frequency w_h (Merritt) is taken at its worst: over the stroke (either end) and
+    over the workspace (the least effective mass, `least_effective_masses`), and the friction slope at its
+    steepest (zero velocity); both must satisfy w_h dt <= 1 and c dt / M <= 1.
     """
-    masses = effective_masses(pm, data)
+    masses = least_effective_masses(pm, data, cylinders)
     for name, mass in zip(pm.cylinders, masses):
         cyl = cylinders[name]
         w_h = max(cyl.natural_frequency(0.0, mass, bulk_modulus), cyl.natural_frequency(cyl.stroke, mass, bulk_modulus))
         if w_h * dt > 1.0:
             raise InputError("run.dt", f"got {dt:g} s; allowed: <= {1.0 / w_h:.3g} s for the {name} cylinder "
-                             f"(hydraulic natural frequency {w_h:.4g} rad/s with {mass:.4g} kg)")
+                             f"(hydraulic natural frequency {w_h:.4g} rad/s with {mass:.4g} kg, its least over the workspace)")
         slope = cyl.viscous_friction + cyl.coulomb_friction / (0.1 * cyl.breakaway_velocity) + \
             2.331643981597124 * (cyl.breakaway_friction - cyl.coulomb_friction) / (math.sqrt(2) * cyl.breakaway_velocity)
         if slope * dt / mass > 1.0:
             raise InputError("run.dt", f"got {dt:g} s; allowed: <= {mass / slope:.3g} s for the {name} cylinder's "
-                             f"friction (slope {slope:.4g} N s/m on {mass:.4g} kg)")
+                             f"friction (slope {slope:.4g} N s/m on {mass:.4g} kg, its least over the workspace)")
