@@ -2,7 +2,6 @@
 failing user controllers, interrupts at every stage, damaged run folders (issue 8, sections 1 and 2)."""
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -78,48 +77,13 @@ def _module(tmp_path: Path, name: str, source: str) -> None:
     (tmp_path / f"{name}.py").write_text(textwrap.dedent(source))
 
 
-CONTROLLER = """
-    import math
-    import numpy as np
-
-    class Base:
-        name = "user"
-        telemetry_names = ()
-        def __init__(self, params, info):
-            pass
-        def reset(self, info):
-            pass
-        def telemetry(self, out):
-            pass
-
-    class Raising(Base):
-        name = "raising"
-        def step(self, t, sensors, volts):
-            if t >= 0.2:
-                raise RuntimeError("valve driver fault")
-            volts[:] = 0.0
-
-    class NanVolts(Base):
-        name = "nan-volts"
-        def step(self, t, sensors, volts):
-            volts[:] = 0.0
-            if t >= 0.1:
-                volts[1, 3] = math.nan
-
-    class BadInit(Base):
-        def __init__(self, params, info):
-            raise ValueError("no calibration file")
-"""
-
-
 @pytest.mark.parametrize("ref,words", [
-    ("user_ctl:BadInit", "ValueError: no calibration file"),
-    ("user_ctl:Nothing", "has no 'Nothing'"),
+    ("user_controllers:BadInit", "ValueError: no calibration file"),
+    ("user_controllers:Nothing", "has no 'Nothing'"),
     ("user_broken:X", "SyntaxError"),
     ("user_raises:X", "RuntimeError: cannot start"),
 ])
 def test_a_users_controller_that_cannot_be_built_is_exit_2(ref, words, tmp_path, monkeypatch, capsys):
-    _module(tmp_path, "user_ctl", CONTROLLER)
     _module(tmp_path, "user_broken", "def f(:\n")
     _module(tmp_path, "user_raises", "raise RuntimeError('cannot start')\n")
     monkeypatch.syspath_prepend(str(tmp_path))
@@ -129,14 +93,11 @@ def test_a_users_controller_that_cannot_be_built_is_exit_2(ref, words, tmp_path,
 
 
 @pytest.mark.parametrize("ref,status,words", [
-    ("user_ctl:Raising", "failed", "controller 'raising' raised at t = 0.2000 s: RuntimeError: valve driver fault"),
-    ("user_ctl:NanVolts", "diverged", "controller 'nan-volts' commanded a non-finite voltage at t = 0.1000 s: "
+    ("user_controllers:Raising", "failed", "controller 'raising' raised at t = 0.2000 s: RuntimeError: valve driver fault"),
+    ("user_controllers:NanVolts", "diverged", "controller 'nan-volts' commanded a non-finite voltage at t = 0.1000 s: "
                                       "boom valve 4 = nan V"),
 ])
-def test_a_users_controller_failing_mid_run_keeps_the_files_exit_1(ref, status, words, tmp_path, monkeypatch,
-                                                                    capsys):
-    _module(tmp_path, "user_ctl", CONTROLLER)
-    monkeypatch.syspath_prepend(str(tmp_path))
+def test_a_users_controller_failing_mid_run_keeps_the_files_exit_1(ref, status, words, tmp_path, capsys):
     out = tmp_path / "out"
     code = main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", f'control.controller="{ref}"'])
     assert code == 1

@@ -1,7 +1,6 @@
 """`boomsim sweep`: axes, validation, ids and resume, failure rows, determinism across executors, results."""
 
 import json
-import math
 import os
 import signal
 import subprocess
@@ -212,26 +211,22 @@ def test_resume_reruns_nothing_finished_and_only_what_an_axis_change_changes(tmp
 def test_failures_become_rows_and_never_stop_the_sweep(tmp_path, capsys):
     # a user's controller raising at t = 0.2 s, and a run past its wall-time limit (checked every 0.5 s of
     # simulated time and not at the end: the 0.4 s run meets none, the 2 s run three)
-    body = 'controllers = ["pv-arc", "tests_sweep_helpers:RaisingController"]\n' + SHORT + """
+    body = 'controllers = ["pv-arc", "user_controllers:Raising"]\n' + SHORT + """
 [options]
 time_limit = 1e-9
 [axes.d]
 key = "run.duration"
 values = [0.4, 2.0]
 """
-    sys.path.insert(0, str(Path(__file__).parent))
-    try:
-        assert main(["sweep", str(_sweep(tmp_path, body)), "--out", str(tmp_path / "out"), "--workers", "0",
-                     "--quiet"]) == 0
-    finally:
-        sys.path.remove(str(Path(__file__).parent))
+    assert main(["sweep", str(_sweep(tmp_path, body)), "--out", str(tmp_path / "out"), "--workers", "0",
+                 "--quiet"]) == 0
     t = _table(tmp_path / "out")
     status = dict(zip(zip(t["sample"], t["controller"]), t["status"]))
     message = dict(zip(zip(t["sample"], t["controller"]), t["message"]))
     assert status[(0, "pv-arc")] == "completed"            # 0.4 s: ends before the first check
     assert status[(1, "pv-arc")] == "timeout" and "wall-time limit" in message[(1, "pv-arc")]
     for sample in (0, 1):
-        key = (sample, "tests_sweep_helpers:RaisingController")
+        key = (sample, "user_controllers:Raising")
         assert status[key] == "failed" and "RuntimeError: valve driver fault" in message[key]
     assert "2 failed" in capsys.readouterr().out
 

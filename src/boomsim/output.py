@@ -14,15 +14,6 @@ import pyarrow.parquet as pq
 from boomsim.errors import InputError
 
 
-def write_signals(path: Path, result) -> None:
-    table = pa.table({name: pa.array(result.signals[:, i]) for i, name in enumerate(result.columns)})
-    table = table.replace_schema_metadata({"scenario": result.scenario.name,
-                                           "units": "SI; the unit is the last part of each column name"})
-    # float signals do not repeat: dictionary pages only cost time (60 -> 13 ms for 10k rows x 125 columns)
-    # and size (4.0 -> 3.6 MB); per-page statistics serve no reader of these files
-    pq.write_table(table, path, use_dictionary=False, write_statistics=False)
-
-
 def clean_json(obj):
     """JSON has no NaN/inf: write them as null."""
     if isinstance(obj, dict):
@@ -100,33 +91,12 @@ class OutputFolder:
 
 
 def write_run(out_dir: Path, result, recording: bool = True) -> dict[str, Path]:
-    """Write the files of a run into out_dir (created): each to a temporary name, renamed into place, the
-    summary last. The earlier run's summary goes first and its other files are replaced or removed, so the
-    folder never shows an old summary beside new signals; without a summary the folder holds no finished run."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    paths = {"signals": out_dir / "signals.parquet", "summary": out_dir / "summary.json"}
-    if recording:
-        paths["recording"] = out_dir / "recording.rrd"
-    pid = os.getpid()
-    staged = {k: p.with_name(f".{p.name}.{pid}.tmp") for k, p in paths.items() if k != "summary"}
-    try:
-        write_signals(staged["signals"], result)
-        if recording:
-            from boomsim.recording import write_recording      # rerun costs ~0.4 s of import: only when used
-
-            write_recording(staged["recording"], result)
-        (out_dir / "summary.json").unlink(missing_ok=True)
-        for name in RUN_FILES:
-            if name not in {p.name for p in paths.values()}:
-                (out_dir / name).unlink(missing_ok=True)
-        for key, tmp in staged.items():
-            os.replace(tmp, paths[key])
-        write_summary(paths["summary"], result.summary)
-    finally:
-        for tmp in staged.values():
-            tmp.unlink(missing_ok=True)
-    return paths
+    """Write the files of a run held in memory (a `cosim.RunResult`, run with keep=True) into out_dir: the
+    same writer a streaming run uses, fed once (files renamed into place, the summary last)."""
+    writer = RunWriter(out_dir, result.scenario, result.plant, result.telemetry_shown, recording=recording)
+    writer.start(result.columns)
+    writer.write(result.signals, result.vis_time, result.vis_qpos, result.vis_sites)
+    return writer.close(result.summary)
 
 
 SIGNALS_PARTIAL = "signals.partial.arrow"
@@ -145,13 +115,14 @@ class RunWriter:
     row groups of ROW_GROUP rows, renames the recording into place and writes `summary.json` last. Without
     a summary (a sweep's worker: the driver writes it) only the signals and recording are finished."""
 
-    def __init__(self, out_dir: Path, sim, signals: bool = True, recording: bool = True):
+    def __init__(self, out_dir: Path, scenario, plant, telemetry_shown=None, signals: bool = True,
+                 recording: bool = True):
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         for name in RUN_FILES + (SIGNALS_PARTIAL, RECORDING_PARTIAL):
             (self.out / name).unlink(missing_ok=True)
         self.signals, self.recording = signals, recording
-        self.scenario, self.plant, self.controller = sim.scenario, sim.plant, sim.controller
+        self.scenario, self.plant, self.telemetry_shown = scenario, plant, telemetry_shown
         self._schema = None
         self._ipc = self._file = self._rec = None
 
@@ -168,7 +139,7 @@ class RunWriter:
         if self.recording:
             from boomsim.recording import RecordingWriter      # rerun costs ~0.4 s of import: only when used
             self._rec = RecordingWriter(self.out / RECORDING_PARTIAL, self.scenario, self.plant, columns,
-                                        getattr(self.controller, "telemetry_shown", None))
+                                        self.telemetry_shown)
 
     def write(self, rows: np.ndarray, vis_t: np.ndarray, vis_qpos: np.ndarray, vis_sites: np.ndarray) -> None:
         if self._ipc is not None and len(rows):
@@ -190,6 +161,8 @@ class RunWriter:
             with pa.OSFile(str(partial), "rb") as source:     # read, not mapped: mapped pages count as memory
                 reader = pyarrow.ipc.open_stream(source)
                 schema = reader.schema
+                # float signals do not repeat: dictionary pages only cost time (60 -> 13 ms for 10k rows x 125
+                # columns) and size (4.0 -> 3.6 MB); per-page statistics serve no reader of these files
                 with pq.ParquetWriter(tmp, schema, use_dictionary=False, write_statistics=False) as writer:
                     pending, n = [], 0
                     for batch in reader:

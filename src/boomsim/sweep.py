@@ -431,7 +431,7 @@ def expand(sweep: Sweep, validate: bool = True) -> list[RunSpec]:
     """Every run of the sweep, in order (plant samples in axis order, controllers innermost), each scenario
     validated (and, with `validate`, its plant and controller built) before anything runs."""
     from boomsim.cosim import Simulation
-    from boomsim.scenario import read_toml, scenario_from_table, set_value
+    from boomsim.scenario import read_toml, set_value
 
     base_raw = read_toml(sweep.scenario_path, "scenario")
     _validated(base_raw, sweep.scenario_path, "scenario")      # the file itself, then with the sweep's [set]
@@ -538,7 +538,9 @@ def execute(task: dict) -> dict:
         writer = None
         if task["signals"] or task["recording"]:       # streamed like a single run's (the driver writes the summary)
             from boomsim.output import RunWriter
-            writer = RunWriter(Path(task["out_dir"]), sim, signals=task["signals"], recording=task["recording"])
+            writer = RunWriter(Path(task["out_dir"]), sim.scenario, sim.plant,
+                               getattr(sim.controller, "telemetry_shown", None), signals=task["signals"],
+                               recording=task["recording"])
         result = sim.run(wall_limit=task["time_limit"], sink=writer, keep=False)   # memory flat in duration
         summary = result.summary
         if writer is not None:
