@@ -391,9 +391,6 @@ class Simulation:
                                    f"t = {k * dt:.4f} s: {type(exc).__name__}: "
                                    f"{str(exc).splitlines()[0] if str(exc) else ''}")
                         break
-                    if not np.all(np.isfinite(volts)):
-                        status, message = "diverged", self._bad_command_message(k * dt, volts)
-                        break
                     resume = True
                 elif code == _CODE_NOISE:
                     noise[:] = self.rng.standard_normal(noise.shape)
@@ -505,9 +502,10 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
                 if not compiled:
                     return k, _CODE_CONTROL
                 call_kernel(kernel, t, values, kstate, kparams, volts, tele)
-                if not _all_finite(volts):
-                    return k, _CODE_BAD_COMMAND
         resume = False
+        # this sample's commands, from the compiled kernel or (resumed) from a Python controller
+        if k % n_ctrl == 0 and not _all_finite(volts):
+            return k, _CODE_BAD_COMMAND
         if k % n_row == 0:                           # a row for the statistics (and the recording)
             _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
             counters[0] += 1
