@@ -171,8 +171,7 @@ def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _In
         sim.stop_requested = lambda: interrupts.fired
         interrupts.running()
         try:
-            writer = RunWriter(out, sim.scenario, sim.plant, getattr(sim.controller, "telemetry_shown", None),
-                               recording=recording)
+            writer = RunWriter.for_simulation(out, sim, recording=recording)
             result = sim.run(progress=not quiet, sink=writer, keep=False)      # files stream: memory flat
             paths = writer.close(result.summary)
         except OSError as exc:              # the disk, not the input: what was streamed stays readable

@@ -27,11 +27,13 @@ def clean_json(obj):
     return obj
 
 
-def write_summary(path: Path, summary: dict) -> None:
-    """Write summary.json through a temporary file: a reader sees the old file or the new one, never half."""
+def write_json(path: Path, obj) -> None:
+    """Write a JSON file (summary.json, sweep.json) through a temporary file: a reader sees the old file or
+    the new one, never half. NaN/inf become null; the folder is made if needed."""
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(clean_json(summary), indent=2) + "\n")
+    tmp.write_text(json.dumps(clean_json(obj), indent=2) + "\n")
     os.replace(tmp, path)
 
 
@@ -126,6 +128,12 @@ class RunWriter:
         self._schema = None
         self._ipc = self._file = self._rec = None
 
+    @classmethod
+    def for_simulation(cls, out_dir: Path, sim, signals: bool = True, recording: bool = True) -> "RunWriter":
+        """The writer of a `cosim.Simulation`'s run (the CLI's and a sweep worker's)."""
+        return cls(out_dir, sim.scenario, sim.plant, getattr(sim.controller, "telemetry_shown", None),
+                   signals=signals, recording=recording)
+
     def start(self, columns: list[str]) -> None:
         """Called by the run before its first chunk, with the signal column names."""
         import pyarrow.ipc
@@ -182,7 +190,7 @@ class RunWriter:
             paths["recording"] = self.out / "recording.rrd"
         if summary is not None:
             paths["summary"] = self.out / "summary.json"
-            write_summary(paths["summary"], summary)
+            write_json(paths["summary"], summary)
         return paths
 
 

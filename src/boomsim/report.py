@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from boomsim.errors import InputError
-from boomsim.output import read_signals, write_summary
+from boomsim.output import read_signals, write_json
 
 BASELINES = ("4way-arc", "pid")
 
@@ -154,7 +154,7 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
             path = Path(r["run"]) / "summary.json"
             summary = json.loads(path.read_text())
             summary["energy"]["saving_percent"] = r["saving_percent"]
-            write_summary(path, summary)
+            write_json(path, summary)
     fig, (ax_e, ax_err) = plt.subplots(1, 2, figsize=(13, 4.5))
     labels = [f"{r['controller']}\n{r['payload_kg']:.0f} kg" for r in rows]
     x = np.arange(len(rows))

@@ -43,6 +43,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 from concurrent.futures.process import BrokenProcessPool
 import copy
+import functools
 import hashlib
 import itertools
 import json
@@ -60,6 +61,7 @@ from typing import Any
 import numpy as np
 
 from boomsim.errors import InputError
+from boomsim.output import write_json
 from boomsim.params import check_value
 
 RANDOM_KINDS = ("uniform", "normal", "lognormal", "choice")
@@ -380,41 +382,44 @@ def _resolved_base_value(scenario, raw: dict, key: str, where: str) -> float:
 def _file_digest(path: Path | None) -> str:
     if path is None or not Path(path).is_file():
         return ""
+    st = Path(path).stat()
+    return _digest_of(str(path), st.st_mtime_ns, st.st_size)
+
+
+@functools.cache
+def _digest_of(path: str, mtime_ns: int, size: int) -> str:
+    # keyed by the file's stamp: every run of a sweep names the same model files
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-    try:
-        return version("boomsim")
-    except PackageNotFoundError:
-        return "unknown"
+    return _versions().get("boomsim", "unknown")
 
 
-_CODE_DIGESTS: dict[str, str] = {}
-
-
-def code_digest(controller: str = "") -> str:
+@functools.cache
+def code_digest(controller_module: str = "") -> str:
     """Hash of the source that computes a run: every .py file of boomsim and controllers, and the module of
-    a user's controller named by import path. The version alone stays the same across commits, and a
-    changed estimator must not find the old results 'finished' (computed once per process)."""
+    a user's controller named by import path (`controller_key`). The version alone stays the same across
+    commits, and a changed estimator must not find the old results 'finished' (computed once per process)."""
     import importlib.util
 
     import boomsim
     import controllers
-    key = controller if ":" in controller else ""
-    if key not in _CODE_DIGESTS:
-        h = hashlib.sha256()
-        files = sorted(Path(boomsim.__file__).parent.rglob("*.py")) + sorted(Path(controllers.__file__).parent.rglob("*.py"))
-        if key:
-            spec = importlib.util.find_spec(key.partition(":")[0])
-            if spec is not None and spec.origin and Path(spec.origin).is_file():
-                files.append(Path(spec.origin))
-        for f in files:
-            h.update(f.name.encode())
-            h.update(f.read_bytes())
-        _CODE_DIGESTS[key] = h.hexdigest()
-    return _CODE_DIGESTS[key]
+    h = hashlib.sha256()
+    files = sorted(Path(boomsim.__file__).parent.rglob("*.py")) + sorted(Path(controllers.__file__).parent.rglob("*.py"))
+    if controller_module:
+        spec = importlib.util.find_spec(controller_module)
+        if spec is not None and spec.origin and Path(spec.origin).is_file():
+            files.append(Path(spec.origin))
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def controller_key(controller: str) -> str:
+    """The module of a controller named "module:Class" (registry names: "")."""
+    return controller.partition(":")[0] if ":" in controller else ""
 
 
 def run_id(raw: dict, scenario) -> str:
@@ -422,7 +427,7 @@ def run_id(raw: dict, scenario) -> str:
     source code that computes it (`code_digest`)."""
     ident = {"scenario": raw, "urdf": _file_digest(scenario.urdf),
              "hydraulics": _file_digest(scenario.hydraulics_file), "boomsim": _version(),
-             "code": code_digest(scenario.controller)}
+             "code": code_digest(controller_key(scenario.controller))}
     text = json.dumps(ident, sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
@@ -538,9 +543,8 @@ def execute(task: dict) -> dict:
         writer = None
         if task["signals"] or task["recording"]:       # streamed like a single run's (the driver writes the summary)
             from boomsim.output import RunWriter
-            writer = RunWriter(Path(task["out_dir"]), sim.scenario, sim.plant,
-                               getattr(sim.controller, "telemetry_shown", None), signals=task["signals"],
-                               recording=task["recording"])
+            writer = RunWriter.for_simulation(Path(task["out_dir"]), sim, signals=task["signals"],
+                                              recording=task["recording"])
         result = sim.run(wall_limit=task["time_limit"], sink=writer, keep=False)   # memory flat in duration
         summary = result.summary
         if writer is not None:
@@ -658,13 +662,6 @@ def _finished(out: Path, run: RunSpec, sweep: Sweep) -> dict | None:
     return summary
 
 
-def _write_json(path: Path, obj) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(obj, indent=2) + "\n")
-    os.replace(tmp, path)                    # a reader never sees half a file
-
-
 @dataclass
 class SweepOutcome:
     runs: list[RunSpec]
@@ -740,7 +737,7 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
                         if summary.get("status") == "interrupted":
                             raise KeyboardInterrupt
                         summary["sweep"] = _sweep_meta(r, sweep, res)
-                        _write_json(_run_dir(out, r) / "summary.json", summary)
+                        write_json(_run_dir(out, r) / "summary.json", summary)
                         summaries[r.run_id] = summary
                         run_walls.append(res["run_wall_s"])
                         w = workers_seen.setdefault(res["worker"], {"worker": res["worker"], "runs": 0,
@@ -883,7 +880,7 @@ def write_results(sweep: Sweep, runs: list[RunSpec], summaries: dict, out: Path,
              "interrupted": earlier.get("interrupted")}]
     except (OSError, ValueError, AttributeError):
         pass
-    _write_json(out / "sweep.json", meta)
+    write_json(out / "sweep.json", meta)
     if not rows:
         return None
     columns: dict[str, None] = {}
@@ -923,6 +920,7 @@ def write_results(sweep: Sweep, runs: list[RunSpec], summaries: dict, out: Path,
     return path
 
 
+@functools.cache
 def _versions() -> dict:
     from importlib.metadata import PackageNotFoundError, version
     out = {}
