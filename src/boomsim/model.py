@@ -163,9 +163,10 @@ def least_effective_masses(pm: PlantModel, data: mujoco.MjData, cylinders: dict[
                            points: int = 5) -> np.ndarray:
     """The least mass [kg] each cylinder sees over the workspace: `effective_masses` at the current pose and
     on a grid of `points` angles per limited joint across the range its own cylinder's stroke allows (found
-    by a scan of that joint alone). Measured on the Purdue arm: the boom cylinder's mass is 1866 kg at the
-    paper's start pose and 1164 kg at its least, the swing's 1121 and 746 kg, so a step checked at the start
-    pose alone can be unstable elsewhere. Uses its own MjData (about 10 ms)."""
+    by a scan of that joint alone; 9 points per joint find the same least masses within 1.5 %). Measured on
+    the Purdue arm: the boom cylinder's mass is 1866 kg at the paper's start pose and 1057 kg at its least,
+    the swing's 1121 and 643 kg, so a step checked at the start pose alone can be unstable elsewhere. Uses
+    its own MjData (about 3 ms)."""
     import itertools
 
     m = pm.model
