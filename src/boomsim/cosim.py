@@ -298,153 +298,201 @@ class Simulation:
         to the RunResult (what a library user or a test reads; leave it off for long runs with a sink).
         Rows are taken at every control sample (and every recording sample if finer) for the statistics;
         the sink and the result get the recording rate's rows, plus the last row of a run that stopped."""
-        s, plant = self.scenario, self.plant
-        m, d, net = plant.model, plant.data, plant.net
-        ctrl = self.controller
-        ctrl.reset(self.info)
-        dt = s.run.dt
-        n = len(plant.names)
-        n_steps = int(round(s.run.duration / dt))
-        tele_names = tuple(getattr(ctrl, "telemetry_names", ()))
-        columns = signal_names(plant.names, tele_names)
-        n_row = math.gcd(self.n_ctrl, self.n_rec)        # the statistics' row period, in plant steps
-        decimate = self.n_rec // n_row                   # recording rows: every decimate-th row
-        # back to Python every 0.5 s of simulated time (a few ms of wall time), or when the buffer would fill:
-        # warnings, progress, Ctrl-C, the hand-over of rows; each return costs ~20 us, so not more often
-        chunk = max(1, min(int(round(0.5 / dt)), (ROW_CAPACITY - 2) * n_row))
-        buf = np.full((min(ROW_CAPACITY, n_steps // n_row + 2), len(columns)), np.nan)
-        n_vis_rows = min(chunk // self.n_vis + 2, n_steps // self.n_vis + 2)
-        vis_t = np.zeros(n_vis_rows)
-        vis_q = np.zeros((n_vis_rows, m.nq))
-        vis_sites = np.zeros((n_vis_rows, m.nsite, 3))
-        tele = np.full(len(tele_names), np.nan)          # telemetry a controller never writes stays NaN
-        volts = np.zeros((n, 5))
-        sensors = SensorReadings(n)
-        sens = s.sensors
-        noise = self.rng.standard_normal((4096, 3 * n + 1))
-        counters = np.zeros(3, dtype=np.int64)          # recorded rows, 3D rows, noise rows used
-        compiled = hasattr(ctrl, "kernel")
-        kernel = ctrl.kernel if compiled else NO_KERNEL
-        kstate = ctrl.kernel_state if compiled else np.zeros(0)
-        kparams = ctrl.kernel_params if compiled else np.zeros(0)
-        hyd = net.kernel_args()
-        plant_io = (d.ten_length, d.ten_velocity, d.qpos, d.qvel, d.ctrl, d.site_xpos,
-                    plant.pm.qpos_adr.astype(np.int64), plant.pm.dof_adr.astype(np.int64))
-        sense = (sensors.values, float(sens.angle_noise), float(sens.angle_resolution), float(sens.pressure_noise),
-                 float(sens.pressure_resolution))
-        rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
-        rates = (n_steps, self.n_ctrl, n_row, self.n_vis)
-        stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders], getattr(ctrl, "mode_names", None),
-                         net.fluid.tank_pressure, n_row * dt)
-        kept: list = []
-        flushed = [0]                                    # rows handed over so far
-
-        def hand_over(stopped: bool = False) -> None:
-            r, v = int(counters[0]), int(counters[1])
-            rows = buf[:r]
-            stats.update(rows)
-            sel = (flushed[0] + np.arange(r)) % decimate == 0
-            if stopped and r:
-                sel[-1] = True                           # the moment a run stopped is always kept
-            out = (rows[sel], vis_t[:v], vis_q[:v], vis_sites[:v])
-            if sink is not None:
-                sink.write(*out)
-            if keep:
-                kept.append(tuple(a.copy() for a in out))
-            flushed[0] += r
-            counters[0] = counters[1] = 0
-        # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
-        force_pts = np.array(s.tip_force, dtype=float).reshape(-1, 4)
-        tip_body = m.body("payload_mount").id if len(force_pts) else 0
-        disturb = (force_pts, d.xfrc_applied[tip_body])
-        warn_badqacc = int(mujoco.mjtWarning.mjWARN_BADQACC)
-        status, message = "completed", ""
-        bar = None
-        if progress:
-            from tqdm import tqdm
-            bar = tqdm(total=round(s.run.duration, 6), unit="sim s", disable=None, mininterval=0.5,
-                       bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]")
-        if sink is not None:
-            sink.start(columns)
-        wall0 = time.perf_counter()
-        k, resume = 0, False
-        k_stop = min(chunk, n_steps)                     # fixed boundaries, also for a Python controller
+        episode = self.start(sink=sink, keep=keep, progress=progress, wall_limit=wall_limit)
         try:
-            while True:
-                k, code = _advance(k, k_stop, resume, mj_step1, mj_step2, m._address, d._address, dt,
-                                   rates,
-                                   plant_io, hyd, sense, noise, counters, kernel, kstate, kparams, compiled,
-                                   volts, tele, rec, disturb)
-                resume = False
-                if self.stop_requested is not None and self.stop_requested():
-                    status, message = "interrupted", f"interrupted by the user at t = {k * dt:.4f} s"
-                    break
-                if code == _CODE_CONTROL:               # a Python controller's sample (sensors are filled)
-                    sensors.t = k * dt
-                    try:
-                        ctrl.step(sensors.t, sensors, volts)
-                        if tele_names:
-                            ctrl.telemetry(tele)
-                    except Exception as exc:            # a user's controller: the run ends, its files are kept
-                        status = "failed"
-                        message = (f"controller {getattr(ctrl, 'name', type(ctrl).__name__)!r} raised at "
-                                   f"t = {k * dt:.4f} s: {type(exc).__name__}: "
-                                   f"{str(exc).splitlines()[0] if str(exc) else ''}")
-                        break
-                    resume = True
-                elif code == _CODE_NOISE:
-                    noise[:] = self.rng.standard_normal(noise.shape)
-                    counters[2] = 0
-                elif code == _CODE_CHUNK:
-                    hand_over()
-                    k_stop = min(k + chunk, n_steps)
-                    if d.warning[warn_badqacc].number > 0:
-                        status, message = "diverged", f"MuJoCo reported an unstable acceleration by t = {k * dt:.4f} s"
-                        break
-                    if wall_limit is not None and k < n_steps and time.perf_counter() - wall0 > wall_limit:
-                        status, message = "timeout", (f"stopped at the wall-time limit of {wall_limit:g} s "
-                                                      f"at t = {k * dt:.4f} s")
-                        break
-                    if bar is not None:
-                        bar.update(round(k * dt - bar.n, 6))
-                elif code == _CODE_DIVERGED:
-                    p = net.p
-                    worst = int(np.argmax(np.where(np.isfinite(p), p, np.inf)))
-                    node = "supply" if worst == 2 * n else f"{plant.names[worst // 2]} {('head', 'rod')[worst % 2]}"
-                    status = "diverged"
-                    message = (f"hydraulics diverged at t = {k * dt:.4f} s: {node} pressure {p[worst]:.4g} Pa "
-                               f"(limit fluid.divergence_pressure = {net.fluid.divergence_pressure:g} Pa)")
-                    break
-                elif code == _CODE_BAD_COMMAND:
-                    status, message = "diverged", self._bad_command_message(k * dt, volts)
-                    break
-                elif code == _CODE_NAN:
-                    status, message = "diverged", f"joint state became non-finite at t = {k * dt:.4f} s"
-                    break
-                else:                                   # _CODE_END
-                    break
+            episode.advance()
         except KeyboardInterrupt:
-            status, message = "interrupted", f"interrupted by the user at t = {k * dt:.4f} s"
+            episode.stop("interrupted", f"interrupted by the user at t = {episode.k * self.scenario.run.dt:.4f} s")
         finally:
             if self.after_loop is not None:
                 self.after_loop()
-        wall = time.perf_counter() - wall0
-        if bar is not None:
-            bar.close()
-        hand_over(stopped=status != "completed")
-        parts = list(zip(*kept)) if kept else [[np.zeros((0, len(columns)))], [np.zeros(0)],
-                                                [np.zeros((0, m.nq))], [np.zeros((0, m.nsite, 3))]]
-        result = RunResult(columns, *(np.concatenate(p) for p in parts), {}, s, plant,
-                           getattr(ctrl, "telemetry_shown", None))
-        result.summary = summarize(result, status, message, wall, self.controller, stats)
-        return result
+        return episode.finish()
 
+    def start(self, sink=None, keep: bool = True, progress: bool = False, wall_limit: float | None = None,
+              hold: int = 0) -> Episode:
+        """The run as an `Episode` to advance step by step (what `run()` drives to its end).
+
+        hold > 0 (the Gymnasium environment, `boomsim.envs`): the controller must be compiled; the loop
+        pauses every `hold` control samples, after the sensors are read and before the kernel is called, so
+        that the caller can change the kernel's state (the held action) first."""
+        return Episode(self, sink, keep, progress, wall_limit, hold)
 
     def _bad_command_message(self, t: float, volts: np.ndarray) -> str:
         i, c = (int(x) for x in np.argwhere(~np.isfinite(volts))[0])
         name = getattr(self.controller, "name", type(self.controller).__name__)
         return (f"controller {name!r} commanded a non-finite voltage at t = {t:.4f} s: "
                 f"{self.plant.names[i]} valve {c + 1} = {volts[i, c]} V")
+
+
+class Episode:
+    """A run in progress (`Simulation.start`): the compiled loop's buffers and counters, advanced by
+    `advance`, ended by `finish`. One loop for `boomsim run`, sweeps and the Gymnasium environment."""
+
+    def __init__(self, sim: Simulation, sink, keep: bool, progress: bool, wall_limit: float | None, hold: int):
+        s, plant = sim.scenario, sim.plant
+        m, d, net = plant.model, plant.data, plant.net
+        self.sim, self.sink, self.keep, self.wall_limit = sim, sink, keep, wall_limit
+        ctrl = sim.controller
+        ctrl.reset(sim.info)
+        self.dt = dt = s.run.dt
+        n = len(plant.names)
+        self.n_steps = n_steps = int(round(s.run.duration / dt))
+        self.tele_names = tele_names = tuple(getattr(ctrl, "telemetry_names", ()))
+        self.columns = columns = signal_names(plant.names, tele_names)
+        n_row = math.gcd(sim.n_ctrl, sim.n_rec)        # the statistics' row period, in plant steps
+        self.decimate = sim.n_rec // n_row               # recording rows: every decimate-th row
+        # back to Python every 0.5 s of simulated time (a few ms of wall time), or when the buffer would fill:
+        # warnings, progress, Ctrl-C, the hand-over of rows; each return costs ~20 us, so not more often
+        self.chunk = chunk = max(1, min(int(round(0.5 / dt)), (ROW_CAPACITY - 2) * n_row))
+        self.buf = buf = np.full((min(ROW_CAPACITY, n_steps // n_row + 2), len(columns)), np.nan)
+        n_vis_rows = min(chunk // sim.n_vis + 2, n_steps // sim.n_vis + 2)
+        self.vis_t = vis_t = np.zeros(n_vis_rows)
+        self.vis_q = vis_q = np.zeros((n_vis_rows, m.nq))
+        self.vis_sites = vis_sites = np.zeros((n_vis_rows, m.nsite, 3))
+        self.tele = np.full(len(tele_names), np.nan)    # telemetry a controller never writes stays NaN
+        self.volts = np.zeros((n, 5))
+        self.sensors = SensorReadings(n)
+        sens = s.sensors
+        self.noise = sim.rng.standard_normal((4096, 3 * n + 1))
+        self.counters = np.zeros(3, dtype=np.int64)     # recorded rows, 3D rows, noise rows used
+        self.compiled = compiled = hasattr(ctrl, "kernel")
+        if hold and not compiled:
+            raise ValueError("hold > 0 needs a controller with a compiled kernel")
+        kernel = ctrl.kernel if compiled else NO_KERNEL
+        kstate = ctrl.kernel_state if compiled else np.zeros(0)
+        kparams = ctrl.kernel_params if compiled else np.zeros(0)
+        plant_io = (d.ten_length, d.ten_velocity, d.qpos, d.qvel, d.ctrl, d.site_xpos,
+                    plant.pm.qpos_adr.astype(np.int64), plant.pm.dof_adr.astype(np.int64))
+        sense = (self.sensors.values, float(sens.angle_noise), float(sens.angle_resolution),
+                 float(sens.pressure_noise), float(sens.pressure_resolution))
+        rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
+        rates = (n_steps, sim.n_ctrl, n_row, sim.n_vis, int(hold))
+        # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
+        force_pts = np.array(s.tip_force, dtype=float).reshape(-1, 4)
+        tip_body = m.body("payload_mount").id if len(force_pts) else 0
+        disturb = (force_pts, d.xfrc_applied[tip_body])
+        #: everything `_advance` takes after (k, k_stop, resume), in its order
+        self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, net.kernel_args(), sense,
+                      self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.tele, rec,
+                      disturb)
+        self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
+                              getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt)
+        self.kept: list = []
+        self.flushed = 0                                 # rows handed over so far
+        self.status, self.message = None, ""             # None while the run goes on
+        self.bar = None
+        if progress:
+            from tqdm import tqdm
+            self.bar = tqdm(total=round(s.run.duration, 6), unit="sim s", disable=None, mininterval=0.5,
+                            bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]")
+        if sink is not None:
+            sink.start(columns)
+        self.k, self.resume = 0, False
+        self.k_stop = min(chunk, n_steps)                # fixed boundaries, also for a Python controller
+        self.wall0 = time.perf_counter()
+
+    @property
+    def t(self) -> float:
+        """Simulated time of the present plant step [s]."""
+        return self.k * self.dt
+
+    def stop(self, status: str, message: str) -> None:
+        """End the run here with this status (a later `advance` does nothing)."""
+        if self.status is None:
+            self.status, self.message = status, message
+
+    def advance(self) -> bool:
+        """Run on until the end, a failure or a stop; with `hold`, until the next held-action sample.
+        Returns True when paused at such a sample (the sensors are read; the caller sets the action and calls
+        `advance` again), False when the run has ended (`status` says how)."""
+        sim, ctrl, dt = self.sim, self.sim.controller, self.dt
+        counters = self.counters
+        while self.status is None:
+            self.k, code = _advance(self.k, self.k_stop, self.resume, *self._args)
+            self.resume = False
+            k = self.k
+            if sim.stop_requested is not None and sim.stop_requested():
+                self.stop("interrupted", f"interrupted by the user at t = {k * dt:.4f} s")
+            elif code == _CODE_CONTROL:
+                self.sensors.t = k * dt
+                self.resume = True
+                if self.compiled:                       # a held-action sample: the caller's turn
+                    return True
+                try:                                    # a Python controller's sample (sensors are filled)
+                    ctrl.step(self.sensors.t, self.sensors, self.volts)
+                    if self.tele_names:
+                        ctrl.telemetry(self.tele)
+                except Exception as exc:                # a user's controller: the run ends, its files are kept
+                    self.stop("failed", f"controller {getattr(ctrl, 'name', type(ctrl).__name__)!r} raised at "
+                              f"t = {k * dt:.4f} s: {type(exc).__name__}: "
+                              f"{str(exc).splitlines()[0] if str(exc) else ''}")
+            elif code == _CODE_NOISE:
+                self.noise[:] = sim.rng.standard_normal(self.noise.shape)
+                counters[2] = 0
+            elif code == _CODE_CHUNK:
+                self._hand_over()
+                self.k_stop = min(k + self.chunk, self.n_steps)
+                if sim.plant.data.warning[_WARN_BADQACC].number > 0:
+                    self.stop("diverged", f"MuJoCo reported an unstable acceleration by t = {k * dt:.4f} s")
+                elif (self.wall_limit is not None and k < self.n_steps
+                      and time.perf_counter() - self.wall0 > self.wall_limit):
+                    self.stop("timeout", f"stopped at the wall-time limit of {self.wall_limit:g} s at t = {k * dt:.4f} s")
+                elif self.bar is not None:
+                    self.bar.update(round(k * dt - self.bar.n, 6))
+            elif code == _CODE_DIVERGED:
+                self.stop("diverged", self._diverged_message(k * dt))
+            elif code == _CODE_BAD_COMMAND:
+                self.stop("diverged", sim._bad_command_message(k * dt, self.volts))
+            elif code == _CODE_NAN:
+                self.stop("diverged", f"joint state became non-finite at t = {k * dt:.4f} s")
+            else:                                       # _CODE_END
+                self.stop("completed", "")
+        return False
+
+    def _diverged_message(self, t: float) -> str:
+        plant = self.sim.plant
+        net, n = plant.net, len(plant.names)
+        p = net.p
+        worst = int(np.argmax(np.where(np.isfinite(p), p, np.inf)))
+        node = "supply" if worst == 2 * n else f"{plant.names[worst // 2]} {('head', 'rod')[worst % 2]}"
+        return (f"hydraulics diverged at t = {t:.4f} s: {node} pressure {p[worst]:.4g} Pa "
+                f"(limit fluid.divergence_pressure = {net.fluid.divergence_pressure:g} Pa)")
+
+    def _hand_over(self, stopped: bool = False) -> None:
+        counters = self.counters
+        r, v = int(counters[0]), int(counters[1])
+        rows = self.buf[:r]
+        self.stats.update(rows)
+        sel = (self.flushed + np.arange(r)) % self.decimate == 0
+        if stopped and r:
+            sel[-1] = True                               # the moment a run stopped is always kept
+        out = (rows[sel], self.vis_t[:v], self.vis_q[:v], self.vis_sites[:v])
+        if self.sink is not None:
+            self.sink.write(*out)
+        if self.keep:
+            self.kept.append(tuple(a.copy() for a in out))
+        self.flushed += r
+        counters[0] = counters[1] = 0
+
+    def finish(self, status: str | None = None, message: str = "") -> RunResult:
+        """Hand over the last rows and make the RunResult and its summary. An episode still running ends with
+        `status` (default "interrupted")."""
+        self.stop(status or "interrupted", message or f"stopped at t = {self.t:.4f} s")
+        wall = time.perf_counter() - self.wall0
+        if self.bar is not None:
+            self.bar.close()
+        self._hand_over(stopped=self.status != "completed")
+        m = self.sim.plant.model
+        parts = list(zip(*self.kept)) if self.kept else [[np.zeros((0, len(self.columns)))], [np.zeros(0)],
+                                                          [np.zeros((0, m.nq))], [np.zeros((0, m.nsite, 3))]]
+        sim = self.sim
+        result = RunResult(self.columns, *(np.concatenate(p) for p in parts), {}, sim.scenario, sim.plant,
+                           getattr(sim.controller, "telemetry_shown", None))
+        result.summary = summarize(result, self.status, self.message, wall, sim.controller, self.stats)
+        return result
+
+
+_WARN_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 _CODE_END, _CODE_CHUNK, _CODE_CONTROL, _CODE_NOISE, _CODE_DIVERGED, _CODE_NAN, _CODE_BAD_COMMAND = range(7)
@@ -477,9 +525,10 @@ def _all_finite(a):
 def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, sense, noise, counters, kernel,
              kstate, kparams, compiled, volts, tele, rec, disturb):
     """Run plant steps k .. k_stop (see module doc) without returning to Python, except for a Python
-    controller's sample (_CODE_CONTROL, resumed with resume=True), an exhausted noise block, the end of the
+    controller's sample or, with rates' hold > 0, every hold-th sample of a compiled one, after the sensors
+    are read and before its kernel is called (_CODE_CONTROL, resumed with resume=True), an exhausted noise block, the end of the
     chunk, the end of the run or a failure. Returns (k, code)."""
-    n_steps, n_ctrl, n_row, n_vis = rates
+    n_steps, n_ctrl, n_row, n_vis, hold = rates
     ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
     p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
     values, std_q, res_q, std_p, res_p = sense
@@ -499,9 +548,11 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
             if k % n_ctrl == 0:
                 _sense(values, qpos, qadr, p, noise[counters[2]], std_q, res_q, std_p, res_p)
                 counters[2] += 1
-                if not compiled:
+                if not compiled or (hold > 0 and (k // n_ctrl) % hold == 0):
                     return k, _CODE_CONTROL
                 call_kernel(kernel, t, values, kstate, kparams, volts, tele)
+        elif compiled:                               # resumed at a held-action sample: the action is set
+            call_kernel(kernel, t, values, kstate, kparams, volts, tele)
         resume = False
         # this sample's commands, from the compiled kernel or (resumed) from a Python controller
         if k % n_ctrl == 0 and not _all_finite(volts):
