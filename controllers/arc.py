@@ -33,16 +33,17 @@ import numpy as np
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
-                                    H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_ACTIVE, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
-                                    J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_NSEG, J_QMAX, J_QMIN,
-                                    J_SEG, J_PERIOD, J_SIZE, J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
-                                    EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MAX_SEG, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
+                                    J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
+                                    J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from boomsim.hydraulics.valve import VP_SIZE
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients as filter_coefficients
 from controllers.base import PlantInfo, SensorReadings
-from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row
+from controllers.nominal import CK_SIZE, cylinder_rows, inverse_map_rows, rigid_body_row
+from controllers.task import TASK_FIELDS, number, task_blocks
 
 ARM_JOINTS = ("swing", "boom", "stick")
 
@@ -125,12 +126,6 @@ def _table(params: dict, key: str, where: str) -> dict:
     return value
 
 
-def _number(value, lo, hi, where, unit):
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
-        raise InputError(where, f"got {value!r}; allowed: a number in [{lo:g}, {hi:g}] {unit}".rstrip())
-    return float(value)
-
-
 class ArcController:
     """Programmable-valve ARC (module doc). Subclasses change `kind` and `name`."""
 
@@ -138,7 +133,7 @@ class ArcController:
     kind = KIND_PV
     produces = TELEMETRY
     uses_task = True
-    task_fields = ("trajectory", "passive", "period")
+    task_fields = TASK_FIELDS
     mode_names = MODE_NAMES            # telemetry `<joint>.mode` indexes this
 
     def __init__(self, params: dict, info: PlantInfo):
@@ -160,33 +155,23 @@ class ArcController:
             if key not in MODES:
                 raise InputError(f"{where}.modes.{key}", f"unknown field; allowed: {', '.join(MODES)}")
         for key, (idx, unit, default, lo, hi, _) in MODES.items():
-            header[idx] = _number(modes.get(key, default), lo, hi, f"{where}.modes.{key}", unit)
+            header[idx] = number(modes.get(key, default), lo, hi, f"{where}.modes.{key}", unit)
         header[H_RB:H_RB + RB_SIZE] = rigid_body_row(info.urdf)
         ck = cylinder_rows(info.urdf, info.cylinders, nominal.cylinders)
-        traj = params.get("trajectory", {})          # trajectory and passive are the scenario's [task]
-        if not isinstance(traj, dict):
-            raise InputError("task.trajectory", "expected a table of joint = [ {t0, t1, q}, ... ]")
-        for key in traj:
-            if key not in info.cylinders:
-                raise InputError(f"task.trajectory.{key}", f"unknown joint; allowed: {', '.join(info.cylinders)}")
-        passive = params.get("passive", [])
-        if not isinstance(passive, list) or any(not isinstance(p, str) or p not in info.cylinders for p in passive):
-            raise InputError("task.passive", f"got {passive!r}; allowed: a list of {', '.join(info.cylinders)}")
+        task, passive = task_blocks({k: params[k] for k in TASK_FIELDS if k in params}, info.cylinders)
         gains = _table(params, "gains", where)
         for joint in info.cylinders:
             if joint in gains and not isinstance(gains[joint], dict):
                 raise InputError(f"{where}.gains.{joint}", f"got {gains[joint]!r}; allowed: a table of gains for "
                                  f"the {joint} joint, e.g. [{where}.gains.{joint}] k1 = 15.0")
-        period = _number(params.get("period", 0.0), 0.0, 1e6, "task.period", "s (0: the trajectory runs once)")
         laws = {"tracking": EST_TRACKING, "prediction": EST_PREDICTION}
         law = params.get("adaptation", "prediction")
         if not isinstance(law, str) or law not in laws:
             raise InputError(f"{where}.adaptation", f"got {law!r}; allowed: {', '.join(laws)}")
         blocks = []
         for i, joint in enumerate(info.cylinders):
-            jp = np.zeros(J_SIZE)
+            jp = task[i].copy()                      # the trajectory, passive flag and period
             jp[J_INDEX] = ARM_JOINTS.index(joint)
-            jp[J_ACTIVE] = 0.0 if joint in passive else 1.0
             jp[J_B0] = nominal.fluid.bulk_modulus
             per_joint = gains.get(joint, {})
             for key in gains:
@@ -198,7 +183,7 @@ class ArcController:
             for key, (idx, unit, default, lo, hi, _) in GAINS.items():
                 value = per_joint.get(key, gains.get(key, default))
                 field = f"{where}.gains.{joint}.{key}" if key in per_joint else f"{where}.gains.{key}"
-                jp[idx] = _number(value, lo, hi, field, unit)
+                jp[idx] = number(value, lo, hi, field, unit)
             jp[J_FIL:J_FIL + 6] = filter_coefficients(jp[J_WF], jp[J_ZF], info.control_dt)
             jp[J_FEST:J_FEST + 6] = filter_coefficients(jp[J_WE], 1.0, info.control_dt)
             jp[J_EST] = laws[law]
@@ -207,29 +192,11 @@ class ArcController:
             jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
             jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
+            jp[J_VALVES:J_VALVES + 20] = inverse_map_rows(nominal, joint, info.control_dt).ravel()
             for c, valve in enumerate(nominal.valves[joint]):
                 row = valve.kernel_row(info.control_dt, nominal.fluid.density, nominal.fluid.kinematic_viscosity,
                                        nominal.fluid.critical_reynolds)
-                jp[J_VALVES + 4 * c:J_VALVES + 4 * c + 4] = (row[0], row[1], valve.deadband, valve.command_max)
                 jp[J_HE + hest.HP_VROWS + VP_SIZE * c:J_HE + hest.HP_VROWS + VP_SIZE * (c + 1)] = row
-            segments = traj.get(joint, [])
-            if not isinstance(segments, list) or len(segments) > MAX_SEG:
-                raise InputError(f"task.trajectory.{joint}", f"expected a list of at most {MAX_SEG} segments")
-            t_last = 0.0
-            for k, seg in enumerate(segments):
-                w = f"task.trajectory.{joint}[{k}]"
-                if not isinstance(seg, dict) or set(seg) != {"t0", "t1", "q"}:
-                    raise InputError(w, "expected { t0 = s, t1 = s, q = rad }")
-                t0 = _number(seg["t0"], t_last, 1e6, f"{w}.t0", "s (not before the previous segment's end)")
-                t1 = _number(seg["t1"], t0 + 1e-3, 1e6, f"{w}.t1", "s (after t0)")
-                q1 = _number(seg["q"], -6.3, 6.3, f"{w}.q", "rad")
-                jp[J_SEG + 3 * k:J_SEG + 3 * k + 3] = (t0, t1, q1)
-                t_last = t1
-            jp[J_NSEG] = len(segments)
-            if period and segments and t_last > period:
-                raise InputError("task.period", f"got {period:g} s; allowed: 0 or at least the {joint} trajectory's "
-                                 f"end, {t_last:g} s")
-            jp[J_PERIOD] = period
             blocks.append(jp)
         self.kernel_params = np.concatenate([header] + blocks)
         self.kernel_state = np.zeros(n * S_SIZE)

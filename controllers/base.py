@@ -32,6 +32,7 @@ it is built as `Cls(params, info)` with the scenario's `[control.<name>]` table 
 
 from __future__ import annotations
 
+import ctypes
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
@@ -82,6 +83,7 @@ class SensorReadings:
 
 
 _PTR = types.CPointer(types.float64)
+_C_DOUBLE_P = ctypes.POINTER(ctypes.c_double)
 #: C signature of a compiled controller kernel (see module doc).
 KERNEL_SIGNATURE = types.void(types.float64, _PTR, types.int64, _PTR, types.int64, _PTR, types.int64, _PTR,
                               types.int64, _PTR, types.int64)
@@ -102,7 +104,7 @@ class Kernel(types.WrapperAddressProtocol):
     def __call__(self, t: float, sensors: np.ndarray, state: np.ndarray, params: np.ndarray, volts: np.ndarray,
                  tele: np.ndarray) -> None:
         """Call from Python (tests, the Python-level `step`): arrays must be C-contiguous float64."""
-        ptr = lambda a: a.ctypes.data  # noqa: E731
+        ptr = lambda a: a.ctypes.data_as(_C_DOUBLE_P)  # noqa: E731
         self.cfunc.ctypes(t, ptr(sensors), sensors.size, ptr(state), state.size, ptr(params), params.size,
                           ptr(volts), volts.size, ptr(tele), tele.size)
 

@@ -100,3 +100,14 @@ def cylinder_rows(urdf_path: Path, joint_names, cylinders) -> np.ndarray:
         rows[i, CK_LCLOSED], rows[i, CK_A1], rows[i, CK_A2] = c.closed_length, c.head_area, c.rod_area
         rows[i, CK_VD1], rows[i, CK_VD2], rows[i, CK_STROKE] = vd1, vd2, c.stroke
     return rows
+
+
+def inverse_map_rows(nominal, joint: str, control_dt: float) -> np.ndarray:
+    """(5, 4) rows of the pressure-compensated inverse valve maps (`arc_kernel.flow_to_volts`) of one joint's
+    cartridges from the nominal parameters: K [m^3/(s Pa^0.5)], p_tr [Pa], deadband [V], command_max [V]."""
+    fl = nominal.fluid
+    rows = np.zeros((5, 4))
+    for c, valve in enumerate(nominal.valves[joint]):
+        row = valve.kernel_row(control_dt, fl.density, fl.kinematic_viscosity, fl.critical_reynolds)
+        rows[c] = (row[0], row[1], valve.deadband, valve.command_max)
+    return rows
