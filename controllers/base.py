@@ -41,6 +41,8 @@ import numba.experimental.function_type  # noqa: F401  (typeof for Kernel)
 import numpy as np
 from numba import cfunc, njit, types
 from numba.core.extending import intrinsic
+from numba.core.types.function_type import FunctionType
+from numba.core.typing.typeof import typeof_impl
 
 
 @dataclass(frozen=True)
@@ -107,6 +109,16 @@ class Kernel(types.WrapperAddressProtocol):
         ptr = lambda a: a.ctypes.data_as(_C_DOUBLE_P)  # noqa: E731
         self.cfunc.ctypes(t, ptr(sensors), sensors.size, ptr(state), state.size, ptr(params), params.size,
                           ptr(volts), volts.size, ptr(tele), tele.size)
+
+
+_KERNEL_TYPE = FunctionType(KERNEL_SIGNATURE)
+
+
+@typeof_impl.register(Kernel)
+def _typeof_kernel(val, c):
+    # one type for every kernel, made once: numba's default builds a new FunctionType at every call into
+    # the compiled loop (~10 us, a tenth of a Gymnasium env step)
+    return _KERNEL_TYPE
 
 
 class Controller(Protocol):

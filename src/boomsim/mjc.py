@@ -19,6 +19,7 @@ import os
 import mujoco
 import numba.experimental.function_type  # noqa: F401  (registers typeof for WrapperAddressProtocol)
 from numba import types
+from numba.core.typing.typeof import typeof_impl
 
 
 def _load() -> ctypes.CDLL:
@@ -46,6 +47,14 @@ class CFunction(types.WrapperAddressProtocol):
 
     def signature(self):
         return _MODEL_DATA_SIG
+
+
+_CFUNCTION_TYPE = types.FunctionType(_MODEL_DATA_SIG)
+
+
+@typeof_impl.register(CFunction)
+def _typeof_cfunction(val, c):
+    return _CFUNCTION_TYPE          # made once, not at every call into the compiled loop (numba's default)
 
 
 mj_step1 = CFunction("mj_step1")
