@@ -483,6 +483,41 @@ def expand(sweep: Sweep, validate: bool = True) -> list[RunSpec]:
     return runs
 
 
+class UncertaintySet:
+    """A sweep file's axes (and its [set]) as a distribution of plants, drawn one sample at a time: domain
+    randomisation with the project's own description of plant variation (`boomsim.envs`).
+
+    A draw gives every random axis a fresh value from its distribution (not one of the sweep's pre-drawn
+    samples) and every grid axis one of its values, the same index for axes zipped together; scale axes
+    multiply the base scenario's value. The sweep's `scenario` and `controllers` are not used."""
+
+    def __init__(self, sweep: Sweep):
+        self.sweep = sweep
+        self.fixed = dict(sweep.fixed)
+        self.by_name = {a.name: a for a in sweep.axes}
+
+    @classmethod
+    def load(cls, path: str | Path) -> "UncertaintySet":
+        return cls(load_sweep(path))
+
+    def draw(self, rng: np.random.Generator, base_scenario, base_raw: dict) -> dict[str, Any]:
+        """One plant sample: {dotted key: value}, [set] included, to apply over `base_raw`."""
+        values = dict(self.fixed)
+        for group in self.sweep.groups:
+            pick = int(rng.integers(len(self.by_name[group[0]].values)))
+            for name in group:
+                a = self.by_name[name]
+                if a.random:           # a fresh draw from the axis's distribution, from the caller's generator
+                    spec = {k: v for k, v in a.spec.items() if k not in ("samples", "seed")}
+                    v = _axis(name, {**spec, "samples": 1, "seed": int(rng.integers(2**63 - 1))}, 0).values[0]
+                else:
+                    v = a.values[pick]
+                for key in a.keys:
+                    values[key] = (_resolved_base_value(base_scenario, base_raw, key, f"axes.{name}.keys") * v
+                                   if a.scale else v)
+        return values
+
+
 def _describe(sample: int, controller: str, axis_values: dict) -> str:
     vals = ", ".join(f"{k} = {v:.6g}" if isinstance(v, float) else f"{k} = {v!r}" for k, v in axis_values.items())
     return f"sample {sample} ({vals}{', ' if vals else ''}controller {controller})"
