@@ -38,12 +38,12 @@ from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, 
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
-from boomsim.hydraulics.valve import VP_SIZE
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients as filter_coefficients
 from controllers.base import PlantInfo, SensorReadings
 from controllers.nominal import CK_SIZE, cylinder_rows, inverse_map_rows, rigid_body_row
 from controllers.task import TASK_FIELDS, number, task_blocks
+from controllers.valve_model import VM_SIZE, valve_row
 
 ARM_JOINTS = ("swing", "boom", "stick")
 
@@ -194,9 +194,8 @@ class ArcController:
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
             jp[J_VALVES:J_VALVES + 20] = inverse_map_rows(nominal, joint, info.control_dt).ravel()
             for c, valve in enumerate(nominal.valves[joint]):
-                row = valve.kernel_row(info.control_dt, nominal.fluid.density, nominal.fluid.kinematic_viscosity,
-                                       nominal.fluid.critical_reynolds)
-                jp[J_HE + hest.HP_VROWS + VP_SIZE * c:J_HE + hest.HP_VROWS + VP_SIZE * (c + 1)] = row
+                jp[J_HE + hest.HP_VROWS + VM_SIZE * c:J_HE + hest.HP_VROWS + VM_SIZE * (c + 1)] = \
+                    valve_row(valve, info.control_dt)
             blocks.append(jp)
         self.kernel_params = np.concatenate([header] + blocks)
         self.kernel_state = np.zeros(n * S_SIZE)

@@ -34,7 +34,7 @@ import math
 import numpy as np
 from numba import carray, cfunc, njit
 
-from boomsim.hydraulics.orifice import orifice_flow
+from controllers.valve_model import flow_to_volts, model_flow  # noqa: F401  (flow_to_volts: used below)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import filter2
 from controllers.base import KERNEL_SIGNATURE, Kernel
@@ -61,7 +61,7 @@ J_FIL = 37                                  # encoder filter, exact discretisati
 J_FEST = J_FIL + 6                          # the estimator's regressor filter, same form
 J_HE = J_FEST + 6                           # the hydraulic estimator's block (controllers.hydraulic_estimator)
 J_CK = J_HE + hest.HP_SIZE                  # cylinder kinematics row
-J_VALVES = J_CK + CK_SIZE                   # 5 x (K, p_tr, v_deadband, v_max)
+J_VALVES = J_CK + CK_SIZE                   # 5 x (K, DP_REG, v_deadband, v_max): controllers.valve_model
 J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
 MAX_SEG = 16
 J_PERIOD = J_SEG + 3 * MAX_SEG              # the segments repeat with this period [s] (0: once)
@@ -175,26 +175,11 @@ def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other):
 
 
 @njit(cache=True)
-def flow_to_volts(vp, flow, dp, flow_deadzone):
-    """Pressure-compensated inverse of one cartridge: flow [m^3/s] at drop dp [Pa] -> command [V].
-
-    Flows below `flow_deadzone` give 0 V: lifting them over the valve deadband would turn sensor noise into
-    alternating openings of opposite cartridges (a limit cycle that costs pump energy while holding)."""
-    if flow <= flow_deadzone or dp <= 0.0:
-        return 0.0
-    k, p_tr, v_db, v_max = vp[0], vp[1], vp[2], vp[3]
-    x = flow * math.sqrt(math.sqrt(dp * dp + p_tr * p_tr)) / (k * dp)
-    if x >= 1.0:
-        return v_max
-    return v_db + x * (v_max - v_db)
-
-
-@njit(cache=True)
 def _orifice_gain(vp, dp):
-    """Flow of a fully open cartridge at drop dp (nominal K, p_tr), i.e. d(flow)/d(opening); 0 if dp <= 0."""
+    """Modelled flow of a fully open cartridge at drop dp, i.e. d(flow)/d(opening); 0 if dp <= 0."""
     if dp <= 0.0:
         return 0.0
-    return orifice_flow(vp[0], 1.0, dp, vp[1])[0]
+    return model_flow(vp, 1.0, dp)
 
 
 @njit(cache=True)

@@ -1,8 +1,10 @@
 """Online identification of a cylinder's bulk modulus and its five cartridges' flow gains (theta_3 and the
 flow-mapping errors Q-tilde of eq. 5), from the chamber pressures, by recursive least squares.
 
-The controller knows each cartridge's nominal orifice law and poppet dynamics (the datasheet), so a poppet
-observer driven by the commanded volts gives the modelled flows Q_c (nominal gain K_c). The plant's flows are
+The controller knows each cartridge's datasheet (`controllers.valve_model`: square-root orifice, deadband,
+a first-order opening lag at the rated bandwidth), so an opening observer driven by the commanded volts
+gives the modelled flows Q_c (nominal gain K_c). The plant's poppets are second order, with their own
+orifice law: what that model misses is part of the error the estimate and the robust terms must carry. The plant's flows are
 g_c Q_c (g_c the unknown gain ratio, eq. 5's error), and eq. 2 for each chamber reads
 
     head:  V1 P1' = beta (g2 Q2 - g1 Q1 - g3 Q3 - A1 xdot)
@@ -27,8 +29,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from boomsim.hydraulics.orifice import orifice_flow
-from boomsim.hydraulics.valve import VP_SIZE, opening_step
+from controllers.valve_model import VM_SIZE, model_flow, opening_lag
 from controllers.filters import filter2
 
 N_THETA = 6
@@ -41,13 +42,13 @@ EXCITATION = 0.05                # scaled flow (5e-6 m^3/s) below which a chambe
 # ---- parameter block (per joint)
 (HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0) = range(5)
 HP_FIL = 5                       # H: controllers.filters.coefficients
-HP_VROWS = HP_FIL + 6            # five nominal cartridge rows (boomsim.hydraulics.valve, VP_* layout)
-HP_SIZE = HP_VROWS + 5 * VP_SIZE
+HP_VROWS = HP_FIL + 6            # five nominal cartridge rows (controllers.valve_model, VM_* layout)
+HP_SIZE = HP_VROWS + 5 * VM_SIZE
 # ---- state block (per joint)
 HS_P1, HS_P2 = 0, 2              # filtered pressures (value, rate)
 HS_F = 4                         # filtered modelled flows of cartridges 1..5 (value, rate) x 5
 HS_V = HS_F + 10                 # filtered piston velocity (value, rate)
-HS_X = HS_V + 2                  # poppet observer (opening, rate) x 5
+HS_X = HS_V + 2                  # poppet observer (opening, unused) x 5
 HS_TH = HS_X + 10                # theta / beta_nom: [beta g_1..g_5, beta]
 HS_P = HS_TH + N_THETA           # covariance, row-major
 HS_SIZE = HS_P + N_THETA * N_THETA
@@ -124,12 +125,12 @@ def _project(hp, st):
 def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
     """One control sample: modelled flows from the observer, filters, two RLS updates (head, rod), projection,
     then the observer advanced over the next period with the commands volts_i just set."""
-    vr = hp[HP_VROWS:HP_VROWS + 5 * VP_SIZE]
+    vr = hp[HP_VROWS:HP_VROWS + 5 * VM_SIZE]
     fa = hp[HP_FIL:HP_FIL + 6]
     drops = (p1 - pt, ps - p1, p1 - p2, ps - p2, p2 - pt)          # Fig. 1: each cartridge's port drop
     for c in range(5):
-        row = vr[c * VP_SIZE:(c + 1) * VP_SIZE]
-        q = orifice_flow(row[0], st[HS_X + 2 * c], drops[c], row[1])[0]
+        row = vr[c * VM_SIZE:(c + 1) * VM_SIZE]
+        q = model_flow(row, st[HS_X + 2 * c], drops[c])
         filter2(fa, st, HS_F + 2 * c, q / FLOW_SCALE)
     filter2(fa, st, HS_P1, p1)
     filter2(fa, st, HS_P2, p2)
@@ -143,5 +144,5 @@ def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
         _rls(hp, st, (0.0, 0.0, f2, f3, -f4, a2 * fv), v2 * st[HS_P2 + 1] * scale)
     _project(hp, st)
     for c in range(5):
-        row = vr[c * VP_SIZE:(c + 1) * VP_SIZE]
-        st[HS_X + 2 * c], st[HS_X + 2 * c + 1] = opening_step(row, volts_i[c], st[HS_X + 2 * c], st[HS_X + 2 * c + 1])
+        row = vr[c * VM_SIZE:(c + 1) * VM_SIZE]
+        st[HS_X + 2 * c] = opening_lag(row, volts_i[c], st[HS_X + 2 * c])

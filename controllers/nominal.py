@@ -103,11 +103,7 @@ def cylinder_rows(urdf_path: Path, joint_names, cylinders) -> np.ndarray:
 
 
 def inverse_map_rows(nominal, joint: str, control_dt: float) -> np.ndarray:
-    """(5, 4) rows of the pressure-compensated inverse valve maps (`arc_kernel.flow_to_volts`) of one joint's
-    cartridges from the nominal parameters: K [m^3/(s Pa^0.5)], p_tr [Pa], deadband [V], command_max [V]."""
-    fl = nominal.fluid
-    rows = np.zeros((5, 4))
-    for c, valve in enumerate(nominal.valves[joint]):
-        row = valve.kernel_row(control_dt, fl.density, fl.kinematic_viscosity, fl.critical_reynolds)
-        rows[c] = (row[0], row[1], valve.deadband, valve.command_max)
-    return rows
+    """(5, 4) rows of the pressure-compensated inverse valve maps (`valve_model.flow_to_volts`) of one joint's
+    cartridges from their datasheet: K [m^3/(s Pa^0.5)], DP_REG [Pa], deadband [V], command_max [V]."""
+    from controllers.valve_model import valve_row
+    return np.array([valve_row(v, control_dt)[:4] for v in nominal.valves[joint]])

@@ -198,14 +198,17 @@ MUJOCO_FOR_CONTROLLERS = {"MjSpec", "from_file", "mju_quat2Mat"}
 
 
 def test_controllers_never_touch_the_plant():
-    """Architecture: the controller package imports nothing of the plant (boomsim's model, hydraulics network,
-    co-simulation), and uses mujoco only to read the nominal URDF (no MjModel, MjData, compile or step)."""
+    """Architecture: the controller package imports nothing of the plant (boomsim's hydraulics, model,
+    co-simulation: of boomsim only its InputError), and uses mujoco only to read the nominal URDF (no MjModel,
+    MjData, compile or step)."""
     for path in (ROOT / "controllers").glob("*.py"):
         tree = ast.parse(path.read_text())
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
-        assert not any(n.startswith(("boomsim.cosim", "boomsim.hydraulics.network", "boomsim.model"))
-                       for n in names), path.name
+        # of boomsim only the one-line input errors: no plant code (hydraulics, model, co-simulation), so the
+        # controllers' valve and fluid model is their own datasheet model (controllers/valve_model.py)
+        assert all(n == "boomsim.errors" for n in names if n.split(".")[0] == "boomsim"), \
+            f"{path.name} imports {sorted(n for n in names if n.startswith('boomsim') and n != 'boomsim.errors')}"
         assert not any(isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("mujoco")
                        for n in ast.walk(tree)), f"{path.name}: use mujoco.<name>, so its use is visible"
         used = {n.attr for n in ast.walk(tree)

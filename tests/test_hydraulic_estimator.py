@@ -1,6 +1,7 @@
 """The hydraulic estimator (controllers.hydraulic_estimator) against a plant whose bulk modulus and cartridge
 gains are known: fed the plant's own pressures (with transducer noise), stroke and velocity, and the volts
-that drove it, it must recover them. And the closed loop: the estimates the ARC controller uses."""
+that drove it, it must recover them, with its own datasheet model of the valves (first-order lag, square-root
+orifice), not the plant's second-order poppets. And the closed loop: the estimates the ARC controller uses."""
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ from boomsim.cosim import Simulation, nominal_hydraulics
 from boomsim.scenario import load_scenario
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients
+from controllers.valve_model import VM_SIZE, valve_row
 
 from conftest import SCENARIOS
 
@@ -29,9 +31,8 @@ def _estimator_row(scenario, w, dt):
     hp[hest.HP_BNOM], hp[hest.HP_BMIN], hp[hest.HP_BMAX] = nom.fluid.bulk_modulus, 3e8, 2e9
     hp[hest.HP_NOISE], hp[hest.HP_P0] = 1e-2, 1.0
     hp[hest.HP_FIL:hest.HP_FIL + 6] = coefficients(w, 1.0, dt)
-    for k, v in enumerate(nom.valves["boom"]):
-        hp[hest.HP_VROWS + 10 * k:hest.HP_VROWS + 10 * (k + 1)] = v.kernel_row(
-            dt, nom.fluid.density, nom.fluid.kinematic_viscosity, nom.fluid.critical_reynolds)
+    for k, v in enumerate(nom.valves["boom"]):          # the controllers' datasheet model of each cartridge
+        hp[hest.HP_VROWS + VM_SIZE * k:hest.HP_VROWS + VM_SIZE * (k + 1)] = valve_row(v, dt)
     return hp, nom.cylinders["boom"]
 
 

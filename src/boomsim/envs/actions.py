@@ -18,7 +18,7 @@ Action kinds (per *active* joint, in the scenario's cylinder order; passive join
                 q_rod  (into the rod end: > 0 through valve 4 from the supply, < 0 through valve 5 to tank),
                 q_cross (head to rod through valve 3, > 0; rod to head < 0; only where the pressures allow);
                 each mapped at every control sample through the nominal pressure-compensated inverse valve
-                map (eq. 4 inverted, `controllers.arc_kernel.flow_to_volts`) at the sensed pressures.
+                map (eq. 4 inverted, `controllers.valve_model.flow_to_volts`) at the sensed pressures.
 
 Out-of-range actions are clipped; a NaN action gives NaN commands, which end the run as "diverged".
 Telemetry: each joint's reference angle `<joint>.q_ref_rad` (NaN for passive joints), the reference the
@@ -32,7 +32,8 @@ import math
 import numpy as np
 from numba import carray, cfunc, njit
 
-from controllers.arc_kernel import J_ACTIVE, J_SIZE, flow_to_volts, reference
+from controllers.arc_kernel import J_ACTIVE, J_SIZE, reference
+from controllers.valve_model import flow_to_volts
 from controllers.base import KERNEL_SIGNATURE, Kernel, PlantInfo, SensorReadings
 from controllers.nominal import inverse_map_rows
 from controllers.task import task_blocks

@@ -1,0 +1,87 @@
+"""The controllers' own model of a proportional cartridge valve: what its datasheet says, nothing more.
+
+The plant's cartridges (`boomsim.hydraulics.valve`) have second-order poppet dynamics, a laminar-turbulent
+orifice law with the transition computed from the fluid, and whatever else a scenario gives them. A
+controller designer has the datasheet: rated flow at a rated drop, command range and deadband, a frequency
+response (bandwidth and damping). So the controllers model each cartridge as
+
+    x_cmd = clip((u - u_db) / (u_max - u_db), 0, 1)          static command map with deadband     (eq. 4)
+    tau x' = x_cmd - x                                      first-order opening lag, exact for the sample
+    Q = K x dp / (dp^2 + DP_REG^2)^(1/4),  K = Q_rated / sqrt(dp_rated)                          (eq. 4)
+
+with tau the lag of the datasheet's response (`equivalent_time_constant`), and the square-root orifice made
+linear below DP_REG = 0.1 bar so that its inverse stays finite at a vanishing drop (a conditioning choice
+of the controller, not a claim about laminar flow).
+
+Row layout (VM_*) of one cartridge, built by `valve_row` from the nominal parameter record:
+K [m^3/(s Pa^0.5)], DP_REG [Pa], u_db [V], u_max [V], a = exp(-T / tau) (the lag over one sample T).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+DP_REG = 1.0e4                   # Pa: below this drop the model's flow is linear in dp
+VM_K, VM_DPREG, VM_UDB, VM_UMAX, VM_LAG = range(5)
+VM_SIZE = 5
+
+
+def equivalent_time_constant(valve) -> float:
+    """The first-order lag [s] with the nominal response's low-frequency phase: 2 zeta / w_n for a
+    datasheet's second-order response (w_n = 2 pi bandwidth), 1 / w for a first-order one, 0 for none.
+
+    Fitted to the response, not taken as 1 / (2 pi f_-3dB): that under-states a damped poppet's lag by a
+    third (zeta = 0.8), and the identified bulk modulus then comes out 30 % low (520 against 750 MPa on
+    the paper cycle, measured), which puts the force loop at hold into a limit cycle (227 W)."""
+    order = getattr(valve, "order", 1)
+    if order == 0:
+        return 0.0
+    w = 2.0 * math.pi * valve.bandwidth
+    return 2.0 * valve.damping_ratio / w if order == 2 else 1.0 / w
+
+
+def valve_row(valve, control_dt: float) -> tuple[float, ...]:
+    """The VM_* row of a cartridge from its datasheet fields (rated_flow, rated_pressure_drop, deadband,
+    command_max, bandwidth: attributes of the nominal parameter record) for the sampling period [s]."""
+    k = valve.rated_flow / math.sqrt(valve.rated_pressure_drop)
+    tau = equivalent_time_constant(valve)
+    return (k, DP_REG, float(valve.deadband), float(valve.command_max),
+            math.exp(-control_dt / tau) if tau > 0.0 else 0.0)
+
+
+@njit(cache=True)
+def model_flow(row, opening, dp):
+    """Modelled flow [m^3/s] through a cartridge at `opening` (0-1) and drop dp [Pa] (module doc)."""
+    kx = row[VM_K] * opening
+    if kx == 0.0:
+        return 0.0
+    return kx * dp / math.sqrt(math.sqrt(dp * dp + row[VM_DPREG] * row[VM_DPREG]))
+
+
+@njit(cache=True)
+def opening_command(row, volts):
+    """Static map x_cmd(u) with deadband and saturation."""
+    x = (volts - row[VM_UDB]) / (row[VM_UMAX] - row[VM_UDB])
+    return min(max(x, 0.0), 1.0)
+
+
+@njit(cache=True)
+def opening_lag(row, volts, x):
+    """The modelled opening one sample later, the command `volts` held over the sample."""
+    return opening_command(row, volts) + row[VM_LAG] * (x - opening_command(row, volts))
+
+
+@njit(cache=True)
+def flow_to_volts(row, flow, dp, flow_deadzone):
+    """Pressure-compensated inverse of the model: flow [m^3/s] at drop dp [Pa] -> command [V].
+
+    Flows below `flow_deadzone` give 0 V: lifting them over the valve deadband would turn sensor noise into
+    alternating openings of opposite cartridges (a limit cycle that costs pump energy while holding)."""
+    if flow <= flow_deadzone or dp <= 0.0:
+        return 0.0
+    x = flow * math.sqrt(math.sqrt(dp * dp + row[VM_DPREG] * row[VM_DPREG])) / (row[VM_K] * dp)
+    if x >= 1.0:
+        return row[VM_UMAX]
+    return row[VM_UDB] + x * (row[VM_UMAX] - row[VM_UDB])
