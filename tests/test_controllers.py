@@ -23,7 +23,9 @@ PAPER = {0.0: "paper_boom_0lb", 22.68: "paper_boom_50lb", 45.36: "paper_boom_100
 
 @pytest.fixture(scope="module")
 def plant():
-    return Plant(load_scenario(SCENARIOS / "open_loop_boom_raise_lower_no_payload.toml"))
+    # the arm as drawn: the cylinders' moving masses (on the plant, not in the URDF) taken off
+    return Plant(load_scenario(SCENARIOS / "open_loop_boom_raise_lower_no_payload.toml",
+                               [f"hydraulics.cylinders.{j}.moving_mass=0.0" for j in ARM_JOINTS]))
 
 
 def test_nominal_cylinder_kinematics_match_mujoco_tendons(plant):

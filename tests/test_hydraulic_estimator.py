@@ -53,9 +53,11 @@ def test_recovers_bulk_modulus_and_cartridge_gains_from_pressures():
     for k in range(len(p1)):
         hest.step(hp, st, volts[k], p1[k], p2[k], ps[k], 101325.0, vd1 + cyl.head_area * x[k],
                   vd2 + cyl.rod_area * (cyl.stroke - x[k]), cyl.head_area, cyl.rod_area, v[k])
-    assert hest.beta_hat(hp, st) == pytest.approx(BETA, rel=0.03)
+    # the estimator's first-order datasheet lag against the plant's second-order poppets costs some accuracy:
+    # measured: beta -3.2 % (it was -0.x % with the plant's own poppet model), gains within 0.5 %
+    assert hest.beta_hat(hp, st) == pytest.approx(BETA, rel=0.05)
     for k in range(5):
-        assert hest.gain_hat(st, k) == pytest.approx(RATED[k] / 3.3e-4, rel=0.02), f"valve {k + 1}"
+        assert hest.gain_hat(st, k) == pytest.approx(RATED[k] / 3.3e-4, rel=0.01), f"valve {k + 1}"
 
 
 def test_closed_loop_estimates_move_to_the_truth_inside_their_bounds():

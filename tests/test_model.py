@@ -7,6 +7,7 @@ import yourdfpy
 
 from boomsim.cosim import Plant
 from boomsim.model import ARM_JOINTS, tendon_jacobian, assets_dir
+from boomsim.errors import InputError
 from boomsim.scenario import load_scenario
 
 from conftest import SCENARIOS
@@ -97,3 +98,52 @@ def test_the_step_size_is_checked_over_the_whole_workspace():
     with pytest.raises(InputError, match="run.dt.*least over the workspace"):
         Simulation(load_scenario(paper, ["run.dt=0.0055", f"run.control_rate={1 / 0.0055!r}"]))
     Simulation(load_scenario(paper, ["run.dt=0.005", "run.control_rate=200.0"]))      # 5 ms is within it
+
+
+def test_link_changes_and_cylinder_masses_make_the_plant_differ_from_the_urdf():
+    """[plant.links.<link>] scales a link's mass and inertia and moves its centre of mass; each cylinder's
+    moving mass rides on its rod pin. The gravity torque on the boom changes by what statics says, and the
+    controllers' model (read from the URDF) does not change."""
+    import mujoco
+
+    from boomsim.cosim import Simulation
+    from controllers.nominal import rigid_body_row
+
+    paper = SCENARIOS / "paper_boom_50lb.toml"
+    base = Simulation(load_scenario(paper))
+    changed = Simulation(load_scenario(paper, ["plant.links.boom.mass_scale=1.2", "plant.links.boom.inertia_scale=1.5",
+                                               "plant.links.stick.com_offset_x=0.05"]))
+    m0, m1 = base.plant.model, changed.plant.model
+    boom, stick = m0.body("boom").id, m0.body("stick").id
+    assert m1.body_mass[boom] == pytest.approx(1.2 * m0.body_mass[boom])
+    assert np.allclose(m1.body_inertia[boom], 1.5 * m0.body_inertia[boom])
+    assert m1.body_ipos[stick][0] == pytest.approx(m0.body_ipos[stick][0] + 0.05)
+    # the cylinders' moving masses (3.9 + 3.7 + 4.1 kg, assets README) are in the plant, not in the URDF
+    urdf_only = mujoco.MjSpec.from_file(str(base.scenario.urdf)).compile()
+    assert mujoco.mj_getTotalmass(m0) - mujoco.mj_getTotalmass(urdf_only) == pytest.approx(22.68 + 11.7)
+    # statics: the boom joint's gravity torque a . (r x m g z) about its axis a grows by 0.2 m_boom g for the
+    # boom's centre of mass and by m_stick g for the stick's shifted one
+    d0, d1 = base.plant.data, changed.plant.data
+    mujoco.mj_forward(m0, d0)
+    mujoco.mj_forward(m1, d1)
+    j = m0.joint("boom")
+    axis, anchor, z = d0.xaxis[j.id], d0.xanchor[j.id], np.array([0.0, 0.0, 1.0])
+    lever = lambda r: float(np.dot(axis, np.cross(r, z)))  # noqa: E731
+    expected = 9.81 * (0.2 * m0.body_mass[boom] * lever(d0.xipos[boom] - anchor)
+                       + m0.body_mass[stick] * lever(d1.xipos[stick] - d0.xipos[stick]))
+    dof = m0.jnt_dofadr[j.id]
+    assert d1.qfrc_bias[dof] - d0.qfrc_bias[dof] == pytest.approx(expected, rel=1e-6)
+    assert np.array_equal(rigid_body_row(base.scenario.urdf), rigid_body_row(changed.scenario.urdf))
+
+
+@pytest.mark.parametrize("override, field", [
+    ("plant.links.bucket.mass_scale=1.2", "plant.links.bucket"),
+    ("plant.links.boom.mass_scale=0.0", "plant.links.boom.mass_scale"),
+    ("plant.links.boom.colour=1.0", "plant.links.boom.colour"),
+    ("plant.links.boom=3.0", "plant.links.boom"),
+    ("hydraulics.cylinders.boom.moving_mass=-1.0", "hydraulics.cylinders.boom.moving_mass"),
+])
+def test_bad_link_changes_name_the_field(override, field):
+    with pytest.raises(InputError) as err:
+        load_scenario(SCENARIOS / "paper_boom_50lb.toml", [override])
+    assert field in str(err.value)

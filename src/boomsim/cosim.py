@@ -181,7 +181,7 @@ class Plant:
         hyd = s.hydraulics
         self.names = s.cylinder_names
         if s.kind == "arm":
-            self.pm = build_arm(s.urdf, hyd.cylinders, s.arm.payload, dt)
+            self.pm = build_arm(s.urdf, hyd.cylinders, s.arm.payload, dt, s.links)
         else:
             self.pm = build_bench(hyd.cylinders["bench"], s.bench.mass, s.bench.viscous_friction, s.bench.x0, dt)
         self.model = self.pm.model

@@ -80,8 +80,13 @@ def _finish(spec: mujoco.MjSpec, names, joints, cylinders: dict[str, Cylinder], 
                       urdf_path)
 
 
-def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float, dt: float) -> PlantModel:
+def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float, dt: float,
+              links: dict | None = None) -> PlantModel:
     """The three-DOF arm from its URDF with cylinders as tendons and the payload at the stick tip.
+
+    links: {link name: `scenario.LinkChange`}, the plant's mass, inertia and centre of mass against the
+    URDF's (the controllers keep the URDF). Each cylinder's `moving_mass` (piston and rod) rides on its rod-end
+    pin as a point mass: the rod's own rotation about the pin is neglected (an estimate, assets README).
 
     The URDF must have revolute joints swing, boom and stick, a link `payload_mount`, and for each joint two
     fixed marker links `<joint>_cyl_base` and `<joint>_cyl_rod` at the cylinder pins.
@@ -107,6 +112,23 @@ def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float
             spec.body(marker).add_site(name=marker, size=[0.02, 0.02, 0.02])
     if "payload_mount" not in body_names:
         raise InputError(where, "missing link 'payload_mount'")
+    for name, change in (links or {}).items():
+        if name not in body_names:
+            raise InputError(f"plant.links.{name}", f"no link {name!r} in {urdf_path.name}")
+        body = spec.body(name)
+        body.mass = body.mass * change.mass_scale
+        inertia = np.array(body.fullinertia if np.all(np.isfinite(body.fullinertia)) else
+                           [*body.inertia, 0.0, 0.0, 0.0])
+        body.fullinertia = inertia * change.inertia_scale
+        body.ipos = np.array(body.ipos) + [change.com_offset_x, change.com_offset_y, change.com_offset_z]
+        body.explicitinertial = True
+    for joint in ARM_JOINTS:
+        m_rod = cylinders[joint].moving_mass
+        if m_rod > 0.0:
+            rod = spec.body(f"{joint}_cyl_rod").add_body(name=f"{joint}_cyl_moving_mass")
+            rod.mass = m_rod
+            rod.inertia = [1e-6 * m_rod] * 3
+            rod.explicitinertial = True
     # Dumbbell payload: a point-like mass (10 cm sphere inertia) on the mount; mass 0 is left out.
     if payload_kg > 0.0:
         body = spec.body("payload_mount").add_body(name="payload", pos=[0.0, 0.0, -0.06])

@@ -28,6 +28,8 @@ from boomsim.model import ARM_JOINTS, assets_dir
 from boomsim.params import build, check_value, param
 
 SCENARIO_KINDS = ("arm", "bench")
+#: the arm's moving links a scenario may change (`[plant.links.<link>]`)
+ARM_LINKS = ("turret", "boom", "stick", "payload_mount")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -70,6 +72,18 @@ class ArmSetup:
 
 
 @dataclass(frozen=True, kw_only=True)
+class LinkChange:
+    """How a plant link differs from the nominal URDF (`[plant.links.<link>]`): what a drawing gets wrong."""
+
+    mass_scale: float = param("1", 0.1, 10.0, doc="factor on the link's URDF mass", default=1.0)
+    inertia_scale: float = param("1", 0.1, 10.0, doc="factor on its URDF inertia tensor (about its centre of "
+                                 "mass)", default=1.0)
+    com_offset_x: float = param("m", -1.0, 1.0, doc="shift of its centre of mass along the link's x axis", default=0.0)
+    com_offset_y: float = param("m", -1.0, 1.0, doc="... along y", default=0.0)
+    com_offset_z: float = param("m", -1.0, 1.0, doc="... along z", default=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
 class BenchSetup:
     """The cylinder test bench: one cylinder, a 1-D mass, an ideal pressure source, fixed orifices."""
 
@@ -102,6 +116,7 @@ class Scenario:
     task: dict[str, Any] = field(default_factory=dict)   # [task]: trajectory and held joints, for feedback controllers
     hydraulics_file: Path | None = None        # the arm's nominal hydraulic parameters
     tip_force: tuple = ()                      # (t, fx, fy, fz) points of a scripted force at the tip [s, N]
+    links: dict[str, LinkChange] = field(default_factory=dict)   # the plant's links against the nominal URDF
 
     @property
     def cylinder_names(self) -> tuple[str, ...]:
@@ -201,8 +216,10 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
     for n in names:
         if n not in cyl_t:
             raise InputError(f"{where}.cylinders.{n}", "missing; every cylinder needs its table")
-        if require_all:
-            _require_all(Cylinder, cyl_t[n], f"{where}.cylinders.{n}")
+        if require_all:        # the bench's moving mass is bench.mass: its cylinder has none of its own
+            _require_all(Cylinder, cyl_t[n], f"{where}.cylinders.{n}", optional=("moving_mass",))
+            if "moving_mass" in cyl_t[n]:
+                raise InputError(f"{where}.cylinders.{n}.moving_mass", "not on the bench: set bench.mass")
         cylinders[n] = build(Cylinder, cyl_t[n], f"{where}.cylinders.{n}")
     return HydraulicParams(fluid=fluid, supply=supply, cylinders=cylinders, valves={n: valves for n in names})
 
@@ -215,11 +232,11 @@ def _check_limits(hyd: HydraulicParams, where: str) -> None:
                          f"{top:g} Pa (it marks pressures far past relief)")
 
 
-def _require_all(cls, table: dict, where: str) -> None:
+def _require_all(cls, table: dict, where: str, optional: tuple[str, ...] = ()) -> None:
     if not isinstance(table, dict):
         raise InputError(where, f"expected a table, got {table!r}")
     for f in dataclasses.fields(cls):
-        if f.name not in table:
+        if f.name not in table and f.name not in optional:
             raise InputError(f"{where}.{f.name}", "missing; the bench sets every parameter explicitly")
 
 
@@ -281,6 +298,15 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
     hyd_text = plant.pop("hydraulics", None)
     initial = dict(_table(plant, "initial", "plant."))
     plant.pop("initial", None)
+    links_t = dict(_table(plant, "links", "plant."))
+    plant.pop("links", None)
+    links = {}
+    for link, t in links_t.items():
+        if link not in ARM_LINKS:
+            raise InputError(f"plant.links.{link}", f"unknown link; allowed: {', '.join(ARM_LINKS)}")
+        if not isinstance(t, dict):
+            raise InputError(f"plant.links.{link}", f"expected a table, e.g. mass_scale = 1.1; got {t!r}")
+        links[link] = build(LinkChange, t, f"plant.links.{link}")
     if urdf_text is not None:
         urdf = (common["source"].parent / check_value(urdf_text, {}, "plant.urdf", str)).resolve()
         hyd_base_path = urdf.with_name("hydraulics.toml")
@@ -317,7 +343,8 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
         initial_p_head = {j: (None if ph_t.get(j, "hold") == "hold"
                               else check_value(ph_t[j], meta, f"plant.initial.p_head.{j}")) for j in ARM_JOINTS}
     return Scenario(**common, urdf=urdf, arm=arm, hydraulics=hydraulics, initial_q=initial_q,
-                    initial_p_head=initial_p_head, hydraulics_file=hyd_base_path, tip_force=disturbance)
+                    initial_p_head=initial_p_head, hydraulics_file=hyd_base_path, tip_force=disturbance,
+                    links=links)
 
 
 def _disturbance(points) -> tuple[tuple[float, float, float, float], ...]:

@@ -58,6 +58,8 @@ class Cylinder:
     breakaway_friction: float = param("N", 0.0, 1e6, doc="breakaway (static) friction F_brk >= F_C", default=0.0)
     breakaway_velocity: float = param("m/s", 0.0, 10.0, lo_open=True, doc="velocity of the breakaway peak",
                                       default=0.01)
+    moving_mass: float = param("kg", 0.0, 1000.0, doc="piston and rod, moving with the rod-end pin (not in the "
+                               "URDF: the controllers do not know it)", default=0.0)
     internal_leakage: float = param("m^3/(s Pa)", 0.0, 1e-8, doc="head <-> rod leakage coefficient", default=0.0)
     external_leakage: float = param("m^3/(s Pa)", 0.0, 1e-8, doc="chamber -> tank leakage coefficient", default=0.0)
 
