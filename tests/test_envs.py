@@ -48,14 +48,16 @@ def _episode(env, policy, seed=None, options=None):
             return np.array(observations), np.array(rewards), terminated, truncated, info
 
 
-@pytest.mark.parametrize("controller", ["pv-arc", "pid"])
-def test_a_controller_through_the_environment_is_boomsim_run_bit_for_bit(tmp_path, controller):
-    """The paper cycle: pv-arc (and pid) stepped by ControllerPolicy on the env's observations give the
-    same signals and summary as `boomsim run` of the same scenario and seed: the env is the plant."""
-    overrides = [f'control.controller="{controller}"']
+@pytest.mark.parametrize("controller, delay", [("pv-arc", 0), ("pid", 0), ("pv-arc", 1)])
+def test_a_controller_through_the_environment_is_boomsim_run_bit_for_bit(tmp_path, controller, delay):
+    """The paper cycle: pv-arc (and pid; and pv-arc behind a one-sample computation delay) stepped by
+    ControllerPolicy on the env's observations give the same signals and summary as `boomsim run` of the
+    same scenario and seed: the env is the plant."""
+    overrides = [f'control.controller="{controller}"', f"run.computation_delay={delay}"]
     run = Simulation(load_scenario(PAPER, overrides)).run()
     env = RecordEpisodes(gym.make("BoomSim-v0", scenario=PAPER, action="volts", action_repeat=1,
-                                  overrides={"control.controller": controller}), tmp_path, recording=False)
+                                  overrides={"control.controller": controller, "run.computation_delay": delay}),
+                         tmp_path, recording=False)
     env.reset(seed=1)
     policy = ControllerPolicy.from_scenario(env)
     _, _, terminated, truncated, info = _episode(env, policy, seed=1)

@@ -59,3 +59,37 @@ def test_encoder_quantisation_rounds_to_the_nearest_step():
     # the three joints' quantisation errors together: rounding is unbiased, floor biased by -res/2
     all_err = np.concatenate([sensed[:, i] - r.column(f"{c}.q_rad") for i, c in enumerate(r.plant.names)])
     assert abs(np.mean(all_err)) < 0.25 * res
+
+
+class Counter:
+    """Commands valve 1 of the first cylinder with the sample's index (x 0.01 V: below the deadband, so the
+    plant stays as it is) and records what it commanded."""
+
+    name = "counter"
+    telemetry_names = ()
+
+    def __init__(self):
+        self.sent = []
+
+    def reset(self, info):
+        self.sent.clear()
+
+    def step(self, t, sensors, volts):
+        volts[:] = 0.0
+        volts[0, 0] = 0.01 * (len(self.sent) + 1)
+        self.sent.append(volts[0, 0])
+
+    def telemetry(self, out):
+        pass
+
+
+@pytest.mark.parametrize("delay", [0, 1, 3])
+def test_a_computation_delay_holds_each_command_back_that_many_samples(delay):
+    s = load_scenario(SCENARIOS / "valves_closed_hold.toml", ["run.duration=0.05", f"run.computation_delay={delay}"])
+    ctrl = Counter()
+    r = Simulation(s, controller=ctrl).run()
+    applied = r.column(f"{r.plant.names[0]}.u_v1_V")           # one row per control sample here
+    sent = np.array(ctrl.sent)
+    assert len(applied) == len(sent) == 51
+    assert np.array_equal(applied[delay:], sent[:len(sent) - delay])
+    assert np.all(applied[:delay] == 0.0)                      # nothing was computed yet: valves shut

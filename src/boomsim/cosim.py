@@ -350,11 +350,15 @@ class Episode:
         self.vis_q = vis_q = np.zeros((n_vis_rows, m.nq))
         self.vis_sites = vis_sites = np.zeros((n_vis_rows, m.nsite, 3))
         self.tele = np.full(len(tele_names), np.nan)    # telemetry a controller never writes stays NaN
-        self.volts = np.zeros((n, 5))
+        self.volts = np.zeros((n, 5))                   # the commands at the valves
+        delay = s.run.computation_delay
+        # the controller writes into cmds[slot]: a ring of the last `delay` samples' commands (none: volts)
+        self.cmds = np.zeros((max(delay, 1), n, 5))
+        self.delay = delay
         self.sensors = SensorReadings(n)
         sens = s.sensors
         self.noise = sim.rng.standard_normal((4096, 3 * n + 1))
-        self.counters = np.zeros(3, dtype=np.int64)     # recorded rows, 3D rows, noise rows used
+        self.counters = np.zeros(4, dtype=np.int64)     # recorded rows, 3D rows, noise rows used, command slot
         self.compiled = compiled = hasattr(ctrl, "kernel")
         if hold and not compiled:
             raise ValueError("hold > 0 needs a controller with a compiled kernel")
@@ -366,15 +370,15 @@ class Episode:
         sense = (self.sensors.values, float(sens.angle_noise), float(sens.angle_resolution),
                  float(sens.pressure_noise), float(sens.pressure_resolution))
         rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
-        rates = (n_steps, sim.n_ctrl, n_row, sim.n_vis, int(hold))
+        rates = (n_steps, sim.n_ctrl, n_row, sim.n_vis, int(hold), int(delay))
         # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
         force_pts = np.array(s.tip_force, dtype=float).reshape(-1, 4)
         tip_body = m.body("payload_mount").id if len(force_pts) else 0
         disturb = (force_pts, d.xfrc_applied[tip_body])
         #: everything `_advance` takes after (k, k_stop, resume), in its order
         self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, net.kernel_args(), sense,
-                      self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.tele, rec,
-                      disturb)
+                      self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.cmds, self.tele,
+                      rec, disturb)
         self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
                               getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt)
         self.kept: list = []
@@ -390,6 +394,10 @@ class Episode:
         self.k, self.resume = 0, False
         self.k_stop = min(chunk, n_steps)                # fixed boundaries, also for a Python controller
         self.wall0 = time.perf_counter()
+
+    def command_target(self) -> np.ndarray:
+        """Where this sample's commands go: the valves, or (with a computation delay) the delay line."""
+        return self.cmds[self.counters[3]] if self.delay else self.volts
 
     @property
     def t(self) -> float:
@@ -419,7 +427,7 @@ class Episode:
                 if self.compiled:                       # a held-action sample: the caller's turn
                     return True
                 try:                                    # a Python controller's sample (sensors are filled)
-                    ctrl.step(self.sensors.t, self.sensors, self.volts)
+                    ctrl.step(self.sensors.t, self.sensors, self.command_target())
                     if self.tele_names:
                         ctrl.telemetry(self.tele)
                 except Exception as exc:                # a user's controller: the run ends, its files are kept
@@ -523,12 +531,12 @@ def _all_finite(a):
 
 @njit(cache=True)
 def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, sense, noise, counters, kernel,
-             kstate, kparams, compiled, volts, tele, rec, disturb):
+             kstate, kparams, compiled, volts, cmds, tele, rec, disturb):
     """Run plant steps k .. k_stop (see module doc) without returning to Python, except for a Python
     controller's sample or, with rates' hold > 0, every hold-th sample of a compiled one, after the sensors
     are read and before its kernel is called (_CODE_CONTROL, resumed with resume=True), an exhausted noise block, the end of the
     chunk, the end of the run or a failure. Returns (k, code)."""
-    n_steps, n_ctrl, n_row, n_vis, hold = rates
+    n_steps, n_ctrl, n_row, n_vis, hold, delay = rates
     ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
     p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
     values, std_q, res_q, std_p, res_p = sense
@@ -548,11 +556,18 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
             if k % n_ctrl == 0:
                 _sense(values, qpos, qadr, p, noise[counters[2]], std_q, res_q, std_p, res_p)
                 counters[2] += 1
+                if delay > 0:                        # the command computed `delay` samples ago reaches the valves
+                    volts[:, :] = cmds[counters[3]]
                 if not compiled or (hold > 0 and (k // n_ctrl) % hold == 0):
                     return k, _CODE_CONTROL
-                call_kernel(kernel, t, values, kstate, kparams, volts, tele)
-        elif compiled:                               # resumed at a held-action sample: the action is set
-            call_kernel(kernel, t, values, kstate, kparams, volts, tele)
+                call_kernel(kernel, t, values, kstate, kparams, cmds[counters[3]] if delay > 0 else volts, tele)
+                if delay > 0:
+                    counters[3] = (counters[3] + 1) % delay
+        else:           # resumed at a Python controller's or a held-action sample (the action is set)
+            if compiled:
+                call_kernel(kernel, t, values, kstate, kparams, cmds[counters[3]] if delay > 0 else volts, tele)
+            if delay > 0:
+                counters[3] = (counters[3] + 1) % delay
         resume = False
         # this sample's commands, from the compiled kernel or (resumed) from a Python controller
         if k % n_ctrl == 0 and not _all_finite(volts):

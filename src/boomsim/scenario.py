@@ -63,6 +63,9 @@ class RunSettings:
     record_rate: float = param("Hz", 0.0, 1e6, doc="rate of the rows in signals.parquet and the recording (0: the "
                                "control rate, reduced to keep at most 200000 rows)", default=0.0)
     visual_rate: float = param("Hz", 1.0, 1000.0, doc="rate of 3D poses in the recording", default=50.0)
+    computation_delay: int = param("1", 0, 100, doc="control periods between a sample's sensor readings and its "
+                                   "commands reaching the valves (the rig computer's compute and output time)",
+                                   default=0)
 
 
 @dataclass(frozen=True, kw_only=True)
