@@ -53,3 +53,27 @@ def test_poppet_stops_at_its_travel_limits():
 def test_programmable_valve_ports_follow_fig_1():
     assert CARTRIDGE_PORTS == (("head", "tank"), ("supply", "head"), ("head", "rod"), ("supply", "rod"),
                                ("rod", "tank"))
+
+
+@pytest.mark.parametrize("x", [0.02, 0.05, 0.3, 1.0])
+@pytest.mark.parametrize("dp", [2e4, 1e5, 1e6])
+def test_laminar_transition_is_that_of_the_present_opening(x, dp):
+    """f_vi at opening x: the orifice law with p_tr from the hydraulic diameter of the open area x A_full
+    (Simscape's definition, computed here independently); switched off, p_tr stays that of full opening."""
+    from boomsim.hydraulics.orifice import orifice_flow, transition_pressure
+    from boomsim.hydraulics.valve import VP_LAMX, cartridge_flow
+
+    from boomsim.scenario import load_scenario
+    from conftest import SCENARIOS
+    fl = load_scenario(SCENARIOS / "paper_boom_50lb.toml").hydraulics.fluid      # the arm's oil
+    rho, nu, re = fl.density, fl.kinematic_viscosity, fl.critical_reynolds
+    v = CartridgeValve(rated_flow=3.3e-4, rated_pressure_drop=1e6, deadband=0.5, order=2, bandwidth=25.0)
+    row = v.kernel_row(1e-3, rho, nu, re)
+    p_tr_x = transition_pressure(v.discharge_coefficient, x * v.full_area(rho), rho, nu, re)
+    assert cartridge_flow(row, x, dp)[0] == pytest.approx(orifice_flow(v.flow_coefficient, x, dp, p_tr_x)[0], rel=1e-12)
+    fixed = row.copy()
+    fixed[VP_LAMX] = 0.0
+    p_tr_1 = transition_pressure(v.discharge_coefficient, v.full_area(rho), rho, nu, re)
+    assert cartridge_flow(fixed, x, dp)[0] == pytest.approx(orifice_flow(v.flow_coefficient, x, dp, p_tr_1)[0], rel=1e-12)
+    if x == 0.05 and dp == 1e5:       # the figure in the valve module's doc
+        assert cartridge_flow(fixed, x, dp)[0] / cartridge_flow(row, x, dp)[0] == pytest.approx(1.124, abs=0.005)

@@ -44,9 +44,8 @@ from numba import njit
 from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CINT, CP_LCLOSED, chamber_volumes,
                                          friction_force)
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK
-from boomsim.hydraulics.orifice import orifice_flow
 from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
-from boomsim.hydraulics.valve import VP_K, VP_PTR, opening_step
+from boomsim.hydraulics.valve import cartridge_flow, opening_step
 
 # Per-cylinder energy accumulators, e[i, :] (J unless noted); the supply's are in row N.
 (E_THROTTLE1, E_THROTTLE2, E_THROTTLE3, E_THROTTLE4, E_THROTTLE5, E_LEAK, E_FRICTION, E_WORK, E_CAVITATION,
@@ -100,7 +99,7 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old
             a, b = _cartridge_nodes(c, h, rd, s)
             pa = y[a]
             pb = pt if b < 0 else y[b]
-            q, dq = orifice_flow(vlv[i, c, VP_K], xv[i, c], pa - pb, vlv[i, c, VP_PTR])
+            q, dq = cartridge_flow(vlv[i, c], xv[i, c], pa - pb)
             r[a] += q
             if b >= 0:
                 r[b] -= q
@@ -252,7 +251,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
             a, b = _cartridge_nodes(c, h, rd, s)
             pa = y[a]
             pb = pt if b < 0 else y[b]
-            q, _ = orifice_flow(vlv[i, c, VP_K], xv[i, c], pa - pb, vlv[i, c, VP_PTR])
+            q, _ = cartridge_flow(vlv[i, c], xv[i, c], pa - pb)
             o[i, O_Q1 + c] = q
             e[i, E_THROTTLE1 + c] += q * (pa - pb) * dt
         q_int = cyl[i, CP_CINT] * (p1 - p2)

@@ -7,7 +7,11 @@ with first- or second-order dynamics, and passes the orifice flow f_vi(dp, x_vi)
     order 0:  x = x_cmd
     order 1:  tau x' = x_cmd - x,                 tau = 1 / (2 pi f_bw)
     order 2:  x'' = w^2 (x_cmd - x) - 2 zeta w x', w = 2 pi f_bw
-    Q = orifice_flow(K, x, dp, p_tr),             K = Q_rated / sqrt(dp_rated)
+    Q = orifice_flow(K, x, dp, p_tr(x)),          K = Q_rated / sqrt(dp_rated)
+
+The laminar transition p_tr comes from the hydraulic diameter of the area that is open now: p_tr(x) =
+p_tr(1) / x (`laminar_at_opening`, default). Fixed at full opening, a 5 %-open cartridge passed 12 % more
+flow at 0.1 MPa, 36 % more at 50 kPa, than its own hydraulic diameter allows (tests/test_valve.py).
 
 The dynamics are discretised exactly for the plant step (zero-order hold on x_cmd, matrix exponential), so
 they are stable at any step; the poppet stops at its travel limits 0 and 1 (velocity zeroed there).
@@ -28,7 +32,7 @@ import scipy.linalg
 from numba import njit
 
 from boomsim.errors import InputError
-from boomsim.hydraulics.orifice import transition_pressure
+from boomsim.hydraulics.orifice import orifice_flow, transition_pressure
 from boomsim.params import param
 
 N_CARTRIDGES = 5
@@ -36,8 +40,10 @@ N_CARTRIDGES = 5
 CARTRIDGE_PORTS = (("head", "tank"), ("supply", "head"), ("head", "rod"), ("supply", "rod"), ("rod", "tank"))
 
 # Layout of one cartridge's row in the kernel parameter array.
-VP_K, VP_PTR, VP_VDB, VP_VMAX, VP_PHI00, VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1 = range(10)
-VP_SIZE = 10
+VP_K, VP_PTR, VP_VDB, VP_VMAX, VP_PHI00, VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1, VP_LAMX = range(11)
+VP_SIZE = 11
+#: below this opening the laminar transition pressure stops growing (the flow there is ~0 anyway)
+X_LAMINAR_MIN = 1.0e-4
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,6 +59,8 @@ class CartridgeValve:
     damping_ratio: float = param("1", 0.0, 10.0, lo_open=True, doc="second-order damping ratio", default=0.8)
     discharge_coefficient: float = param("1", 0.0, 1.0, lo_open=True, doc="Cd, for the laminar transition",
                                          default=0.61)
+    laminar_at_opening: bool = param("1", doc="laminar transition from the present opening's hydraulic diameter "
+                                     "(p_tr = p_tr,full / x); false: fixed at full opening", default=True)
 
     def check(self, where: str) -> None:
         if self.deadband >= self.command_max:
@@ -95,7 +103,19 @@ class CartridgeValve:
         row[VP_VDB], row[VP_VMAX] = self.deadband, self.command_max
         row[VP_PHI00], row[VP_PHI01], row[VP_PHI10], row[VP_PHI11] = phi.ravel()
         row[VP_G0], row[VP_G1] = gam
+        row[VP_LAMX] = 1.0 if self.laminar_at_opening else 0.0
         return row
+
+
+@njit(cache=True, inline="always")
+def cartridge_flow(row, x: float, dp: float) -> tuple[float, float]:
+    """Flow [m^3/s] through a cartridge at opening x and drop dp [Pa], and d(flow)/d(dp): eq. 4's f_vi, the
+    orifice law with the laminar transition of the present opening when VP_LAMX (module doc)."""
+    p_tr = row[VP_PTR]
+    if row[VP_LAMX] != 0.0:
+        # D_h ~ sqrt(area) ~ sqrt(x): p_tr ~ 1 / D_h^2 ~ 1 / x (orifice module doc)
+        p_tr = p_tr / max(x, X_LAMINAR_MIN)
+    return orifice_flow(row[VP_K], x, dp, p_tr)
 
 
 @njit(cache=True, inline="always")
