@@ -23,3 +23,13 @@ def assert_input_error(code: int, capsys, field: str) -> str:
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert field in err, err
     return err
+
+
+#: the arm's cartridges as ideal as the model allows (linear characteristic, no play, no flow forces, no
+#: scatter): for tests of a mechanism that the valves' imperfections would only blur
+IDEAL_VALVES = ["hydraulics.valves.characteristic=[0.0, 0.2, 0.4, 0.6, 0.8, 1.0]", "hydraulics.valves.hysteresis=0.0",
+                "hydraulics.valves.flow_force_pressure=0.0", "hydraulics.scatter.rated_flow=0.0",
+                "hydraulics.scatter.deadband=0.0", "hydraulics.scatter.bandwidth=0.0"]
+#: ... and without the chambers' port relief and anti-cavitation valves
+NO_PORT_VALVES = [f"hydraulics.cylinders.{c}.{f}=0.0" for c in ("swing", "boom", "stick")
+                  for f in ("port_relief_pressure", "anticavitation_gain")]

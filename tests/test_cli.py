@@ -13,7 +13,7 @@ import pytest
 from boomsim.cli import main
 from boomsim.output import read_signals
 
-from conftest import ROOT, SCENARIOS, assert_input_error
+from conftest import IDEAL_VALVES, NO_PORT_VALVES, ROOT, SCENARIOS, assert_input_error
 
 GOOD = SCENARIOS / "open_loop_boom_raise_lower.toml"
 
@@ -107,10 +107,12 @@ def test_bad_urdf_is_reported(tmp_path, capsys):
 
 
 def test_divergence_stops_with_a_diagnostic_and_keeps_the_files(tmp_path, capsys):
-    # shutting the valves on the descending boom with 50 lb makes a ~19 MPa water-hammer spike at ~5.6 s:
-    # with the divergence limit at 12 MPa (valid: above the 7.6 MPa relief) that run must stop there
-    code = main(["run", str(GOOD), "--out", str(tmp_path), "--quiet",
-                 "--set", "hydraulics.fluid.divergence_pressure=1.2e7"])
+    # shutting ideal valves on the descending boom with 50 lb makes a 13 MPa water-hammer spike at ~5.6 s
+    # once the port reliefs are taken off: with the divergence limit at 12 MPa (valid: above the 7.6 MPa
+    # relief) that run must stop there
+    sets = [a for x in ["hydraulics.fluid.divergence_pressure=1.2e7", *IDEAL_VALVES, *NO_PORT_VALVES]
+            for a in ("--set", x)]
+    code = main(["run", str(GOOD), "--out", str(tmp_path), "--quiet", *sets])
     assert code == 1
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "diverged" and "diverged" in summary["message"]

@@ -16,7 +16,7 @@ from controllers.arc_kernel import (H_SIZE, M_EO, M_EOR, M_ER, M_ROR,
                                     cylinder_length, flow_to_volts, rigid_body)
 from controllers.nominal import cylinder_rows, rigid_body_row
 
-from conftest import ROOT, SCENARIOS
+from conftest import IDEAL_VALVES, ROOT, SCENARIOS
 
 PAPER = {0.0: "paper_boom_0lb", 22.68: "paper_boom_50lb", 45.36: "paper_boom_100lb"}
 
@@ -221,8 +221,11 @@ def test_controllers_never_touch_the_plant():
 def test_controller_rate_is_its_own_and_the_closed_loop_converges_in_the_plant_step():
     """Commands are held between 1 kHz samples while the plant steps at 0.25 ms: the same cycle results
     (closed-loop step-size convergence), and a 500 Hz controller is still within target."""
-    base = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml")).run().summary
-    fine = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", ["run.dt=0.00025"])).run().summary
+    # on ideal cartridges: on imperfect ones (paper_boom_50lb_imperfect_valves) pv-arc's extend runs in a
+    # 28 Hz pressure oscillation whose energy moves with the step (2391 J at 1 ms, 2521 J at 0.25 ms: a limit
+    # cycle, issue 9), not convergence
+    base = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", IDEAL_VALVES)).run().summary
+    fine = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", IDEAL_VALVES + ["run.dt=0.00025"])).run().summary
     slow = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", ["run.control_rate=500.0"])).run().summary
     b, f = base["joints"]["boom"], fine["joints"]["boom"]
     # the max error is a ~2 mrad peak now; dt/4 may move it by a few tenths of a mrad: hold it to 10% of the target

@@ -4,6 +4,7 @@ action against the flow it asks for; domain randomisation from a sweep file's un
 
 import json
 import math
+import tomllib
 
 import numpy as np
 import pytest
@@ -19,7 +20,7 @@ from boomsim.output import read_signals  # noqa: E402
 from boomsim.scenario import load_scenario  # noqa: E402
 from controllers.policy import ControllerPolicy  # noqa: E402
 
-from conftest import ROOT, SCENARIOS  # noqa: E402
+from conftest import IDEAL_VALVES, ROOT, SCENARIOS  # noqa: E402
 
 PAPER = SCENARIOS / "paper_boom_50lb.toml"
 UNCERTAINTY = ROOT / "sweeps" / "plant_uncertainty.toml"
@@ -186,8 +187,11 @@ def test_truncated_at_the_scenario_duration():
 
 def test_flows_action_delivers_the_flow_it_asks_for():
     """Desired head and rod flows through the nominal inverse maps, on a plant whose cartridges are nominal
-    (the paper scenario's flow-gain errors undone): the measured head flow within 6 % of the command."""
+    (the paper scenario's flow-gain errors undone, ideal cartridges): the measured head flow within 6 % of the command."""
     nominal = {f"hydraulics.valves.v{c}.rated_flow": 3.3e-4 for c in range(1, 6)}
+    for o in IDEAL_VALVES:                                          # a plant the datasheet map describes
+        key, value = o.split("=", 1)
+        nominal[key] = tomllib.loads(f"v = {value}")["v"]
     env = gym.make("BoomSim-v0", scenario=PAPER, action="flows", overrides={"run.duration": 2.0, **nominal},
                    terminate_at_end_stop=True)
     env.reset(seed=1)

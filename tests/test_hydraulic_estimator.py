@@ -1,7 +1,10 @@
 """The hydraulic estimator (controllers.hydraulic_estimator) against a plant whose bulk modulus and cartridge
 gains are known: fed the plant's own pressures (with transducer noise), stroke and velocity, and the volts
 that drove it, it must recover them, with its own datasheet model of the valves (first-order lag, square-root
-orifice), not the plant's second-order poppets. And the closed loop: the estimates the ARC controller uses."""
+orifice), not the plant's second-order poppets. Both on ideal cartridges (linear, no play, no flow forces,
+no scatter): what the estimator's model describes. On imperfect cartridges (paper_boom_50lb_imperfect_valves)
+the closed-loop beta estimate settles near 490 MPa for a true 750 (measured): their characteristic, play
+and flow forces are flow errors its model has no parameter for (issue 9). And the closed loop: the estimates the ARC controller uses."""
 
 import numpy as np
 import pytest
@@ -12,7 +15,7 @@ from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients
 from controllers.valve_model import VM_SIZE, valve_row
 
-from conftest import SCENARIOS
+from conftest import IDEAL_VALVES, SCENARIOS
 
 # the plant: bulk modulus -25 %, each cartridge's gain off by its own amount (nominal rated flow 3.3e-4)
 BETA = 7.5e8
@@ -38,7 +41,7 @@ def _estimator_row(scenario, w, dt):
 
 def test_recovers_bulk_modulus_and_cartridge_gains_from_pressures():
     s = load_scenario(SCENARIOS / "open_loop_boom_raise_lower.toml",
-                      OFF_NOMINAL + ["run.duration=6.0", f"control.scripted.boom={VOLTS}"])
+                      OFF_NOMINAL + IDEAL_VALVES + ["run.duration=6.0", f"control.scripted.boom={VOLTS}"])
     r = Simulation(s).run()
     hp, cyl = _estimator_row(s, 100.0, s.run.dt)
     rng = np.random.default_rng(0)
@@ -64,7 +67,7 @@ def test_closed_loop_estimates_move_to_the_truth_inside_their_bounds():
     """The paper's 50 lb cycle (plant as in the scenario: beta -25 %, gains -15..+15 %): the ARC controller's
     beta estimate goes from its nominal 1e9 Pa most of the way to 7.5e8, the flow gains of the cartridges the
     cycle uses to within 5 % of their true ratios, all inside the projection bounds."""
-    r = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml")).run()
+    r = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", IDEAL_VALVES)).run()
     t, beta = r.column("time_s"), r.column("ctrl.boom.beta_hat_Pa")
     assert np.all((beta >= 3e8) & (beta <= 2e9))
     assert abs(np.mean(beta[t > 5.0]) - BETA) < 0.25 * (1e9 - BETA)

@@ -15,7 +15,7 @@ from boomsim.cosim import ROW_CAPACITY, Simulation, auto_decimation
 from boomsim.output import read_signals
 from boomsim.scenario import load_scenario
 
-from conftest import ROOT, SCENARIOS
+from conftest import IDEAL_VALVES, ROOT, SCENARIOS
 
 SOAK = SCENARIOS / "soak_three_joints_1h.toml"
 PAPER = SCENARIOS / "paper_boom_50lb.toml"
@@ -77,7 +77,8 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
 def test_a_600_s_hold_does_not_move_the_estimates():
     """Issue 8: beta_hat fell from 703 to 485 MPa (true 750) over a 600 s hold; the estimator now uses only
     samples whose regressor carries flow (controllers/hydraulic_estimator.py, EXCITATION)."""
-    r = Simulation(load_scenario(PAPER, ["run.duration=600.0", "run.record_rate=10.0"])).run()
+    # ideal cartridges: the estimate starts where its model holds (on imperfect ones it is 30 % low)
+    r = Simulation(load_scenario(PAPER, ["run.duration=600.0", "run.record_rate=10.0", *IDEAL_VALVES])).run()
     t, beta = r.column("time_s"), r.column("ctrl.boom.beta_hat_Pa")
     i10 = np.searchsorted(t, 10.0)
     assert abs(beta[-1] / beta[i10] - 1.0) < 0.01, (beta[i10], beta[-1])

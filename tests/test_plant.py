@@ -11,7 +11,7 @@ from boomsim.hydraulics.orifice import flow_coefficient
 from boomsim.model import ARM_JOINTS
 from boomsim.scenario import load_scenario
 
-from conftest import SCENARIOS
+from conftest import IDEAL_VALVES, NO_PORT_VALVES, SCENARIOS
 
 
 def run(name, *overrides):
@@ -66,7 +66,7 @@ def test_closed_valves_hold_the_payload():
 
 
 def test_end_stops_hold_the_stroke():
-    r = run("open_loop_boom_raise_lower")
+    r = run("open_loop_boom_raise_lower", *IDEAL_VALVES)      # the script was written for ideal cartridges
     x = r.column("boom.x_m")
     stroke = r.scenario.hydraulics.cylinders["boom"].stroke
     assert r.summary["joints"]["boom"]["end_stop_time_s"] > 0.5          # the script drives into the stop
@@ -95,18 +95,39 @@ def test_energy_balance_closes_in_every_shipped_scenario(name):
         assert abs(e["balance_residual"]) < 1e-5
 
 
-def test_the_residual_is_integration_error():
-    """It falls with the step (first order: measured 0.0155 % -> 0.0041 % from 1 ms to 0.25 ms); the
-    difference to the state function sum V g^2 / (2 beta) is the linear model's and does not."""
+def test_the_ledger_closes_and_the_integrator_books_its_own_dissipation():
+    """Every term booked, the balance closes to rounding; what backward Euler itself dissipates is its own
+    term (`loss_integration_J`), which falls with the step (first order: measured 0.18 -> 0.046 J from 1 ms
+    to 0.25 ms on this run); the difference to the state function sum V g^2 / (2 beta) is the linear model's
+    and does not."""
     from boomsim.cosim import Simulation
-    res, model = [], []
+    integration, model = [], []
     for dt in (1e-3, 2.5e-4):
         e = Simulation(load_scenario(SCENARIOS / "open_loop_boom_raise_lower_no_payload.toml",
                                      [f"run.dt={dt}"])).run(keep=False).summary["energy"]
-        res.append(abs(e["balance_residual"]))
+        assert abs(e["balance_residual"]) < 1e-9
+        integration.append(abs(e["loss_integration_J"]))
         model.append(e["stored_state_change_J"] - e["stored_change_J"])
-    assert res[1] < 0.4 * res[0], res
+    assert integration[1] < 0.4 * integration[0] and integration[0] > 1e-3, integration
     assert model[1] == pytest.approx(model[0], rel=0.05) and abs(model[0]) > 0.1
+
+
+def test_port_valves_cap_a_trapped_chamber_and_feed_a_starved_one():
+    """Ideal valves shut on the descending boom: the head's water hammer reaches 13 MPa without port reliefs
+    and is held at the relief (cracking 9 MPa) with them; with the anti-cavitation checks no chamber cavitates
+    (it does 500 steps without them), and what the valves pass is booked."""
+    free = run("open_loop_boom_raise_lower", *IDEAL_VALVES, *NO_PORT_VALVES)
+    capped = run("open_loop_boom_raise_lower", *IDEAL_VALVES)
+    assert free.summary["joints"]["boom"]["p_head_max_Pa"] > 1.2e7
+    assert 9.0e6 < capped.summary["joints"]["boom"]["p_head_max_Pa"] < 9.0e6 + 1.0e6   # measured +0.x MPa
+    assert capped.summary["energy"]["port_relief_volume_m3"] > 0.0
+    assert capped.summary["energy"]["loss_port_valves_J"] > 0.0
+    fl = capped.scenario.hydraulics.fluid
+    lowest = min(np.min(capped.column(f"{c}.{ch}")) for c in capped.plant.names for ch in ("p_head_Pa", "p_rod_Pa"))
+    # the checks cannot hold tank pressure against a fast-drawn chamber (measured 32 kPa), but it never cavitates
+    assert fl.cavitation_pressure < lowest < fl.tank_pressure - 3.0e4 and capped.summary["guards"]["cavitation_steps"] == 0
+    assert free.summary["guards"]["cavitation_steps"] > 100                 # the same run without the checks
+    assert capped.summary["energy"]["anticavitation_volume_m3"] > 0.0
 
 
 def test_load_sensing_energy_and_cavitation_loss_are_booked_as_defined():
@@ -120,7 +141,7 @@ def test_load_sensing_energy_and_cavitation_loss_are_booked_as_defined():
     pls, q = r.column("supply.p_ls_Pa"), r.column("supply.q_valves_m3_s")
     power = np.where((q > 0.0) & (pls > 0.0), (pls + margin - pt) * q, 0.0)
     assert np.sum(power) * 1e-3 == pytest.approx(r.summary["energy"]["supply_ls_J"], rel=0.01)
-    cav = run("open_loop_boom_raise_lower").summary
+    cav = run("open_loop_boom_raise_lower", *IDEAL_VALVES, *NO_PORT_VALVES).summary   # the checks would stop it
     assert 0.15 < cav["energy"]["loss_cavitation_J"] < 0.35 and cav["guards"]["cavitation_steps"] > 100
 
 

@@ -33,7 +33,8 @@ from numba import njit
 import controllers
 from boomsim.errors import InputError
 from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, E_SUPPLY_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
-                                        E_LS, E_NEWTON_MAX, E_NOT_CONVERGED, E_P_MAX, E_P_MIN, E_PISTON, E_PUMP, E_PUMP_VOLUME,
+                                        E_LS, E_NEWTON_MAX, E_NOT_CONVERGED, E_P_MAX, E_P_MIN, E_PISTON, E_PORT, E_PORT_RELIEF_VOLUME,
+                                        E_ANTICAV_VOLUME, E_INTEGRATION, E_SUPPLY_INTEGRATION, E_PUMP, E_PUMP_VOLUME,
                                         E_REGEN_VOLUME,
                                         E_RELIEF_VOLUME,
                                         E_RELIEF, E_THROTTLE1, E_VMIN_STEPS, E_WORK, O_FORCE, O_P1, O_P2, O_PLS,
@@ -188,8 +189,9 @@ class Plant:
         self.data = mujoco.MjData(self.model)
         assert list(self.pm.tendon_ids) == list(range(len(self.names)))   # tendons == cylinders, in order
         assert list(self.pm.actuator_ids) == list(range(len(self.names)))
-        self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], [list(hyd.valves[n]) for n in self.names],
-                                    hyd.supply, hyd.fluid, dt)
+        #: each cartridge of this plant, its scatter drawn from the run's seed
+        self.valves = hyd.scatter.apply([list(hyd.valves[n]) for n in self.names], s.run.seed)
+        self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], self.valves, hyd.supply, hyd.fluid, dt)
         self.reset()
         check_step_size(self.pm, self.data, hyd.cylinders, hyd.fluid.bulk_modulus, dt)   # reads, changes no state
 
@@ -538,7 +540,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
     chunk, the end of the run or a failure. Returns (k, code)."""
     n_steps, n_ctrl, n_row, n_vis, hold, delay = rates
     ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
-    p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
+    p, vol, void, xv, xvd, uplay, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
     values, std_q, res_q, std_p, res_p = sense
     buf, vis_t, vis_q, vis_sites, ls_margin, p_tank = rec
     while True:
@@ -547,8 +549,8 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
             if k % n_ctrl == 0 and counters[2] >= noise.shape[0]:
                 return k, _CODE_NOISE
             step1(mp, dp)
-            code = hydraulic_step(dt, ten_len, ten_vel, volts, p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o,
-                                  work, jac, force)
+            code = hydraulic_step(dt, ten_len, ten_vel, volts, p, vol, void, xv, xvd, uplay, mech, cyl, vlv, sup, fl,
+                                  e, o, work, jac, force)
             if code == STATUS_DIVERGED:
                 _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
                 counters[0] += 1
@@ -605,11 +607,13 @@ def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
         "friction_J": float(np.sum(e[:n, E_FRICTION])),
         "leakage_J": float(np.sum(e[:n, E_LEAK])),
         "cavitation_J": float(np.sum(e[:n, E_CAVITATION])),
+        "port_valves_J": float(np.sum(e[:n, E_PORT])),
     }
     supply = float(e[n, E_PUMP])
     work = float(np.sum(e[:n, E_WORK]))
     # what eq. 2 stores (hydraulics.network module doc), not the change of sum V g^2 / (2 beta)
     stored = float(np.sum(e[:n, E_COMPRESSION]) + e[n, E_SUPPLY_COMPRESSION])
+    losses["integration_J"] = float(np.sum(e[:n, E_INTEGRATION]) + e[n, E_SUPPLY_INTEGRATION])
     total_losses = sum(losses.values())
     # fraction of the supply energy; of the largest term when the pump delivered (almost) nothing
     scale = max(supply, abs(work), total_losses, abs(stored))
@@ -644,6 +648,8 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
     summary["energy"]["pump_volume_m3"] = float(e[n, E_PUMP_VOLUME])
     summary["energy"]["relief_volume_m3"] = float(e[n, E_RELIEF_VOLUME])
     summary["energy"]["regen_volume_m3"] = float(np.sum(e[:n, E_REGEN_VOLUME]))
+    summary["energy"]["port_relief_volume_m3"] = float(np.sum(e[:n, E_PORT_RELIEF_VOLUME]))
+    summary["energy"]["anticavitation_volume_m3"] = float(np.sum(e[:n, E_ANTICAV_VOLUME]))
     summary["pressure"] = {"max_Pa": float(e[n, E_P_MAX]), "min_Pa": float(e[n, E_P_MIN])}
     joints = {}
     for i, c in enumerate(plant.names):

@@ -21,9 +21,11 @@ _MISSING = dataclasses.MISSING
 
 def param(unit: str, lo: float | None = None, hi: float | None = None, *, doc: str,
           default: Any = _MISSING, lo_open: bool = False, hi_open: bool = False,
-          choices: tuple | None = None) -> Any:
-    """Declare a parameter field: unit, allowed range [lo, hi] (open ends with lo_open/hi_open), description."""
-    meta = dict(unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, doc=doc, choices=choices)
+          choices: tuple | None = None, length: int | None = None, increasing: bool = False) -> Any:
+    """Declare a parameter field: unit, allowed range [lo, hi] (open ends with lo_open/hi_open), description.
+    A `tuple[float, ...]` field (a table) takes `length` numbers, each in the range, `increasing` if asked."""
+    meta = dict(unit=unit, lo=lo, hi=hi, lo_open=lo_open, hi_open=hi_open, doc=doc, choices=choices,
+                length=length, increasing=increasing)
     if default is _MISSING:
         return dataclasses.field(metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -56,6 +58,15 @@ def check_value(value: Any, meta: Mapping[str, Any], where: str, typ: Any = floa
         if not isinstance(value, str):
             raise InputError(where, f"got {value!r}; allowed: a string")
         return value
+    if typ is tuple:
+        n = meta.get("length")
+        what = f"a list of {n} numbers, each {describe_range(meta)}" + (", increasing" if meta.get("increasing") else "")
+        if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+            raise InputError(where, f"got {value!r}; allowed: {what}")
+        items = tuple(check_value(v, {**meta, "length": None}, f"{where}[{k}]") for k, v in enumerate(value))
+        if meta.get("increasing") and any(b <= a for a, b in zip(items, items[1:])):
+            raise InputError(where, f"got {value!r}; allowed: {what}")
+        return items
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(where, f"got {value!r}; allowed: {describe_range(meta)}")
     if typ is int:
@@ -112,7 +123,8 @@ def build(cls: type, table: Mapping[str, Any] | None, where: str, **fixed: Any) 
         if dataclasses.is_dataclass(typ):
             values[f.name] = build(typ, table[f.name], sub)
         else:
-            values[f.name] = check_value(table[f.name], f.metadata, sub, typ if typ in (int, bool, str) else float)
+            kind = tuple if typing.get_origin(typ) is tuple else (typ if typ in (int, bool, str) else float)
+            values[f.name] = check_value(table[f.name], f.metadata, sub, kind)
     try:
         obj = cls(**values)
     except InputError:

@@ -23,7 +23,7 @@ from boomsim.errors import InputError
 from boomsim.hydraulics.cylinder import Cylinder
 from boomsim.hydraulics.fluid import Fluid
 from boomsim.hydraulics.supply import Supply
-from boomsim.hydraulics.valve import CartridgeValve
+from boomsim.hydraulics.valve import CartridgeValve, Scatter
 from boomsim.model import ARM_JOINTS, assets_dir
 from boomsim.params import build, check_value, param
 
@@ -40,6 +40,7 @@ class HydraulicParams:
     supply: Supply
     cylinders: dict[str, Cylinder]
     valves: dict[str, tuple[CartridgeValve, ...]]   # five cartridges per cylinder, valve 1..5
+    scatter: Scatter = field(default_factory=lambda: Scatter())   # per-cartridge scatter drawn from run.seed
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -193,7 +194,7 @@ def _reject_unknown(raw: dict, allowed: set[str], where: str) -> None:
 def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
                           require_all: bool = False, with_valves: bool = True) -> HydraulicParams:
     """Validate a hydraulics table: [fluid], [supply], [valves] (+ [valves.v1]..[valves.v5]), [cylinders.<name>]."""
-    _reject_unknown(table, {"fluid", "supply", "valves", "cylinders"}, f"{where}.")
+    _reject_unknown(table, {"fluid", "supply", "valves", "cylinders", "scatter"}, f"{where}.")
     fluid_t = _table(table, "fluid", f"{where}.")
     if require_all:
         _require_all(Fluid, fluid_t, f"{where}.fluid")
@@ -220,11 +221,15 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
         if n not in cyl_t:
             raise InputError(f"{where}.cylinders.{n}", "missing; every cylinder needs its table")
         if require_all:        # the bench's moving mass is bench.mass: its cylinder has none of its own
-            _require_all(Cylinder, cyl_t[n], f"{where}.cylinders.{n}", optional=("moving_mass",))
+            _require_all(Cylinder, cyl_t[n], f"{where}.cylinders.{n}", optional=(
+                "moving_mass", "port_relief_pressure", "port_relief_gain", "anticavitation_pressure",
+                "anticavitation_gain"))         # port valves: off unless the bench sets them
             if "moving_mass" in cyl_t[n]:
                 raise InputError(f"{where}.cylinders.{n}.moving_mass", "not on the bench: set bench.mass")
         cylinders[n] = build(Cylinder, cyl_t[n], f"{where}.cylinders.{n}")
-    return HydraulicParams(fluid=fluid, supply=supply, cylinders=cylinders, valves={n: valves for n in names})
+    scatter = build(Scatter, _table(table, "scatter", f"{where}."), f"{where}.scatter")
+    return HydraulicParams(fluid=fluid, supply=supply, cylinders=cylinders, valves={n: valves for n in names},
+                           scatter=scatter)
 
 
 def _check_limits(hyd: HydraulicParams, where: str) -> None:

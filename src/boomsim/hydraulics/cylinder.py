@@ -18,6 +18,13 @@ Friction is the smooth Stribeck + Coulomb + viscous law of Simscape's Translatio
     v_St = sqrt(2) v_brk,  v_C = v_brk / 10
 
 Leakage is laminar: internal Q_int = C_int (p_1 - p_2), external Q_ext,i = C_ext (p_i - p_t) from each chamber.
+
+Each chamber port has a relief and an anti-cavitation check valve to tank, as on a real arm's valve block
+(a shut programmable valve traps the chambers). Both are linear above their cracking pressure (a
+pressure-override characteristic, like the supply's relief):
+
+    Q_relief = G_rel (p - p_rel)            for p > p_rel (absolute), to tank
+    Q_anticav = G_ac (p_t - p_ac - p)       for p < p_t - p_ac, from tank into the chamber
 """
 
 from __future__ import annotations
@@ -34,8 +41,8 @@ from boomsim.params import param
 MIN_VOLUME_FRACTION = 0.05
 
 (CP_A1, CP_A2, CP_STROKE, CP_LCLOSED, CP_VD1, CP_VD2, CP_BVISC, CP_FC, CP_FBRK, CP_VBRK, CP_CINT,
- CP_CEXT) = range(12)
-CP_SIZE = 12
+ CP_CEXT, CP_PREL, CP_GREL, CP_PAC, CP_GAC) = range(16)
+CP_SIZE = 16
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +67,14 @@ class Cylinder:
                                       default=0.01)
     moving_mass: float = param("kg", 0.0, 1000.0, doc="piston and rod, moving with the rod-end pin (not in the "
                                "URDF: the controllers do not know it)", default=0.0)
+    port_relief_pressure: float = param("Pa", 0.0, 1e9, doc="cracking pressure (absolute) of each chamber's "
+                                        "port relief to tank; 0: none", default=0.0)
+    port_relief_gain: float = param("m^3/(s Pa)", 0.0, 1e-6, doc="port relief flow per Pa above cracking",
+                                    default=1.0e-9)
+    anticavitation_pressure: float = param("Pa", 0.0, 1e6, doc="drop below tank pressure at which each chamber's "
+                                           "anti-cavitation check opens from tank", default=3.0e4)
+    anticavitation_gain: float = param("m^3/(s Pa)", 0.0, 1e-6, doc="anti-cavitation flow per Pa past cracking; "
+                                       "0: none", default=0.0)
     internal_leakage: float = param("m^3/(s Pa)", 0.0, 1e-8, doc="head <-> rod leakage coefficient", default=0.0)
     external_leakage: float = param("m^3/(s Pa)", 0.0, 1e-8, doc="chamber -> tank leakage coefficient", default=0.0)
 
@@ -102,6 +117,8 @@ class Cylinder:
         row[CP_BVISC], row[CP_FC], row[CP_FBRK], row[CP_VBRK] = (self.viscous_friction, self.coulomb_friction,
                                                                   self.breakaway_friction, self.breakaway_velocity)
         row[CP_CINT], row[CP_CEXT] = self.internal_leakage, self.external_leakage
+        row[CP_PREL], row[CP_GREL] = self.port_relief_pressure, self.port_relief_gain
+        row[CP_PAC], row[CP_GAC] = self.anticavitation_pressure, self.anticavitation_gain
         return row
 
 
@@ -118,6 +135,18 @@ def chamber_volumes(cp, x: float) -> tuple[float, float, bool]:
         v2 = MIN_VOLUME_FRACTION * cp[CP_VD2]
         clamped = True
     return v1, v2, clamped
+
+
+@njit(cache=True, inline="always")
+def port_valve_flow(cp, p: float, pt: float) -> tuple[float, float]:
+    """Flow [m^3/s] out of a chamber at p [Pa] through its port relief (> 0) or, negative, into it through its
+    anti-cavitation check, and d(flow)/dp (module doc)."""
+    if cp[CP_PREL] > 0.0 and p > cp[CP_PREL]:
+        return cp[CP_GREL] * (p - cp[CP_PREL]), cp[CP_GREL]
+    p_open = pt - cp[CP_PAC]
+    if cp[CP_GAC] > 0.0 and p < p_open:
+        return -cp[CP_GAC] * (p_open - p), cp[CP_GAC]
+    return 0.0, 0.0
 
 
 @njit(cache=True, inline="always")

@@ -42,17 +42,19 @@ import numpy as np
 from numba import njit
 
 from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CINT, CP_LCLOSED, chamber_volumes,
-                                         friction_force)
+                                         friction_force, port_valve_flow)
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK
 from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
-from boomsim.hydraulics.valve import cartridge_flow, opening_step
+from boomsim.hydraulics.valve import (VP_PFF, cartridge_flow, command_opening, command_play, flow_force_factor,
+                                     poppet_step)
 
 # Per-cylinder energy accumulators, e[i, :] (J unless noted); the supply's are in row N.
 (E_THROTTLE1, E_THROTTLE2, E_THROTTLE3, E_THROTTLE4, E_THROTTLE5, E_LEAK, E_FRICTION, E_WORK, E_CAVITATION,
- E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS, E_PISTON, E_COMPRESSION) = range(15)
+ E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS, E_PISTON, E_COMPRESSION, E_PORT,
+ E_PORT_RELIEF_VOLUME, E_ANTICAV_VOLUME, E_INTEGRATION) = range(19)
 (E_PUMP, E_LS, E_RELIEF, E_PUMP_VOLUME, E_RELIEF_VOLUME, E_SUPPLY_VOLUME, E_NEWTON_MAX, E_P_MAX, E_P_MIN,
- E_NOT_CONVERGED, E_SUPPLY_COMPRESSION) = range(11)
-E_SIZE = 15
+ E_NOT_CONVERGED, E_SUPPLY_COMPRESSION, E_SUPPLY_INTEGRATION) = range(12)
+E_SIZE = 19
 
 # Per-cylinder outputs, o[i, :]; supply outputs in row N.
 (O_FORCE, O_X, O_V, O_P1, O_P2, O_Q1, O_Q2, O_Q3, O_Q4, O_Q5, O_QHEAD, O_QROD, O_FRICTION, O_VOID1,
@@ -120,6 +122,11 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old
             jac[rd, rd] += c_int + c_ext
             jac[h, rd] -= c_int
             jac[rd, h] -= c_int
+        for j in (h, rd):               # port relief and anti-cavitation check of each chamber
+            q, dq = port_valve_flow(cyl[i], y[j], pt)
+            r[j] += q
+            if want_jac:
+                jac[j, j] += dq
     if int(sup[SP_KIND]) != KIND_IDEAL:
         qp, dqp = pump_flow(sup, y[s], p_ls)
         qr, dqr = relief_flow(sup, y[s])
@@ -158,15 +165,16 @@ def _solve_star(jac, rhs, n_cyl, d):
 
 
 @njit(cache=True)
-def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, cyl, vlv, sup, fl, e, o, work, jac,
-                   force_out):
+def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay, mech, cyl, vlv, sup, fl, e, o, work,
+                   jac, force_out):
     """Advance the network by one plant step dt [s] (module doc). Returns a STATUS_* code.
 
     lengths, velocities: (N,) cylinder pin-to-pin length [m] and its rate [m/s], from MuJoCo's tendons.
     volts: (N, 5) cartridge commands [V], held over the step.
     State, updated in place: p (2N+1,) node pressures [Pa], vol (2N+1,) node volumes at the last step [m^3],
     void (2N+1,) vapour void volume of each node [m^3] (module doc),
-    xv, xvd (N, 5) poppet openings [1] and rates [1/s], mech (N, 3) = last stroke [m], last net force [N],
+    xv, xvd (N, 5) poppet openings [1] and rates [1/s], uplay (N, 5) the command after each cartridge's play [V],
+    mech (N, 3) = last stroke [m], last net force [N],
     last friction force [N].
     Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), sup (SP_SIZE,), fl (FL_SIZE,).
     Outputs: e (N+1, E_SIZE) accumulated energies, o (N+1, O_SIZE) this step's signals, force_out (N,) [N].
@@ -188,7 +196,14 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
 
     for i in range(n_cyl):
         for c in range(5):
-            xv[i, c], xvd[i, c] = opening_step(vlv[i, c], volts[i, c], xv[i, c], xvd[i, c])
+            row = vlv[i, c]
+            u = command_play(row, volts[i, c], uplay[i, c])
+            uplay[i, c] = u
+            x_cmd = command_opening(row, u)
+            if row[VP_PFF] > 0.0:           # flow forces from the drop at the start of the step
+                a, b = _cartridge_nodes(c, 2 * i, 2 * i + 1, s)
+                x_cmd *= flow_force_factor(row, abs(p[a] - (pt if b < 0 else p[b])))
+            xv[i, c], xvd[i, c] = poppet_step(row, x_cmd, xv[i, c], xvd[i, c])
 
     vol_new, r, r_try, y, y_try, scale, rhs, d = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     for i in range(n_cyl):
@@ -257,6 +272,13 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
         q_int = cyl[i, CP_CINT] * (p1 - p2)
         e[i, E_LEAK] += (q_int * (p1 - p2) + cyl[i, CP_CEXT] * ((p1 - pt) ** 2 + (p2 - pt) ** 2)) * dt
         e[i, E_REGEN_VOLUME] += abs(o[i, O_Q3]) * dt
+        for j in (h, rd):
+            q, _ = port_valve_flow(cyl[i], y[j], pt)
+            e[i, E_PORT] += (y[j] - pt) * q * dt            # >= 0 both ways: out above tank, in below it
+            if q > 0.0:
+                e[i, E_PORT_RELIEF_VOLUME] += q * dt
+            else:
+                e[i, E_ANTICAV_VOLUME] -= q * dt
         for k in range(2):
             j = h + k
             v_void = dt * r[j] if (y[j] <= pcav and r[j] > 0.0) else 0.0
@@ -315,10 +337,17 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, mech, 
     for j in range(n):
         void_new = dt * r[j] if (j != s and y[j] <= pcav and r[j] > 0.0) else 0.0
         compression = vol_new[j] * ((y[j] - pt) ** 2 - (p[j] - pt) ** 2) / (2.0 * beta)
+        # backward Euler's own dissipation: the flows act at the step's end pressure g_k, the piston and the
+        # compression are booked at its midpoint; the node's eq. 2 times (g_k - g_mid) = dp / 2 is what
+        # that leaves, 1/2 dp (dV + V dp / beta) (module doc)
+        dp = y[j] - p[j]
+        integration = 0.5 * dp * (vol_new[j] - vol[j] + vol_new[j] * dp / beta)
         if j == s:
             e[n_cyl, E_SUPPLY_COMPRESSION] += compression
+            e[n_cyl, E_SUPPLY_INTEGRATION] += integration
         else:
             e[j // 2, E_COMPRESSION] += compression
+            e[j // 2, E_INTEGRATION] += integration
             # work done on the piston, at the step's midpoint like the mechanical side: 1/2 (g_(k-1) + g_k) dV_k
             e[j // 2, E_PISTON] += (0.5 * (p[j] + y[j]) - pt) * (vol_new[j] - vol[j])
             # -g dvoid: work of a void growing against (or collapsing under) the chamber pressure
@@ -340,7 +369,7 @@ class HydraulicNetwork:
 
     Inputs per step: cylinder lengths and rates (from MuJoCo tendons) and the (N, 5) cartridge commands [V].
     Outputs: rod forces (N,) [N] and the signals in `outputs` (rows per cylinder, O_* columns; supply row N).
-    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `void`, `x_valve`, `xdot_valve`, `mech`; accumulated
+    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `void`, `x_valve`, `xdot_valve`, `u_play`, `mech`; accumulated
     energies in `energy` (E_* columns).
     """
 
@@ -360,6 +389,7 @@ class HydraulicNetwork:
         self.void = np.zeros(n_nodes)
         self.x_valve = np.zeros((self.n, 5))
         self.xdot_valve = np.zeros((self.n, 5))
+        self.u_play = np.zeros((self.n, 5))
         self.mech = np.zeros((self.n, 3))
         self.energy = np.zeros((self.n + 1, E_SIZE))
         self.outputs = np.zeros((self.n + 1, O_SIZE))
@@ -380,6 +410,7 @@ class HydraulicNetwork:
         self.void[:] = 0.0
         self.x_valve[:] = 0.0
         self.xdot_valve[:] = 0.0
+        self.u_play[:] = 0.0
         self.energy[:] = 0.0
         self.energy[self.n, E_P_MAX] = -np.inf
         self.energy[self.n, E_P_MIN] = np.inf
@@ -393,8 +424,8 @@ class HydraulicNetwork:
     def kernel_args(self):
         """(state..., parameters..., outputs) in `hydraulic_step`'s order after the inputs: the lean fast
         path for a loop that calls the compiled step directly."""
-        return (self.p, self.vol, self.void, self.x_valve, self.xdot_valve, self.mech, self.cyl, self.vlv, self.sup,
-                self.fl, self.energy, self.outputs, self._work, self._jac)
+        return (self.p, self.vol, self.void, self.x_valve, self.xdot_valve, self.u_play, self.mech, self.cyl, self.vlv,
+                self.sup, self.fl, self.energy, self.outputs, self._work, self._jac)
 
     def stored_energy(self) -> float:
         return stored_energy(self.p, self.vol, self.fluid.bulk_modulus, self.fluid.tank_pressure)

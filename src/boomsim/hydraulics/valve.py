@@ -3,7 +3,9 @@
 A cartridge maps its command voltage to an opening (the known mapping x_vi(v_i) of eq. 4), moves its poppet
 with first- or second-order dynamics, and passes the orifice flow f_vi(dp, x_vi):
 
-    x_cmd = clip((v - v_deadband) / (v_max - v_deadband), 0, 1)         static map with deadband, saturation
+    u = play(v; hysteresis h)                                          the command the poppet follows
+    s = clip((u - v_deadband) / (v_max - v_deadband), 0, 1)            deadband, saturation
+    x_cmd = characteristic(s) / (1 + dp / p_ff)                        tabulated curve; flow forces
     order 0:  x = x_cmd
     order 1:  tau x' = x_cmd - x,                 tau = 1 / (2 pi f_bw)
     order 2:  x'' = w^2 (x_cmd - x) - 2 zeta w x', w = 2 pi f_bw
@@ -40,8 +42,11 @@ N_CARTRIDGES = 5
 CARTRIDGE_PORTS = (("head", "tank"), ("supply", "head"), ("head", "rod"), ("supply", "rod"), ("rod", "tank"))
 
 # Layout of one cartridge's row in the kernel parameter array.
-VP_K, VP_PTR, VP_VDB, VP_VMAX, VP_PHI00, VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1, VP_LAMX = range(11)
-VP_SIZE = 11
+VP_K, VP_PTR, VP_VDB, VP_VMAX, VP_PHI00, VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1, VP_LAMX, VP_HYST, VP_PFF = range(13)
+N_CHAR = 6                     # the characteristic's openings at commands 0, 0.2, ..., 1 of the range
+VP_CHAR = 13
+VP_SIZE = VP_CHAR + N_CHAR
+LINEAR = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 #: below this opening the laminar transition pressure stops growing (the flow there is ~0 anyway)
 X_LAMINAR_MIN = 1.0e-4
 
@@ -61,8 +66,19 @@ class CartridgeValve:
                                          default=0.61)
     laminar_at_opening: bool = param("1", doc="laminar transition from the present opening's hydraulic diameter "
                                      "(p_tr = p_tr,full / x); false: fixed at full opening", default=True)
+    characteristic: tuple[float, ...] = param("1", 0.0, 1.0, length=N_CHAR, increasing=True,
+                                              doc="steady opening at commands 0, 0.2, ..., 1 of the range above the "
+                                              "deadband (0 ... 1; 0, 0.2, ..., 1 is linear)", default=LINEAR)
+    hysteresis: float = param("V", 0.0, 100.0, doc="width of the command's play (magnetic hysteresis and "
+                              "friction of the poppet): the opening follows a rising command h/2 late, a falling "
+                              "one h/2 early", default=0.0)
+    flow_force_pressure: float = param("Pa", 0.0, 1e9, doc="drop at which flow forces halve the steady opening "
+                                       "(x / (1 + dp / p_ff)); 0: none", default=0.0)
 
     def check(self, where: str) -> None:
+        if self.characteristic[0] != 0.0 or self.characteristic[-1] != 1.0:
+            raise InputError(f"{where}.characteristic", f"got {list(self.characteristic)}; allowed: from 0 (shut at "
+                             "the deadband) to 1 (open at command_max), increasing")
         if self.deadband >= self.command_max:
             raise InputError(f"{where}.deadband", f"got {self.deadband:g}; allowed: [0, command_max={self.command_max:g}) V")
 
@@ -76,8 +92,11 @@ class CartridgeValve:
         return self.flow_coefficient / (self.discharge_coefficient * math.sqrt(2.0 / density))
 
     def opening_command(self, volts: float) -> float:
-        """Static map x_cmd(v) with deadband and saturation."""
-        return min(max((volts - self.deadband) / (self.command_max - self.deadband), 0.0), 1.0)
+        """Static map x_cmd(v): deadband, the characteristic, saturation (no play, no flow force)."""
+        row = np.zeros(VP_SIZE)                # the static map reads only these
+        row[VP_VDB], row[VP_VMAX] = self.deadband, self.command_max
+        row[VP_CHAR:VP_CHAR + N_CHAR] = self.characteristic
+        return float(command_opening(row, volts))
 
     def discretise(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold discretisation (Phi 2x2, Gamma 2) of the poppet dynamics at step dt [s]."""
@@ -104,6 +123,8 @@ class CartridgeValve:
         row[VP_PHI00], row[VP_PHI01], row[VP_PHI10], row[VP_PHI11] = phi.ravel()
         row[VP_G0], row[VP_G1] = gam
         row[VP_LAMX] = 1.0 if self.laminar_at_opening else 0.0
+        row[VP_HYST], row[VP_PFF] = self.hysteresis, self.flow_force_pressure
+        row[VP_CHAR:VP_CHAR + N_CHAR] = self.characteristic
         return row
 
 
@@ -119,10 +140,39 @@ def cartridge_flow(row, x: float, dp: float) -> tuple[float, float]:
 
 
 @njit(cache=True, inline="always")
-def opening_step(row, volts: float, x: float, xdot: float) -> tuple[float, float]:
-    """Advance one poppet by one plant step: (opening, opening rate) after the step (module doc)."""
-    x_cmd = (volts - row[VP_VDB]) / (row[VP_VMAX] - row[VP_VDB])
-    x_cmd = min(max(x_cmd, 0.0), 1.0)
+def command_opening(row, volts: float) -> float:
+    """Steady opening [0, 1] for a command [V]: deadband, then the tabulated characteristic (linear between
+    its points), saturated at command_max."""
+    s = (volts - row[VP_VDB]) / (row[VP_VMAX] - row[VP_VDB])
+    if s <= 0.0:
+        return 0.0
+    if s >= 1.0:
+        return 1.0
+    f = s * (N_CHAR - 1)
+    k = min(int(f), N_CHAR - 2)
+    a = f - k
+    return (1.0 - a) * row[VP_CHAR + k] + a * row[VP_CHAR + k + 1]
+
+
+@njit(cache=True, inline="always")
+def command_play(row, volts: float, u_prev: float) -> float:
+    """The command the poppet follows [V]: `volts` through a play (backlash) of width VP_HYST around the
+    last value, so a reversal moves the opening only after h."""
+    h = 0.5 * row[VP_HYST]
+    return min(max(u_prev, volts - h), volts + h)
+
+
+@njit(cache=True, inline="always")
+def flow_force_factor(row, dp: float) -> float:
+    """Steady-flow forces push a poppet toward its seat: the opening is reduced by 1 / (1 + dp / p_ff)."""
+    if row[VP_PFF] <= 0.0 or dp <= 0.0:
+        return 1.0
+    return 1.0 / (1.0 + dp / row[VP_PFF])
+
+
+@njit(cache=True, inline="always")
+def poppet_step(row, x_cmd: float, x: float, xdot: float) -> tuple[float, float]:
+    """Advance one poppet toward the opening x_cmd by one plant step: (opening, opening rate) (module doc)."""
     x_new = row[VP_PHI00] * x + row[VP_PHI01] * xdot + row[VP_G0] * x_cmd
     xd_new = row[VP_PHI10] * x + row[VP_PHI11] * xdot + row[VP_G1] * x_cmd
     if x_new <= 0.0:
@@ -130,3 +180,47 @@ def opening_step(row, volts: float, x: float, xdot: float) -> tuple[float, float
     if x_new >= 1.0:
         return 1.0, 0.0
     return x_new, xd_new
+
+
+@njit(cache=True, inline="always")
+def opening_step(row, volts: float, x: float, xdot: float) -> tuple[float, float]:
+    """Advance one poppet by one plant step at a command (no play, no flow force): (opening, rate)."""
+    return poppet_step(row, command_opening(row, volts), x, xdot)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Scatter:
+    """Cartridge-to-cartridge scatter (`[hydraulics.scatter]`): every cartridge of the plant gets its own
+    gain, deadband and bandwidth, drawn from the run's seed (a stream of its own: the sensor noise is not
+    moved by it). Normal draws, truncated at 3 standard deviations."""
+
+    rated_flow: float = param("1", 0.0, 0.3, doc="relative standard deviation of each cartridge's flow gain",
+                              default=0.0)
+    deadband: float = param("V", 0.0, 5.0, doc="standard deviation of each cartridge's deadband", default=0.0)
+    bandwidth: float = param("1", 0.0, 0.3, doc="relative standard deviation of each poppet's bandwidth",
+                             default=0.0)
+
+    def apply(self, valves: list[list[CartridgeValve]], seed: int) -> list[list[CartridgeValve]]:
+        """The cartridges with their scatter drawn from `seed` (the same seed, the same plant)."""
+        if not (self.rated_flow or self.deadband or self.bandwidth):
+            return valves
+        import dataclasses
+        rng = np.random.default_rng([seed, SCATTER_STREAM])
+
+        def z():
+            return float(np.clip(rng.standard_normal(), -3.0, 3.0))
+        out = []
+        for row in valves:
+            mine = []
+            for v in row:
+                zq, zd, zb = z(), z(), z()          # three draws per cartridge whatever is switched on
+                mine.append(dataclasses.replace(
+                    v, rated_flow=v.rated_flow * (1.0 + self.rated_flow * zq),
+                    deadband=min(max(v.deadband + self.deadband * zd, 0.0), 0.5 * v.command_max),
+                    bandwidth=v.bandwidth * (1.0 + self.bandwidth * zb)))
+            out.append(mine)
+        return out
+
+
+#: the scatter's own random stream beside the run's seed
+SCATTER_STREAM = 0x5CA77E2
