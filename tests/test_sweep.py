@@ -295,7 +295,7 @@ range = { start = 0, stop = 16 }
     assert len(_table(out)["run_id"]) == 16
 
 
-@pytest.mark.parametrize("name", ["payload_0_100lb", "plant_uncertainty"])
+@pytest.mark.parametrize("name", ["payload_0_100lb", "plant_uncertainty", "plant_uncertainty_extended"])
 def test_shipped_sweeps_validate(name):
     sweep = load_sweep(ROOT / "sweeps" / f"{name}.toml")
     runs = expand(sweep)
