@@ -50,7 +50,8 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     assert main(["run", str(SOAK), "--out", str(out), "--quiet", "--no-recording"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["sim_time_s"] == pytest.approx(3600.0)
-    assert abs(summary["energy"]["balance_residual"]) < 5e-4          # measured 7e-5
+    assert abs(summary["energy"]["balance_residual"]) < 1e-8          # measured 1e-10
+    assert summary["energy"]["loss_integration_J"] < 2e-4 * summary["energy"]["supply_cp_J"]   # 48 J of 810 kJ
     s = read_signals(out / "signals.parquet")
     t = s["time_s"]
     cycle = (t // 30.0).astype(int)
@@ -65,7 +66,7 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
         assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.22-0.47 mrad, no growth
         beta = s[f"ctrl.{j}.beta_hat_Pa"]
         assert abs(beta[-1] / beta[i30] - 1.0) < 0.05, (j, beta[i30], beta[-1])
-        assert 6.0e8 < beta[-1] < 8.5e8                                 # true 7.5e8, nominal 1e9
+        assert 6.5e8 < beta[-1] < 8.5e8                                 # true 7.5e8: measured 741-773 MPa
         m = s[f"ctrl.{j}.payload_hat_kg"]
         # no drift; the estimate carries what the controllers' URDF lacks: the cylinders' 11.7 kg of piston and
         # rod (assets README) appear as payload (measured 28.2 -> 28.3 kg for a true 22.7)

@@ -78,16 +78,19 @@ ALL = sorted(p.stem for p in SCENARIOS.glob("*.toml"))
 
 @pytest.mark.parametrize("name", ALL)
 def test_energy_balance_closes_in_every_shipped_scenario(name):
-    """supply = work + losses + stored change within 0.1 % of the budget (measured: 0.016 % at most; the
-    lossless bench 1e-7), and each joint's piston work = its mechanical work + friction within 0.5 %
-    (booked at each step's midpoint on both sides: exactly equal, measured). Before the midpoint booking
-    the lossless bench was -11.8 % out while its amplitude stayed constant."""
+    """supply = work + losses + stored change to rounding (backward Euler's own dissipation booked as a
+    loss: measured 1e-10 at most), that dissipation under 1 % of the budget on every shipped scenario
+    (measured 0.84 % at most, on the imperfect-valve cycle, whose extend oscillates), and each joint's piston
+    work = its mechanical work + friction within 0.5 % (booked at each step's midpoint on both sides: exactly
+    equal, measured). Before the midpoint booking the lossless bench was -11.8 % out while its amplitude
+    stayed constant."""
     from boomsim.cosim import Simulation
     overrides = ["run.duration=60.0"] if name.startswith("soak") else []
     s = Simulation(load_scenario(SCENARIOS / f"{name}.toml", overrides)).run(keep=False).summary
     e = s["energy"]
-    assert abs(e["balance_residual"]) < 1e-3, e
+    assert abs(e["balance_residual"]) < 1e-8, e
     budget = max(e["supply_cp_J"], abs(e["work_J"]), e["losses_J"], abs(e["stored_change_J"]))
+    assert abs(e["loss_integration_J"]) < 0.01 * budget, e
     for j, js in s["joints"].items():
         received = js["work_J"] + js["friction_loss_J"]
         assert abs(js["piston_work_J"] - received) < 5e-3 * budget, (j, js["piston_work_J"], received)
