@@ -93,3 +93,27 @@ def test_a_computation_delay_holds_each_command_back_that_many_samples(delay):
     assert len(applied) == len(sent) == 51
     assert np.array_equal(applied[delay:], sent[:len(sent) - delay])
     assert np.all(applied[:delay] == 0.0)                      # nothing was computed yet: valves shut
+
+
+def test_pressure_transducer_bandwidth_is_a_first_order_lag():
+    """The bench rings at its hydraulic natural frequency f_n; a transducer of bandwidth f_c reads that
+    ringing at the first-order gain 1 / sqrt(1 + (f_n / f_c)^2) and phase -atan(f_n / f_c)."""
+    f_c = 40.0                     # the bench rings at ~60 Hz: gain ~0.55
+    s = load_scenario(SCENARIOS / "bench_natural_frequency.toml", ["run.duration=0.3", "run.control_rate=10000.0",
+                                                                   f"sensors.pressure_bandwidth={f_c}"])
+    rec = Recorder()
+    r = Simulation(s, controller=rec).run()
+    sensed = np.array(rec.rows)[:, 1]
+    t = np.arange(len(sensed)) * 1e-4                               # the control samples
+    at = np.searchsorted(r.column("time_s"), t - 1e-9)
+    true = r.column("bench.p_head_Pa")[at]
+    late = t > 0.1                                                   # the filter's start-up has died out
+    a, b = true[late] - true[late].mean(), sensed[late] - sensed[late].mean()
+    spectrum = np.abs(np.fft.rfft(a))
+    f = np.fft.rfftfreq(len(a), t[1] - t[0])
+    f_n = f[np.argmax(spectrum[1:]) + 1]
+    gain = 1.0 / np.sqrt(1.0 + (f_n / f_c) ** 2)
+    assert 0.2 < gain < 0.9                                          # the test sits where the lag shows
+    assert np.std(b) / np.std(a) == pytest.approx(gain, rel=0.05)
+    lag = np.angle(np.fft.rfft(b)[np.argmax(spectrum[1:]) + 1] / np.fft.rfft(a)[np.argmax(spectrum[1:]) + 1])
+    assert -lag == pytest.approx(np.arctan(f_n / f_c), abs=0.1)

@@ -369,8 +369,11 @@ class Episode:
         kparams = ctrl.kernel_params if compiled else np.zeros(0)
         plant_io = (d.ten_length, d.ten_velocity, d.qpos, d.qvel, d.ctrl, d.site_xpos,
                     plant.pm.qpos_adr.astype(np.int64), plant.pm.dof_adr.astype(np.int64))
+        # the pressure transducers' first-order lag, exact per plant step (alpha = 1: none)
+        alpha = 1.0 - math.exp(-2.0 * math.pi * sens.pressure_bandwidth * dt) if sens.pressure_bandwidth > 0 else 1.0
+        self.p_transducer = net.p.copy()
         sense = (self.sensors.values, float(sens.angle_noise), float(sens.angle_resolution),
-                 float(sens.pressure_noise), float(sens.pressure_resolution))
+                 float(sens.pressure_noise), float(sens.pressure_resolution), alpha, self.p_transducer)
         rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
         rates = (n_steps, sim.n_ctrl, n_row, sim.n_vis, int(hold), int(delay))
         # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
@@ -541,7 +544,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
     n_steps, n_ctrl, n_row, n_vis, hold, delay = rates
     ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
     p, vol, void, xv, xvd, uplay, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
-    values, std_q, res_q, std_p, res_p = sense
+    values, std_q, res_q, std_p, res_p, alpha, p_sensor = sense
     buf, vis_t, vis_q, vis_sites, ls_margin, p_tank = rec
     while True:
         t = k * dt
@@ -555,8 +558,12 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
                 _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
                 counters[0] += 1
                 return k, _CODE_DIVERGED
+            if alpha < 1.0:                          # transducers follow the pressures with their lag
+                for j in range(p.shape[0]):
+                    p_sensor[j] += alpha * (p[j] - p_sensor[j])
             if k % n_ctrl == 0:
-                _sense(values, qpos, qadr, p, noise[counters[2]], std_q, res_q, std_p, res_p)
+                _sense(values, qpos, qadr, p if alpha >= 1.0 else p_sensor, noise[counters[2]], std_q, res_q, std_p,
+                       res_p)
                 counters[2] += 1
                 if delay > 0:                        # the command computed `delay` samples ago reaches the valves
                     volts[:, :] = cmds[counters[3]]

@@ -51,6 +51,8 @@ class Sensors:
     angle_resolution: float = param("rad", 0.0, 1.0, doc="encoder quantisation step (0 = none)", default=0.0)
     pressure_noise: float = param("Pa", 0.0, 1e7, doc="pressure transducer noise standard deviation", default=0.0)
     pressure_resolution: float = param("Pa", 0.0, 1e7, doc="pressure quantisation step (0 = none)", default=0.0)
+    pressure_bandwidth: float = param("Hz", 0.0, 1e5, doc="pressure transducers' first-order bandwidth, before "
+                                      "noise and quantisation (0 = ideal)", default=0.0)
 
 
 @dataclass(frozen=True, kw_only=True)
