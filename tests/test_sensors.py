@@ -98,7 +98,7 @@ def test_a_computation_delay_holds_each_command_back_that_many_samples(delay):
 def test_pressure_transducer_bandwidth_is_a_first_order_lag():
     """The bench rings at its hydraulic natural frequency f_n; a transducer of bandwidth f_c reads that
     ringing at the first-order gain 1 / sqrt(1 + (f_n / f_c)^2) and phase -atan(f_n / f_c)."""
-    f_c = 40.0                     # the bench rings at ~60 Hz: gain ~0.55
+    f_c = 40.0                     # the bench rings at ~37 Hz: gain ~0.74
     s = load_scenario(SCENARIOS / "bench_natural_frequency.toml", ["run.duration=0.3", "run.control_rate=10000.0",
                                                                    f"sensors.pressure_bandwidth={f_c}"])
     rec = Recorder()
