@@ -180,3 +180,32 @@ def test_same_seed_same_numbers():
     a = run("open_loop_boom_raise_lower", "sensors.pressure_noise=1e4", "run.duration=1.0")
     b = run("open_loop_boom_raise_lower", "sensors.pressure_noise=1e4", "run.duration=1.0")
     assert np.array_equal(a.signals, b.signals)
+
+
+@pytest.mark.parametrize("p0, alpha", [(3.0e6, 0.005), (5.0e5, 0.005), (5.0e5, 0.02)])
+def test_entrained_air_softens_the_oil_as_the_air_law_says(p0, alpha):
+    """The trapped bench rings at Merritt's w_h with the effective bulk modulus of each chamber at its own
+    pressure, beta_e(p) of the entrained-air law (fluid module doc): at 3 MPa 0.5 % of air hardly shows,
+    at 5 bar it halves beta_e. And G is the antiderivative of 1 / beta_e (checked by differences)."""
+    from boomsim.hydraulics.fluid import compliance
+    sets = [f"bench.fluid.air_fraction={alpha}", f"bench.p_head0={p0}", f"bench.p_rod0={p0}", "bench.v0=0.002"]
+    r = run("bench_natural_frequency", *sets)
+    s = r.scenario
+    fl = s.hydraulics.fluid
+    t, v, x = r.column("time_s"), r.column("bench.v_m_s"), r.column("bench.x_m")
+    crossings = t[np.nonzero(np.diff(np.sign(v)))[0]]
+    w_measured = math.pi / np.mean(np.diff(crossings))
+    cyl = s.hydraulics.cylinders["bench"]
+    v1, v2 = cyl.volumes(float(np.mean(x)))
+    p1, p2 = float(np.mean(r.column("bench.p_head_Pa"))), float(np.mean(r.column("bench.p_rod_Pa")))
+    w_air = math.sqrt((cyl.head_area ** 2 * fl.effective_bulk_modulus(p1) / v1
+                       + cyl.rod_area ** 2 * fl.effective_bulk_modulus(p2) / v2) / s.bench.mass)
+    assert w_measured == pytest.approx(w_air, rel=0.01)
+    w_oil = cyl.natural_frequency(float(np.mean(x)), s.bench.mass, fl.bulk_modulus)
+    if p0 < 1e6:
+        assert w_measured < 0.8 * w_oil                               # the air is what sets it
+    row = fl.kernel_row()
+    for p in (2e4, 5e5, 3e6):
+        h = 1e-3 * p
+        assert (compliance(row, p + h)[0] - compliance(row, p - h)[0]) / (2 * h) == \
+            pytest.approx(compliance(row, p)[1], rel=1e-6)

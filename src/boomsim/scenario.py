@@ -199,7 +199,7 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
     _reject_unknown(table, {"fluid", "supply", "valves", "cylinders", "scatter"}, f"{where}.")
     fluid_t = _table(table, "fluid", f"{where}.")
     if require_all:
-        _require_all(Fluid, fluid_t, f"{where}.fluid")
+        _require_all(Fluid, fluid_t, f"{where}.fluid", optional=("air_fraction", "air_polytropic_index"))
     fluid = build(Fluid, fluid_t, f"{where}.fluid")
     supply = build(Supply, _table(table, "supply", f"{where}."), f"{where}.supply")
     valves = ()

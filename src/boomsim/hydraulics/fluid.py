@@ -1,24 +1,44 @@
-"""Hydraulic fluid and reservoir properties shared by every component."""
+"""Hydraulic fluid and reservoir properties shared by every component.
+
+Entrained air (undissolved bubbles, the standard isothermal/polytropic model, e.g. Merritt sec. 2.3 and
+Simscape's fluid with entrained air): a volume fraction alpha of free air at the tank pressure p_0, compressed
+polytropically with index n, in oil of bulk modulus beta_l (which includes the hoses' compliance). The
+effective bulk modulus falls steeply at low pressure,
+
+    1 / beta_e(p) = (1 + alpha (p_0 / p)^(1/n) beta_l / (n p)) / ((1 + alpha) beta_l),
+
+and the network integrates eq. 2 with its antiderivative G(p) = integral dp / beta_e, in closed form:
+
+    G(p) = (p - alpha beta_l (p_0 / p)^(1/n)) / ((1 + alpha) beta_l),
+
+so that "flow in = volume change + V dG" holds exactly per step (alpha = 0: G = p / beta_l, eq. 2 as it
+was). With 0.5 % of air, beta_e is 335 MPa at 5 bar and 990 MPa at 50 bar, for beta_l = 1 GPa.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from boomsim.errors import InputError
 from boomsim.params import param
 
-FL_BETA, FL_PTANK, FL_PCAV, FL_PGUARD = range(4)
-FL_SIZE = 4
+FL_BETA, FL_PTANK, FL_PCAV, FL_PGUARD, FL_AIR, FL_NPOLY = range(6)
+FL_SIZE = 6
 
 
 @dataclass(frozen=True, kw_only=True)
 class Fluid:
     """Oil and tank (pressures absolute). Defaults: ISO VG 46 mineral oil at 40 C, vented tank."""
 
-    bulk_modulus: float = param("Pa", 1e6, 1e11, doc="effective bulk modulus beta_e (oil, hoses, air)",
-                                default=1.0e9)
+    bulk_modulus: float = param("Pa", 1e6, 1e11, doc="bulk modulus beta_l of the oil with the hoses' compliance "
+                                "(with air_fraction = 0: the effective beta_e)", default=1.0e9)
+    air_fraction: float = param("1", 0.0, 0.2, doc="entrained (free) air, volume fraction at the tank pressure "
+                                "(module doc; 0: none)", default=0.0)
+    air_polytropic_index: float = param("1", 1.0, 1.4, doc="polytropic index n of the air (1 isothermal, 1.4 "
+                                        "adiabatic)", default=1.0)
     density: float = param("kg/m^3", 100.0, 5000.0, doc="density", default=870.0)
     kinematic_viscosity: float = param("m^2/s", 0.0, 1e-2, lo_open=True, doc="kinematic viscosity", default=46e-6)
     critical_reynolds: float = param("1", 1.0, 1e5, doc="orifice laminar/turbulent transition Re", default=150.0)
@@ -36,4 +56,21 @@ class Fluid:
                              f"got {self.cavitation_pressure:g}; allowed: (0, tank_pressure={self.tank_pressure:g}) Pa")
 
     def kernel_row(self) -> np.ndarray:
-        return np.array([self.bulk_modulus, self.tank_pressure, self.cavitation_pressure, self.divergence_pressure])
+        return np.array([self.bulk_modulus, self.tank_pressure, self.cavitation_pressure, self.divergence_pressure,
+                         self.air_fraction, self.air_polytropic_index])
+
+    def effective_bulk_modulus(self, p: float) -> float:
+        """beta_e(p) [Pa] at absolute pressure p (module doc)."""
+        return 1.0 / compliance(self.kernel_row(), p)[1]
+
+
+@njit(cache=True, inline="always")
+def compliance(fl, p: float) -> tuple[float, float]:
+    """(G(p), dG/dp = 1 / beta_e(p)) of the fluid (module doc): G in Pa / Pa = 1, so V dG is a volume."""
+    beta, alpha = fl[FL_BETA], fl[FL_AIR]
+    if alpha == 0.0:
+        return p / beta, 1.0 / beta
+    n = fl[FL_NPOLY]
+    r = (fl[FL_PTANK] / p) ** (1.0 / n)
+    k = 1.0 / ((1.0 + alpha) * beta)
+    return k * (p - alpha * beta * r), k * (1.0 + alpha * beta * r / (n * p))

@@ -6,7 +6,9 @@ Integration (once per MuJoCo step dt). The pressure equations (eq. 2) are stiff:
 litre-sized volumes and orifice conductances near zero drop, chamber time constants are well below 1 ms, so an
 explicit step at the MuJoCo step would blow up. Each node is advanced by backward Euler of eq. 2 itself,
 
-    dt * sum(Q_in(p_k)) = (V_k - V_{k-1}) + V_k (p_k - p_{k-1}) / beta - (void_k - void_{k-1})
+    dt * sum(Q_in(p_k)) = (V_k - V_{k-1}) + V_k (G(p_k) - G(p_{k-1})) - (void_k - void_{k-1})
+
+with G(p) = p / beta, or with entrained air the fluid's G (`fluid` module doc), i.e. int dp / beta_e(p)
 
 ("flow in = volume change + compression", exactly, every step; tested)
 
@@ -43,7 +45,7 @@ from numba import njit
 
 from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CINT, CP_LCLOSED, chamber_volumes,
                                          friction_force, port_valve_flow)
-from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK
+from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK, compliance
 from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
 from boomsim.hydraulics.valve import (VP_PFF, cartridge_flow, command_opening, command_play, flow_force_factor,
                                      poppet_step)
@@ -85,15 +87,16 @@ def _cartridge_nodes(c, head, rod, supply):
 @njit(cache=True)
 def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old, dt, p_ls, r, jac, want_jac):
     """Residuals r (m^3/s) of all nodes at pressures y, and their Jacobian when want_jac."""
-    beta, pt = fl[FL_BETA], fl[FL_PTANK]
+    pt = fl[FL_PTANK]
     n = 2 * n_cyl + 1
     s = 2 * n_cyl
-    for j in range(n):
-        r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (y[j] - p_old[j]) / beta + void_old[j]) / dt
     if want_jac:
         jac[:, :] = 0.0
-        for j in range(n):
-            jac[j, j] = vol_new[j] / (beta * dt)
+    for j in range(n):
+        g_new, dg = compliance(fl, y[j])
+        r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (g_new - compliance(fl, p_old[j])[0]) + void_old[j]) / dt
+        if want_jac:
+            jac[j, j] = vol_new[j] * dg / dt
     for i in range(n_cyl):
         h, rd = 2 * i, 2 * i + 1
         # cartridge c: flow from node a to node b (-1 = tank)
@@ -336,12 +339,14 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
             e[n_cyl, E_P_MIN] = min(e[n_cyl, E_P_MIN], y[j])
     for j in range(n):
         void_new = dt * r[j] if (j != s and y[j] <= pcav and r[j] > 0.0) else 0.0
-        compression = vol_new[j] * ((y[j] - pt) ** 2 - (p[j] - pt) ** 2) / (2.0 * beta)
+        # compression at the step's midpoint pressure: g_mid V dG (= V (g_k^2 - g_(k-1)^2) / (2 beta) without air)
+        d_g = compliance(fl, y[j])[0] - compliance(fl, p[j])[0]
+        compression = vol_new[j] * (0.5 * (y[j] + p[j]) - pt) * d_g
         # backward Euler's own dissipation: the flows act at the step's end pressure g_k, the piston and the
         # compression are booked at its midpoint; the node's eq. 2 times (g_k - g_mid) = dp / 2 is what
-        # that leaves, 1/2 dp (dV + V dp / beta) (module doc)
+        # that leaves, 1/2 dp (dV + V dG) (module doc)
         dp = y[j] - p[j]
-        integration = 0.5 * dp * (vol_new[j] - vol[j] + vol_new[j] * dp / beta)
+        integration = 0.5 * dp * (vol_new[j] - vol[j] + vol_new[j] * d_g)
         if j == s:
             e[n_cyl, E_SUPPLY_COMPRESSION] += compression
             e[n_cyl, E_SUPPLY_INTEGRATION] += integration
