@@ -23,16 +23,24 @@ def _network(supply, leak=0.0, n=1):
     return net, cyl
 
 
-def test_flow_in_equals_volume_change_plus_compression_every_step():
-    """Eq. 2 in integral form, per chamber and per step: dt Q_in = dV + d(V g)/beta (to rounding)."""
+@pytest.mark.parametrize("air, amplitude, p0", [(0.0, 0.05, 2e6), (0.01, 0.005, 5e5)])
+def test_flow_in_equals_volume_change_plus_compression_every_step(air, amplitude, p0):
+    """Eq. 2 in integral form, per chamber and per step: dt Q_in = dV + V dG - dvoid (to rounding), G = p / beta
+    for oil, the air law's antiderivative of 1 / beta_e with entrained air (then through pressures from a few
+    bar to the supply's, where the air matters)."""
+    from boomsim.hydraulics.fluid import compliance
+    fluid = Fluid(bulk_modulus=1e9, air_fraction=air)
+    cyl = Cylinder(stroke=0.25, closed_length=0.5, internal_leakage=1e-13, external_leakage=1e-14)
+    valve = CartridgeValve(rated_flow=3e-4, rated_pressure_drop=1e6, order=1, bandwidth=30.0)
     supply = Supply(kind="pressure_compensated", pressure=7e6, max_flow=5e-4, relief_pressure=7.6e6)
-    net, cyl = _network(supply, leak=1e-13)
-    pt, beta = FLUID.tank_pressure, FLUID.bulk_modulus
-    worst = 0.0
+    net = HydraulicNetwork([cyl], [[valve] * 5], supply, fluid, DT)
+    net.reset([0.6], [p0], [p0 / 2])
+    pt, row = fluid.tank_pressure, fluid.kernel_row()
+    worst, lowest = 0.0, np.inf
     for k in range(2000):
         t = k * DT
-        length = 0.6 + 0.05 * math.sin(2 * math.pi * 1.5 * t)
-        rate = 0.05 * 2 * math.pi * 1.5 * math.cos(2 * math.pi * 1.5 * t)
+        length = 0.6 + amplitude * math.sin(2 * math.pi * 1.5 * t)
+        rate = amplitude * 2 * math.pi * 1.5 * math.cos(2 * math.pi * 1.5 * t)
         volts = np.array([[3.0 * (t > 1.0), 6.0 * (t < 1.0), 2.0, 5.0 * (t > 1.0), 6.0 * (t < 1.0)]])
         p_old, v_old, void_old = net.p.copy(), net.vol.copy(), net.void.copy()
         assert net.step(np.array([length]), np.array([rate]), volts) == STATUS_OK
@@ -42,10 +50,13 @@ def test_flow_in_equals_volume_change_plus_compression_every_step():
         q_in_head = q[1] - q[0] - q[2] - q_int - cyl.external_leakage * (p1 - pt)
         q_in_rod = q[2] + q[3] - q[4] + q_int - cyl.external_leakage * (p2 - pt)
         for j, q_in in ((0, q_in_head), (1, q_in_rod)):
-            storage = (net.vol[j] - v_old[j]) + net.vol[j] * (net.p[j] - p_old[j]) / beta \
-                - (net.void[j] - void_old[j])
+            d_g = compliance(row, net.p[j])[0] - compliance(row, p_old[j])[0]
+            storage = (net.vol[j] - v_old[j]) + net.vol[j] * d_g - (net.void[j] - void_old[j])
             worst = max(worst, abs(DT * q_in - storage) / net.vol[j])
+            lowest = min(lowest, net.p[j])
     assert worst < 1e-9, worst        # Newton stops at 1e-3 Pa: 1e-12 of volume; rounding far below
+    if air:
+        assert lowest < 1e6
 
 
 def test_relief_caps_supply_pressure():
@@ -76,34 +87,3 @@ def test_shared_supply_sags_when_demand_exceeds_pump_flow():
     p_all = net.outputs[3, O_PS]
     assert p_one > 6.8e6                  # within the compensator band
     assert p_all < p_one - 1e6            # the pump saturated: everyone sees the lower supply pressure
-
-
-def test_flow_in_equals_volume_change_plus_compression_with_entrained_air():
-    """Eq. 2 with entrained air, per chamber and per step: dt Q_in = dV + V dG - dvoid, G the air law's
-    antiderivative of 1 / beta_e, through pressures from a few bar to the supply's."""
-    from boomsim.hydraulics.fluid import compliance
-    fluid = Fluid(bulk_modulus=1e9, air_fraction=0.01)
-    cyl = Cylinder(stroke=0.25, closed_length=0.5)
-    valve = CartridgeValve(rated_flow=3e-4, rated_pressure_drop=1e6, order=1, bandwidth=30.0)
-    supply = Supply(kind="pressure_compensated", pressure=7e6, max_flow=5e-4, relief_pressure=7.6e6)
-    net = HydraulicNetwork([cyl], [[valve] * 5], supply, fluid, DT)
-    net.reset([0.6], [5e5], [5e5])
-    row = fluid.kernel_row()
-    worst, lowest = 0.0, np.inf
-    for k in range(2000):
-        t = k * DT
-        length = 0.6 + 0.005 * math.sin(2 * math.pi * 1.5 * t)
-        rate = 0.005 * 2 * math.pi * 1.5 * math.cos(2 * math.pi * 1.5 * t)
-        volts = np.array([[3.0 * (t > 1.0), 6.0 * (t < 1.0), 0.0, 5.0 * (t > 1.0), 6.0 * (t < 1.0)]])
-        p_old, v_old, void_old = net.p.copy(), net.vol.copy(), net.void.copy()
-        assert net.step(np.array([length]), np.array([rate]), volts) == STATUS_OK
-        q = net.outputs[0, O_Q1:O_Q1 + 5]
-        q_in = (q[1] - q[0] - q[2], q[2] + q[3] - q[4])
-        for j in range(2):
-            storage = (net.vol[j] - v_old[j]) + net.vol[j] * (compliance(row, net.p[j])[0]
-                                                                - compliance(row, p_old[j])[0]) \
-                - (net.void[j] - void_old[j])
-            worst = max(worst, abs(DT * q_in[j] - storage) / net.vol[j])
-            lowest = min(lowest, net.p[j])
-    assert worst < 1e-9, worst
-    assert lowest < 1e6                                            # the low pressures where air matters
