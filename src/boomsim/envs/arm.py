@@ -30,7 +30,7 @@ q_j is the plant's true angle at the end of the step (as the summary's errors ar
 sensors only), T [s] the step period and E_step [J] the supply energy drawn during the step, so an episode's
 return, -(error_weight * integral of the error + energy_weight * energy), does not depend on action_repeat.
 Defaults: error_weight = 1e4 1/(rad s), energy_weight = 0.01 1/J; pv-arc on the paper cycle returns about
--50 (error) - 22 (energy), see `python -m boomsim.envs.demo`.
+-46 (error) - 22 (energy), see `python -m boomsim.envs.demo`.
 `info` has "error_rad" (per active joint), "energy_J" (the step's), "energy_cp_J" and "energy_ls_J"
 (cumulative), "t"; the last step's `info` also has the episode's "summary", the same `summary.json` as
 `boomsim run` writes.
