@@ -66,11 +66,17 @@ def test_closed_valves_hold_the_payload():
 
 
 def test_end_stops_hold_the_stroke():
+    """The script drives the boom into its full-stroke stop: the stop holds within 0.3 mm (measured 0.07;
+    MuJoCo's default 20 ms limit gave 1.0 mm), pushes no oil back out through valve 2 into the supply, and the
+    supply stays under its relief (before: backflow 1.4e-5 m^3/s, supply 7.61 MPa, relief cracked)."""
     r = run("open_loop_boom_raise_lower", *IDEAL_VALVES)      # the script was written for ideal cartridges
     x = r.column("boom.x_m")
     stroke = r.scenario.hydraulics.cylinders["boom"].stroke
     assert r.summary["joints"]["boom"]["end_stop_time_s"] > 0.5          # the script drives into the stop
-    assert -0.005 < x.min() and x.max() < stroke + 0.005                   # soft stop: < 5 mm overshoot
+    assert -0.0003 < x.min() and x.max() < stroke + 0.0003
+    assert r.column("boom.q_v2_m3_s").min() > -1e-6
+    assert r.column("supply.p_Pa").max() < r.scenario.hydraulics.supply.relief_pressure
+    assert r.summary["energy"]["loss_relief_J"] == 0.0
 
 
 ALL = sorted(p.stem for p in SCENARIOS.glob("*.toml"))

@@ -57,3 +57,15 @@ def test_natural_frequency_formula():
     v1, v2 = 1e-4 + 2.027e-3 * 0.25, 1e-4 + 1.069e-3 * 0.25
     w = math.sqrt(1e9 / 200.0 * (2.027e-3 ** 2 / v1 + 1.069e-3 ** 2 / v2))
     assert c.natural_frequency(0.25, 200.0, 1e9) == pytest.approx(w)
+
+
+@pytest.mark.parametrize("kind", ["fixed_displacement", "pressure_compensated", "load_sensing"])
+def test_the_pump_outlet_check_lets_no_oil_back_through_the_pump(kind):
+    """Whatever the line pressure (up to far past the relief) and the load-sensing signal, Q_pump >= 0."""
+    s = Supply(kind=kind, pressure=7e6, max_flow=5e-4, relief_pressure=7.6e6)
+    row = s.kernel_row()
+    for p_s in (1e5, 6.9e6, 7e6, 7.2e6, 8e6, 2e7, 5e7):
+        for p_ls in (0.0, 3e6, 2e7):
+            assert pump_flow(row, p_s, p_ls)[0] >= 0.0
+    if kind != "fixed_displacement":
+        assert pump_flow(row, 2e7, 0.0) == (0.0, 0.0)              # shut, and no slope to run backwards on

@@ -24,6 +24,7 @@ from boomsim.errors import InputError
 from boomsim.hydraulics.cylinder import Cylinder
 
 ARM_JOINTS = ("swing", "boom", "stick")
+END_STOP_TIME_CONSTANT = 0.002      # s: the cylinders' end stops (MuJoCo solref of the tendon limits)
 
 
 def assets_dir() -> Path:
@@ -60,6 +61,11 @@ def _finish(spec: mujoco.MjSpec, names, joints, cylinders: dict[str, Cylinder], 
         cyl = cylinders[name]
         tendon = spec.add_tendon(name=f"{name}_cyl", limited=mujoco.mjtLimited.mjLIMITED_TRUE,
                                  range=[cyl.closed_length, cyl.closed_length + cyl.stroke])
+        # a stiff, critically damped stop (time constant 2 ms or 2 steps): MuJoCo's default 20 ms let the boom
+        # overshoot its full stroke by 1.0 mm, push oil back out through valve 2 and lift the supply over its
+        # relief (measured); now 0.07 mm and no backflow
+        tendon.solref_limit = [max(END_STOP_TIME_CONSTANT, 2.0 * dt), 1.0]
+        tendon.solimp_limit = [0.95, 0.99, 0.001, 0.5, 2.0]
         tendon.wrap_site(f"{name}_cyl_base")
         tendon.wrap_site(f"{name}_cyl_rod")
         spec.add_actuator(name=f"{name}_cyl", target=f"{name}_cyl", trntype=mujoco.mjtTrn.mjTRN_TENDON,

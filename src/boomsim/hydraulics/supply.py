@@ -11,6 +11,10 @@ The supply line is a capacitive node (volume `volume`, pressure p_s). Into it th
 and the relief valve returns Q_relief = K_r * max(p_s - p_crack, 0) to tank, K_r = Q_max / override, so the
 relief passes the whole pump flow `override` above cracking. One supply feeds all three programmable valves,
 so a large demand on one cylinder lowers p_s for the others once the pump reaches Q_max.
+
+The pump's outlet has a check valve: Q_pump is never negative, whatever p_s. Oil pushed back into the line
+(a chamber squeezed through valve 2 or 4) cannot run back through the pump; it raises p_s until the relief
+opens.
 """
 
 from __future__ import annotations
