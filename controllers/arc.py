@@ -33,7 +33,7 @@ import numpy as np
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
-                                    H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
@@ -116,6 +116,9 @@ MODES = {
                      "feedback force the off-side set-point leaves room for, beyond the model's load force"),
     "regen_on": (H_DPON, "Pa", 3.0e5, 0.0, 1e7, "pressure difference that enables regeneration"),
     "regen_off": (H_DPOFF, "Pa", 1.0e5, 0.0, 1e7, "pressure difference below which regeneration ends"),
+    "reverse_flow_threshold": (H_VSET, "m^3/s", 0.0, 0.0, 1.0,
+                               "a chamber flow against the mode's direction opens the other two metering "
+                               "cartridges only above this (sec. 3.1 closes them: large; 0: by flow sign)"),
 }
 
 

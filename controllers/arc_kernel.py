@@ -50,8 +50,9 @@ MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_rege
 
 # ---- header of the parameter array
 (H_N, H_KIND, H_DT, H_PTANK, H_POFF, H_TAUREF, H_DWELL, H_VON, H_FBAND, H_DPON, H_DPOFF, H_GWMIN,
- H_QDZ, H_FMARGIN) = range(14)
-H_RB = 14                                   # rigid-body row follows
+ H_QDZ, H_FMARGIN, H_VSET) = range(15)
+H_RB = 15                                   # rigid-body row follows
+
 H_SIZE = H_RB + RB_SIZE
 # ---- per joint block
 (J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
@@ -416,10 +417,16 @@ def controller_step(t, sensors, state, params, volts, tele):
             volts[i, 1] = flow_to_volts(vp[4:8], q_head, ps - p1, qdz)
             volts[i, 4] = vp[19]                                      # valve 5 fully open (anti-cavitation)
         else:
-            volts[i, 1] = flow_to_volts(vp[4:8], q_head, ps - p1, qdz)
-            volts[i, 0] = flow_to_volts(vp[0:4], -q_head, p1 - pt, qdz)
-            volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz)
-            volts[i, 4] = flow_to_volts(vp[16:20], -q_rod, p2 - pt, qdz)
+            # sec. 3.1: extending, valve 2 feeds the head and valve 5 drains the rod; retracting, valve 4 feeds
+            # the rod and valve 1 drains the head; "the remaining three valves are closed". Here the other two
+            # take a reversed chamber flow only past H_VSET (large: the paper's sets; 0: by flow sign)
+            extend = mode == M_ER or mode == M_EO
+            qdz_ext = qdz if extend else max(qdz, hp[H_VSET])      # the mode's own two cartridges: qdz
+            qdz_ret = qdz if not extend else max(qdz, hp[H_VSET])  # the other two: only past the threshold
+            volts[i, 1] = flow_to_volts(vp[4:8], q_head, ps - p1, qdz_ext)
+            volts[i, 4] = flow_to_volts(vp[16:20], -q_rod, p2 - pt, qdz_ext)
+            volts[i, 0] = flow_to_volts(vp[0:4], -q_head, p1 - pt, qdz_ret)
+            volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz_ret)
         if jp[J_EST] == EST_PREDICTION:
             _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot)
         else:

@@ -284,3 +284,89 @@ def test_offside_adaptation_holds_while_regeneration_vents_the_rod():
     for cycle in range(3):
         sel = (t > 10.0 * cycle + 1.0) & (t < 10.0 * cycle + 3.0)    # extending: the rod is the off-side
         assert abs(np.mean(err[sel])) < 30e3, (cycle, np.mean(err[sel]))   # measured -5 / -3 / -5 kPa
+
+
+#: Pa, margins over the measured RMS of (off-side pressure - reference) on the modes tour: extend resistive
+#: 37 / 55 kPa (boom / stick), extend overrunning 128 kPa (stick), retract resistive 20 kPa (stick),
+#: retract overrunning 44 kPa (boom); the reference is 0.5 MPa and up
+OFFSIDE_RMS_BOUND = {"extend_resistive": 85e3, "extend_overrunning": 200e3, "retract_resistive": 35e3,
+                     "retract_overrunning": 70e3}
+
+#: the modes tour without regeneration visits the four non-regenerative modes (with it, ER, RR, EOR, ROR)
+NO_REGENERATION = "control.pv-arc.modes.regen_on=1e7"
+
+
+def _tour(*overrides):
+    r = Simulation(load_scenario(SCENARIOS / "modes_tour.toml", list(overrides))).run()
+    return r, {c: r.column(c) for c in r.columns}
+
+
+def test_the_papers_valve_sets_use_only_their_two_cartridges():
+    """modes.reverse_flow_threshold large: sec. 3.1's sets. Extending, valve 2 feeds the head and valve 5
+    drains the rod; retracting, valve 4 and valve 1; "the remaining three valves are closed". Over the modes
+    tour, every sample of those modes (by flow sign, the default, the other two open too: README)."""
+    from controllers.arc import MODE_NAMES
+    r, sig = _tour("control.pv-arc.modes.reverse_flow_threshold=1.0", NO_REGENERATION)
+    shut = {"extend_resistive": (1, 3, 4), "extend_overrunning": (1, 3, 4),
+            "retract_resistive": (2, 3, 5), "retract_overrunning": (2, 3, 5)}
+    seen = set()
+    for joint in ("boom", "stick"):
+        mode = sig[f"ctrl.{joint}.mode"]
+        for name, valves in shut.items():
+            rows = mode == MODE_NAMES.index(name)
+            if rows.any():
+                seen.add(name)
+            for v in valves:
+                assert np.all(sig[f"{joint}.u_v{v}_V"][rows] == 0.0), (joint, name, v)
+    assert seen == set(shut)
+
+
+def test_off_side_pressure_follows_its_reference_in_each_mode():
+    """The pressure ARC (eqs. 6-18) holds the off-side chamber (the rod when the head works: extend
+    resistive, retract overrunning; the head otherwise) on its reference in every mode it runs in, after
+    the 50 ms of each switch's bumpless approach. Bounds: margins over the measured RMS per mode."""
+    rms = {}
+    for regen in (True, False):
+        r, sig = _tour(*([] if regen else [NO_REGENERATION]))
+        _offside_rms(sig, rms)
+    assert {name for _, name in rms} >= {"extend_resistive", "extend_overrunning", "retract_resistive",
+                                         "retract_overrunning"}
+    for key, value in rms.items():
+        assert value < OFFSIDE_RMS_BOUND[key[1]], (key, value)
+
+
+def _offside_rms(sig, rms):
+    """RMS of (off-side pressure - its reference) per (joint, mode), outside the 50 ms after each switch."""
+    from controllers.arc import MODE_NAMES
+    t = sig["time_s"]
+    for joint in ("boom", "stick"):
+        mode = sig[f"ctrl.{joint}.mode"].astype(int)
+        settled = np.ones(len(t), bool)
+        for ts in t[1:][np.diff(mode) != 0]:
+            settled &= ~((t >= ts) & (t < ts + 0.05))
+        for k, name in enumerate(MODE_NAMES[:5]):
+            rows = (mode == k) & settled
+            if name == "extend_overrunning_regeneration" or rows.sum() < 50:
+                continue
+            head_works = name in ("extend_resistive", "retract_overrunning")
+            off = sig[f"{joint}.p_rod_Pa" if head_works else f"{joint}.p_head_Pa"]
+            rms[(joint, name)] = float(np.sqrt(np.mean((off[rows] - sig[f"ctrl.{joint}.p_offside_ref_Pa"][rows]) ** 2)))
+
+
+def test_a_mode_switch_hands_the_force_over_bumplessly():
+    """At each switch of the modes tour the cylinder force stays near its command: the largest |F - F_d| in
+    the 50 ms after a switch (measured 643 N boom, 249 N stick) is within twice the 99th percentile away from
+    switches (518 N, 224 N) plus 200 N; a reset of the off-side reference or of the force loop would show
+    as kilonewtons."""
+    r, sig = _tour()
+    t = sig["time_s"]
+    for joint in ("boom", "stick"):
+        mode = sig[f"ctrl.{joint}.mode"].astype(int)
+        err = np.abs(sig[f"ctrl.{joint}.force_N"] - sig[f"ctrl.{joint}.force_cmd_N"])
+        switch_t = t[1:][np.diff(mode) != 0]
+        assert len(switch_t) >= 1
+        near = np.zeros(len(t), bool)
+        for ts in switch_t:
+            near |= (t >= ts) & (t < ts + 0.05)
+        active = np.isfinite(err) & (t > 0.5)
+        assert err[near & active].max() < 2.0 * np.percentile(err[~near & active], 99) + 200.0, joint
