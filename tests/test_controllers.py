@@ -139,7 +139,7 @@ def test_paper_experiment_targets(payload):
     assert e["per_mode_cp_J"].get("retract_overrunning_regeneration", 0.0) <= 0.01 * e["supply_cp_J"]
     assert boom["time_in_mode_s"]["retract_overrunning_regeneration"] > 3.0   # the lowering regenerates
     assert e["supply_cp_J"] <= 0.70 * four_way["energy"]["supply_cp_J"]
-    assert boom["mode_switches"] <= 2
+    assert boom["mode_switches"] == 1                                         # ER -> ROR, measured
 
 
 def test_each_of_the_six_modes_is_exercised():
@@ -149,11 +149,11 @@ def test_each_of_the_six_modes_is_exercised():
         for j in ("boom", "stick"):
             for mode, seconds in s["joints"][j]["time_in_mode_s"].items():
                 seen[mode] = seen.get(mode, 0.0) + seconds
-            assert s["joints"][j]["max_abs_error_rad"] < 0.04          # the paper measured 0.04 rad on its rig
-        # switches: the boom's load never changes sign (one switch); for the stick the documented bound holds,
-        # at most one per dwell (0.15 s) over its two 3 s motions plus the holds around them
-        assert s["joints"]["boom"]["mode_switches"] <= 2
-        assert s["joints"]["stick"]["mode_switches"] <= 2 * (3.0 / 0.15 + 1) + 2
+            assert s["joints"][j]["max_abs_error_rad"] < 0.006         # measured 0.0036 / 0.0028 (paper: 0.04)
+        # switches at what is measured, one per change of direction or load sign: the boom's load never
+        # changes sign (1), the stick goes out and back (2); the dwell would allow 44
+        assert s["joints"]["boom"]["mode_switches"] == 1
+        assert s["joints"]["stick"]["mode_switches"] == 2
     for mode in MODE_NAMES[:6]:
         assert seen.get(mode, 0.0) >= 0.1, mode
 
