@@ -7,7 +7,7 @@ import pytest
 
 from boomsim.hydraulics.cylinder import Cylinder
 from boomsim.hydraulics.fluid import Fluid
-from boomsim.hydraulics.network import O_PS, O_Q1, STATUS_OK, HydraulicNetwork
+from boomsim.hydraulics.network import OS_PS, O_Q1, STATUS_OK, HydraulicNetwork
 from boomsim.hydraulics.supply import Supply
 from boomsim.hydraulics.valve import CartridgeValve
 
@@ -66,7 +66,7 @@ def test_relief_caps_supply_pressure():
     net, _ = _network(supply)
     for _ in range(3000):
         net.step(np.array([0.6]), np.array([0.0]), np.zeros((1, 5)))
-    assert net.outputs[1, O_PS] == pytest.approx(7.6e6 + 4e5, rel=1e-9)
+    assert net.outputs[1, OS_PS] == pytest.approx(7.6e6 + 4e5, rel=1e-9)
 
 
 def test_shared_supply_sags_when_demand_exceeds_pump_flow():
@@ -79,11 +79,11 @@ def test_shared_supply_sags_when_demand_exceeds_pump_flow():
     one[0, 1] = one[0, 0] = 4.0                # one cylinder: supply -> head -> tank
     for _ in range(300):
         net.step(lengths, rates, one)
-    p_one = net.outputs[3, O_PS]
+    p_one = net.outputs[3, OS_PS]
     everyone = np.zeros((3, 5))
     everyone[:, 1] = everyone[:, 0] = 4.0
     for _ in range(300):
         net.step(lengths, rates, everyone)
-    p_all = net.outputs[3, O_PS]
+    p_all = net.outputs[3, OS_PS]
     assert p_one > 6.8e6                  # within the compensator band
     assert p_all < p_one - 1e6            # the pump saturated: everyone sees the lower supply pressure

@@ -32,14 +32,15 @@ from numba import njit
 
 import controllers
 from boomsim.errors import InputError
-from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, E_SUPPLY_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
-                                        E_LS, E_NEWTON_MAX, E_NOT_CONVERGED, E_P_MAX, E_P_MIN, E_PISTON, E_PORT, E_PORT_RELIEF_VOLUME,
-                                        E_ANTICAV_VOLUME, E_INTEGRATION, E_SUPPLY_INTEGRATION, E_PUMP, E_PUMP_VOLUME,
+from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, ES_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
+                                        ES_LS, ES_NEWTON_MAX, ES_NOT_CONVERGED, ES_P_MAX, ES_P_MIN, E_PISTON, E_PORT, E_PORT_RELIEF_VOLUME,
+                                        E_ANTICAV_VOLUME, E_INTEGRATION, ES_INTEGRATION, ES_PUMP, ES_PUMP_VOLUME,
                                         E_REGEN_VOLUME,
-                                        E_RELIEF_VOLUME,
-                                        E_RELIEF, E_THROTTLE1, E_VMIN_STEPS, E_WORK, O_FORCE, O_P1, O_P2, O_PLS,
-                                        O_PS, O_Q1, O_QHEAD, O_QPUMP, O_QRELIEF, O_QROD, O_QSUPPLY, O_V, O_X,
+                                        ES_RELIEF_VOLUME,
+                                        ES_RELIEF, E_THROTTLE1, E_VMIN_STEPS, E_WORK, O_FORCE, O_P1, O_P2, OS_PLS,
+                                        OS_PS, O_Q1, O_QHEAD, OS_QPUMP, OS_QRELIEF, O_QROD, OS_QSUPPLY, O_V, O_X,
                                         STATUS_DIVERGED, HydraulicNetwork, hydraulic_step)
+from boomsim.hydraulics.cylinder import CP_A1, CP_A2
 from boomsim.hydraulics.supply import SP_LSMARGIN
 from boomsim.mjc import mj_step1, mj_step2
 from boomsim.model import build_arm, build_bench, check_step_size, tendon_jacobian
@@ -67,6 +68,17 @@ SUPPLY_SIGNALS = (
     ("energy.work_J", "cumulative mechanical work on the arm"),
     ("energy.regen_m3", "cumulative cross-port (valve 3) volume"),
 )
+# where each signal sits in a cylinder's block and in the supply block of a row: from the lists above
+_CYL = {name: k for k, (name, _) in enumerate(CYLINDER_SIGNALS)}
+R_Q, R_QD, R_X, R_V, R_F = _CYL["q_rad"], _CYL["qd_rad_s"], _CYL["x_m"], _CYL["v_m_s"], _CYL["force_N"]
+R_P1, R_P2, R_QH, R_QR = _CYL["p_head_Pa"], _CYL["p_rod_Pa"], _CYL["q_head_m3_s"], _CYL["q_rod_m3_s"]
+R_QV1, R_XV1, R_UV1 = _CYL["q_v1_m3_s"], _CYL["x_v1"], _CYL["u_v1_V"]        # then v2..v5
+_SUP = {name: k for k, (name, _) in enumerate(SUPPLY_SIGNALS)}
+(RS_PS, RS_QPUMP, RS_QRELIEF, RS_QVALVES, RS_PLS, RS_PCP, RS_PLSW, RS_ECP, RS_ELS, RS_ERELIEF, RS_ETHROTTLE, RS_EWORK,
+ RS_REGEN) = (_SUP[n] for n in ("supply.p_Pa", "supply.q_pump_m3_s", "supply.q_relief_m3_s", "supply.q_valves_m3_s",
+                                "supply.p_ls_Pa", "supply.power_cp_W", "supply.power_ls_W", "energy.supply_cp_J",
+                                "energy.supply_ls_J", "energy.relief_J", "energy.throttle_J", "energy.work_J",
+                                "energy.regen_m3"))
 #: rows the run's signal buffer holds (memory flat in duration: about 1 KB a row)
 ROW_CAPACITY = 4096
 N_CYL_SIGNALS = len(CYLINDER_SIGNALS)          # the blocks `_record_row` writes, in this order
@@ -88,31 +100,31 @@ def _record_row(row, t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_ta
     row[0] = t
     k = 1
     for i in range(n):
-        row[k] = qpos[qadr[i]]
-        row[k + 1] = qvel[dadr[i]]
-        row[k + 2] = o[i, O_X]
-        row[k + 3] = o[i, O_V]
-        row[k + 4] = o[i, O_FORCE]
-        row[k + 5] = o[i, O_P1]
-        row[k + 6] = o[i, O_P2]
-        row[k + 7] = o[i, O_QHEAD]
-        row[k + 8] = o[i, O_QROD]
+        row[k + R_Q] = qpos[qadr[i]]
+        row[k + R_QD] = qvel[dadr[i]]
+        row[k + R_X] = o[i, O_X]
+        row[k + R_V] = o[i, O_V]
+        row[k + R_F] = o[i, O_FORCE]
+        row[k + R_P1] = o[i, O_P1]
+        row[k + R_P2] = o[i, O_P2]
+        row[k + R_QH] = o[i, O_QHEAD]
+        row[k + R_QR] = o[i, O_QROD]
         for c in range(5):
-            row[k + 9 + c] = o[i, O_Q1 + c]
-            row[k + 14 + c] = xv[i, c]
-            row[k + 19 + c] = volts[i, c]
+            row[k + R_QV1 + c] = o[i, O_Q1 + c]
+            row[k + R_XV1 + c] = xv[i, c]
+            row[k + R_UV1 + c] = volts[i, c]
         k += N_CYL_SIGNALS
-    ps, qsup, pls = o[n, O_PS], o[n, O_QSUPPLY], o[n, O_PLS]
-    row[k] = ps
-    row[k + 1] = o[n, O_QPUMP]
-    row[k + 2] = o[n, O_QRELIEF]
-    row[k + 3] = qsup
-    row[k + 4] = pls
-    row[k + 5] = (ps - p_tank) * o[n, O_QPUMP]
-    row[k + 6] = (pls + ls_margin - p_tank) * qsup if (qsup > 0.0 and pls > 0.0) else 0.0
-    row[k + 7] = e[n, E_PUMP]
-    row[k + 8] = e[n, E_LS]
-    row[k + 9] = e[n, E_RELIEF]
+    ps, qsup, pls = o[n, OS_PS], o[n, OS_QSUPPLY], o[n, OS_PLS]
+    row[k + RS_PS] = ps
+    row[k + RS_QPUMP] = o[n, OS_QPUMP]
+    row[k + RS_QRELIEF] = o[n, OS_QRELIEF]
+    row[k + RS_QVALVES] = qsup
+    row[k + RS_PLS] = pls
+    row[k + RS_PCP] = (ps - p_tank) * o[n, OS_QPUMP]
+    row[k + RS_PLSW] = (pls + ls_margin - p_tank) * qsup if (qsup > 0.0 and pls > 0.0) else 0.0
+    row[k + RS_ECP] = e[n, ES_PUMP]
+    row[k + RS_ELS] = e[n, ES_LS]
+    row[k + RS_ERELIEF] = e[n, ES_RELIEF]
     thr = 0.0
     work = 0.0
     regen = 0.0
@@ -121,9 +133,9 @@ def _record_row(row, t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_ta
             thr += e[i, E_THROTTLE1 + c]
         work += e[i, E_WORK]
         regen += e[i, E_REGEN_VOLUME]
-    row[k + 10] = thr
-    row[k + 11] = work
-    row[k + 12] = regen
+    row[k + RS_ETHROTTLE] = thr
+    row[k + RS_EWORK] = work
+    row[k + RS_REGEN] = regen
     k += N_SUPPLY_SIGNALS
     for j in range(tele.shape[0]):
         row[k + j] = tele[j]
@@ -202,7 +214,7 @@ class Plant:
         moment = tendon_jacobian(m, d)[:, self.pm.dof_adr]     # (cylinders, joints): dx_L/dq
         force = np.linalg.solve(moment.T, d.qfrc_bias[self.pm.dof_adr])
         pt = self.net.fluid.tank_pressure
-        return pt + (force + (p_rod - pt) * self.net.cyl[:, 1]) / self.net.cyl[:, 0]
+        return pt + (force + (p_rod - pt) * self.net.cyl[:, CP_A2]) / self.net.cyl[:, CP_A1]
 
     def reset(self) -> None:
         s, m, d = self.scenario, self.model, self.data
@@ -610,22 +622,22 @@ def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
     throttle = float(np.sum(e[:n, E_THROTTLE1:E_THROTTLE1 + 5]))
     losses = {
         "throttle_J": throttle,
-        "relief_J": float(e[n, E_RELIEF]),
+        "relief_J": float(e[n, ES_RELIEF]),
         "friction_J": float(np.sum(e[:n, E_FRICTION])),
         "leakage_J": float(np.sum(e[:n, E_LEAK])),
         "cavitation_J": float(np.sum(e[:n, E_CAVITATION])),
         "port_valves_J": float(np.sum(e[:n, E_PORT])),
     }
-    supply = float(e[n, E_PUMP])
+    supply = float(e[n, ES_PUMP])
     work = float(np.sum(e[:n, E_WORK]))
     # what eq. 2 stores (hydraulics.network module doc), not the change of sum V g^2 / (2 beta)
-    stored = float(np.sum(e[:n, E_COMPRESSION]) + e[n, E_SUPPLY_COMPRESSION])
-    losses["integration_J"] = float(np.sum(e[:n, E_INTEGRATION]) + e[n, E_SUPPLY_INTEGRATION])
+    stored = float(np.sum(e[:n, E_COMPRESSION]) + e[n, ES_COMPRESSION])
+    losses["integration_J"] = float(np.sum(e[:n, E_INTEGRATION]) + e[n, ES_INTEGRATION])
     total_losses = sum(losses.values())
     # fraction of the supply energy; of the largest term when the pump delivered (almost) nothing
     scale = max(supply, abs(work), total_losses, abs(stored))
     residual = (supply - work - total_losses - stored) / scale if scale > 0 else 0.0
-    return dict(supply_cp_J=supply, supply_ls_J=float(e[n, E_LS]), work_J=work, losses_J=total_losses,
+    return dict(supply_cp_J=supply, supply_ls_J=float(e[n, ES_LS]), work_J=work, losses_J=total_losses,
                 stored_change_J=stored, stored_state_change_J=net.stored_energy() - stored0,
                 balance_residual=residual, **{f"loss_{k}": v for k, v in losses.items()})
 
@@ -652,12 +664,12 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
     if message:
         summary["message"] = message
     summary["energy"] = energy_terms(net, plant.stored0)
-    summary["energy"]["pump_volume_m3"] = float(e[n, E_PUMP_VOLUME])
-    summary["energy"]["relief_volume_m3"] = float(e[n, E_RELIEF_VOLUME])
+    summary["energy"]["pump_volume_m3"] = float(e[n, ES_PUMP_VOLUME])
+    summary["energy"]["relief_volume_m3"] = float(e[n, ES_RELIEF_VOLUME])
     summary["energy"]["regen_volume_m3"] = float(np.sum(e[:n, E_REGEN_VOLUME]))
     summary["energy"]["port_relief_volume_m3"] = float(np.sum(e[:n, E_PORT_RELIEF_VOLUME]))
     summary["energy"]["anticavitation_volume_m3"] = float(np.sum(e[:n, E_ANTICAV_VOLUME]))
-    summary["pressure"] = {"max_Pa": float(e[n, E_P_MAX]), "min_Pa": float(e[n, E_P_MIN])}
+    summary["pressure"] = {"max_Pa": float(e[n, ES_P_MAX]), "min_Pa": float(e[n, ES_P_MIN])}
     joints = {}
     for i, c in enumerate(plant.names):
         joints[c] = {**stats.joint_summary(c),
@@ -673,7 +685,7 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
         "cavitation_steps": int(np.sum(e[:n, E_CAVITATION_STEPS])),
         "max_void_volume_m3": float(np.max(e[:n, E_CAVITATION_VOLUME])),
         "min_volume_steps": int(np.sum(e[:n, E_VMIN_STEPS])),
-        "newton_not_converged_steps": int(e[n, E_NOT_CONVERGED]),
-        "newton_max_iterations": int(e[n, E_NEWTON_MAX]),
+        "newton_not_converged_steps": int(e[n, ES_NOT_CONVERGED]),
+        "newton_max_iterations": int(e[n, ES_NEWTON_MAX]),
     }
     return summary

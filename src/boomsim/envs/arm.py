@@ -61,10 +61,10 @@ import numpy as np
 from boomsim.cosim import Simulation
 from boomsim.envs.actions import ACTION_KINDS, HeldAction, action_offset, observe
 from boomsim.errors import InputError
-from boomsim.hydraulics.network import E_LS, E_PUMP, O_X
+from boomsim.hydraulics.network import ES_LS, ES_PUMP, O_X
 from boomsim.scenario import read_toml, scenario_from_table, set_value
 
-ENERGY_KINDS = {"cp": E_PUMP, "ls": E_LS}
+ENERGY_KINDS = {"cp": ES_PUMP, "ls": ES_LS}
 
 
 class BoomSimEnv(gym.Env):
@@ -238,7 +238,7 @@ class BoomSimEnv(gym.Env):
 
     def _info(self, err, e_step: float) -> dict:
         return {"t": self.episode.t, "error_rad": dict(zip(self.active, np.abs(err).tolist())), "energy_J": e_step,
-                "energy_cp_J": float(self._energy[E_PUMP]), "energy_ls_J": float(self._energy[E_LS])}
+                "energy_cp_J": float(self._energy[ES_PUMP]), "energy_ls_J": float(self._energy[ES_LS])}
 
     def _end_episode(self, status: str | None = None, message: str = ""):
         """Finish the episode in progress (summary; files when recorded). Returns its RunResult or None."""

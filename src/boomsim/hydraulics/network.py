@@ -47,21 +47,21 @@ from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CINT, CP_LCLO
                                          friction_force, port_valve_flow)
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK, compliance
 from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
-from boomsim.hydraulics.valve import (VP_PFF, cartridge_flow, command_opening, command_play, flow_force_factor,
-                                     poppet_step)
+from boomsim.hydraulics.valve import (V2, V4, VP_PFF, cartridge_flow, command_opening, command_play,
+                                     flow_force_factor, poppet_step)
 
 # Per-cylinder energy accumulators, e[i, :] (J unless noted); the supply's are in row N.
 (E_THROTTLE1, E_THROTTLE2, E_THROTTLE3, E_THROTTLE4, E_THROTTLE5, E_LEAK, E_FRICTION, E_WORK, E_CAVITATION,
  E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS, E_PISTON, E_COMPRESSION, E_PORT,
  E_PORT_RELIEF_VOLUME, E_ANTICAV_VOLUME, E_INTEGRATION) = range(19)
-(E_PUMP, E_LS, E_RELIEF, E_PUMP_VOLUME, E_RELIEF_VOLUME, E_SUPPLY_VOLUME, E_NEWTON_MAX, E_P_MAX, E_P_MIN,
- E_NOT_CONVERGED, E_SUPPLY_COMPRESSION, E_SUPPLY_INTEGRATION) = range(12)
+(ES_PUMP, ES_LS, ES_RELIEF, ES_PUMP_VOLUME, ES_RELIEF_VOLUME, ES_VOLUME, ES_NEWTON_MAX, ES_P_MAX, ES_P_MIN,
+ ES_NOT_CONVERGED, ES_COMPRESSION, ES_INTEGRATION) = range(12)
 E_SIZE = 19
 
 # Per-cylinder outputs, o[i, :]; supply outputs in row N.
 (O_FORCE, O_X, O_V, O_P1, O_P2, O_Q1, O_Q2, O_Q3, O_Q4, O_Q5, O_QHEAD, O_QROD, O_FRICTION, O_VOID1,
  O_VOID2) = range(15)
-(O_PS, O_QPUMP, O_QRELIEF, O_QSUPPLY, O_PLS, O_ITERATIONS) = range(6)
+(OS_PS, OS_QPUMP, OS_QRELIEF, OS_QSUPPLY, OS_PLS, OS_ITERATIONS) = range(6)
 O_SIZE = 15
 
 STATUS_OK, STATUS_NOT_CONVERGED, STATUS_DIVERGED = 0, 1, 2
@@ -192,9 +192,9 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
     # load-sensing signal: highest chamber pressure fed from the supply at the previous step
     p_ls = pt
     for i in range(n_cyl):
-        if xv[i, 1] > 0.0:
+        if xv[i, V2] > 0.0:
             p_ls = max(p_ls, p[2 * i])
-        if xv[i, 3] > 0.0:
+        if xv[i, V4] > 0.0:
             p_ls = max(p_ls, p[2 * i + 1])
 
     for i in range(n_cyl):
@@ -290,9 +290,9 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
                 e[i, E_CAVITATION_VOLUME] = max(e[i, E_CAVITATION_VOLUME], v_void)
                 e[i, E_CAVITATION_STEPS] += 1.0
         q_supply += o[i, O_Q2] + o[i, O_Q4]
-        if xv[i, 1] > 0.0:
+        if xv[i, V2] > 0.0:
             p_ls_now = max(p_ls_now, p1)
-        if xv[i, 3] > 0.0:
+        if xv[i, V4] > 0.0:
             p_ls_now = max(p_ls_now, p2)
 
         # mechanics: the new force, and the work over the last step booked at the step's midpoint,
@@ -318,25 +318,25 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
     else:
         qp = pump_flow(sup, ps, p_ls)[0]
         qr = relief_flow(sup, ps)[0]
-    e[n_cyl, E_PUMP] += (ps - pt) * qp * dt
-    e[n_cyl, E_RELIEF] += (ps - pt) * qr * dt
-    e[n_cyl, E_PUMP_VOLUME] += qp * dt
-    e[n_cyl, E_RELIEF_VOLUME] += qr * dt
-    e[n_cyl, E_SUPPLY_VOLUME] += q_supply * dt
+    e[n_cyl, ES_PUMP] += (ps - pt) * qp * dt
+    e[n_cyl, ES_RELIEF] += (ps - pt) * qr * dt
+    e[n_cyl, ES_PUMP_VOLUME] += qp * dt
+    e[n_cyl, ES_RELIEF_VOLUME] += qr * dt
+    e[n_cyl, ES_VOLUME] += q_supply * dt
     if q_supply > 0.0 and p_ls_now > 0.0:
-        e[n_cyl, E_LS] += (p_ls_now + sup[SP_LSMARGIN] - pt) * q_supply * dt
-    e[n_cyl, E_NEWTON_MAX] = max(e[n_cyl, E_NEWTON_MAX], float(it))
-    o[n_cyl, O_PS], o[n_cyl, O_QPUMP], o[n_cyl, O_QRELIEF] = ps, qp, qr
-    o[n_cyl, O_QSUPPLY], o[n_cyl, O_PLS], o[n_cyl, O_ITERATIONS] = q_supply, p_ls_now, float(it)
+        e[n_cyl, ES_LS] += (p_ls_now + sup[SP_LSMARGIN] - pt) * q_supply * dt
+    e[n_cyl, ES_NEWTON_MAX] = max(e[n_cyl, ES_NEWTON_MAX], float(it))
+    o[n_cyl, OS_PS], o[n_cyl, OS_QPUMP], o[n_cyl, OS_QRELIEF] = ps, qp, qr
+    o[n_cyl, OS_QSUPPLY], o[n_cyl, OS_PLS], o[n_cyl, OS_ITERATIONS] = q_supply, p_ls_now, float(it)
 
     if status == STATUS_NOT_CONVERGED:
-        e[n_cyl, E_NOT_CONVERGED] += 1.0
+        e[n_cyl, ES_NOT_CONVERGED] += 1.0
     for j in range(n):
         if not math.isfinite(y[j]) or y[j] > fl[FL_PGUARD]:
             status = STATUS_DIVERGED
         if j != s or not ideal:
-            e[n_cyl, E_P_MAX] = max(e[n_cyl, E_P_MAX], y[j])
-            e[n_cyl, E_P_MIN] = min(e[n_cyl, E_P_MIN], y[j])
+            e[n_cyl, ES_P_MAX] = max(e[n_cyl, ES_P_MAX], y[j])
+            e[n_cyl, ES_P_MIN] = min(e[n_cyl, ES_P_MIN], y[j])
     for j in range(n):
         void_new = dt * r[j] if (j != s and y[j] <= pcav and r[j] > 0.0) else 0.0
         # compression at the step's midpoint pressure: g_mid V dG (= V (g_k^2 - g_(k-1)^2) / (2 beta) without air)
@@ -348,8 +348,8 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
         dp = y[j] - p[j]
         integration = 0.5 * dp * (vol_new[j] - vol[j] + vol_new[j] * d_g)
         if j == s:
-            e[n_cyl, E_SUPPLY_COMPRESSION] += compression
-            e[n_cyl, E_SUPPLY_INTEGRATION] += integration
+            e[n_cyl, ES_COMPRESSION] += compression
+            e[n_cyl, ES_INTEGRATION] += integration
         else:
             e[j // 2, E_COMPRESSION] += compression
             e[j // 2, E_INTEGRATION] += integration
@@ -417,8 +417,8 @@ class HydraulicNetwork:
         self.xdot_valve[:] = 0.0
         self.u_play[:] = 0.0
         self.energy[:] = 0.0
-        self.energy[self.n, E_P_MAX] = -np.inf
-        self.energy[self.n, E_P_MIN] = np.inf
+        self.energy[self.n, ES_P_MAX] = -np.inf
+        self.energy[self.n, ES_P_MIN] = np.inf
 
     def step(self, lengths, velocities, volts, force_out=None) -> int:
         """One plant step (see `hydraulic_step`); returns a STATUS_* code. Forces go to `force_out`

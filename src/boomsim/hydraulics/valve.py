@@ -38,6 +38,8 @@ from boomsim.hydraulics.orifice import orifice_flow, transition_pressure
 from boomsim.params import param
 
 N_CARTRIDGES = 5
+#: a cartridge's index in a programmable valve's arrays: the paper's valve number minus one (Fig. 1)
+V1, V2, V3, V4, V5 = range(N_CARTRIDGES)
 #: (upstream node, downstream node) of each cartridge, positive flow direction (eq. 4).
 CARTRIDGE_PORTS = (("head", "tank"), ("supply", "head"), ("head", "rod"), ("supply", "rod"), ("rod", "tank"))
 
