@@ -7,7 +7,7 @@
    `mujoco.mj_step` calls of the same compiled model at the same timestep, interleaved in this one process;
    the median of the repeats. Resets are not in the step cost (printed apart). Target (issue 10): <= 4.
 2. Vector env: env steps per second of `gymnasium.vector.AsyncVectorEnv` with 2 environments in 2 worker
-   processes, against 1 in 1, the same per-env work; printed with what this machine's cores give 2
+   processes, against 1 in 1, the same per-env work, medians of interleaved repeats; printed with what this machine's cores give 2
    independent processes against 1 (bare MuJoCo stepping, and env steps without a vector env), which
    bounds what any vector env can reach here.
    Target (issue 10): >= 1.7.
@@ -131,6 +131,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--steps", type=int, default=2000, help="env steps per repeat")
     ap.add_argument("--vector-steps", type=int, default=3000)
+    ap.add_argument("--vector-repeats", type=int, default=3)
     ap.add_argument("--target", type=float, default=4.0)
     ap.add_argument("--vector-target", type=float, default=1.7)
     args = ap.parse_args()
@@ -154,12 +155,17 @@ def main() -> int:
           f"{1e6 * statistics.median(bares):.1f} us; reset: {1e3 * statistics.median(reset_costs):.1f} ms")
     print(f"ratio env step / {repeat} bare mj_step: {ratio:.2f} (median of {args.repeats}; per repeat: "
           f"{', '.join(f'{x:.2f}' for x in ratios)}; target <= {args.target:g})")
-    one = vector_throughput(args.scenario, 1, args.vector_steps)
-    two = vector_throughput(args.scenario, 2, args.vector_steps)
+    # interleaved repeats, medians: one measurement of each swung from 0.9 to 1.9 on these shared vCPUs
+    ones, twos = [], []
+    for _ in range(args.vector_repeats):
+        ones.append(vector_throughput(args.scenario, 1, args.vector_steps))
+        twos.append(vector_throughput(args.scenario, 2, args.vector_steps))
+    one, two = statistics.median(ones), statistics.median(twos)
     ceiling = bare_ceiling(model, 300_000)
     env_ceiling = process_ceiling(_env_worker, (args.scenario, args.steps))
     scaling = two / one
-    print(f"AsyncVectorEnv: 1 worker {one:.0f} env steps/s, 2 workers {two:.0f} env steps/s; "
+    print(f"AsyncVectorEnv: 1 worker {one:.0f} env steps/s, 2 workers {two:.0f} env steps/s (medians of "
+          f"{args.vector_repeats}: {', '.join(f'{a:.0f}/{b:.0f}' for a, b in zip(ones, twos))}); "
           f"ratio {scaling:.2f} (target >= {args.vector_target:g})")
     print(f"this machine, 2 processes / 1 at once: bare mj_step {ceiling:.2f}, env steps without a vector env "
           f"{env_ceiling:.2f}")
