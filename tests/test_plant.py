@@ -215,3 +215,26 @@ def test_entrained_air_softens_the_oil_as_the_air_law_says(p0, alpha):
         h = 1e-3 * p
         assert (compliance(row, p + h)[0] - compliance(row, p - h)[0]) / (2 * h) == \
             pytest.approx(compliance(row, p)[1], rel=1e-6)
+
+
+def test_hose_compliance_softens_the_chamber_as_a_series_spring():
+    """2 m hoses of beta_hose = 0.5 GPa on the trapped bench: it rings at Merritt's w_h with each chamber's
+    1 / beta_eff = 1 / beta + V_hose / (V beta_hose), the hose a capacitance beside the oil's."""
+    sets = ["bench.cylinder.hose_length_head=2.0", "bench.cylinder.hose_length_rod=2.0",
+            "bench.cylinder.hose_bulk_modulus=5.0e8"]
+    r = run("bench_natural_frequency", *sets)
+    s = r.scenario
+    t, v, x = r.column("time_s"), r.column("bench.v_m_s"), r.column("bench.x_m")
+    crossings = t[np.nonzero(np.diff(np.sign(v)))[0]]
+    w_measured = math.pi / np.mean(np.diff(crossings))
+    cyl, beta = s.hydraulics.cylinders["bench"], s.hydraulics.fluid.bulk_modulus
+    v1, v2 = cyl.volumes(float(np.mean(x)))
+    v_hose = cyl.hose_area * 2.0
+    beta1 = 1.0 / (1.0 / beta + v_hose / (v1 * 5.0e8))
+    beta2 = 1.0 / (1.0 / beta + v_hose / (v2 * 5.0e8))
+    w_series = math.sqrt((cyl.head_area ** 2 * beta1 / v1 + cyl.rod_area ** 2 * beta2 / v2) / s.bench.mass)
+    assert w_measured == pytest.approx(w_series, rel=3e-3)
+    rigid = cyl.natural_frequency(float(np.mean(x)), s.bench.mass, beta)
+    assert w_measured < 0.95 * rigid                                  # the hoses are what moved it
+    e = r.summary["energy"]
+    assert abs(e["balance_residual"]) < 1e-8                         # the swelling is booked as storage

@@ -225,7 +225,7 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
         if require_all:        # the bench's moving mass is bench.mass: its cylinder has none of its own
             _require_all(Cylinder, cyl_t[n], f"{where}.cylinders.{n}", optional=(
                 "moving_mass", "port_relief_pressure", "port_relief_gain", "anticavitation_pressure",
-                "anticavitation_gain"))         # port valves: off unless the bench sets them
+                "anticavitation_gain", "hose_bulk_modulus"))         # port valves: off unless the bench sets them
             if "moving_mass" in cyl_t[n]:
                 raise InputError(f"{where}.cylinders.{n}.moving_mass", "not on the bench: set bench.mass")
         cylinders[n] = build(Cylinder, cyl_t[n], f"{where}.cylinders.{n}")

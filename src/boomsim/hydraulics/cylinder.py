@@ -17,6 +17,10 @@ Friction is the smooth Stribeck + Coulomb + viscous law of Simscape's Translatio
     F_friction = sqrt(2e) (F_brk - F_C) exp(-(v/v_St)^2) v/v_St + F_C tanh(v/v_C) + b v,
     v_St = sqrt(2) v_brk,  v_C = v_brk / 10
 
+Hose compliance: each chamber's hose swells with pressure, a capacitance C = V_hose / beta_hose [m^3/Pa]
+beside the fluid's V / beta_e (`hose_bulk_modulus`; 0: rigid). Over a chamber of volume V with oil of
+beta, the two act as one effective bulk modulus 1 / beta_eff = 1 / beta + V_hose / (V beta_hose).
+
 Leakage is laminar: internal Q_int = C_int (p_1 - p_2), external Q_ext,i = C_ext (p_i - p_t) from each chamber.
 
 Each chamber port has a relief and an anti-cavitation check valve to tank, as on a real arm's valve block
@@ -41,8 +45,8 @@ from boomsim.params import param
 MIN_VOLUME_FRACTION = 0.05
 
 (CP_A1, CP_A2, CP_STROKE, CP_LCLOSED, CP_VD1, CP_VD2, CP_BVISC, CP_FC, CP_FBRK, CP_VBRK, CP_CINT,
- CP_CEXT, CP_PREL, CP_GREL, CP_PAC, CP_GAC) = range(16)
-CP_SIZE = 16
+ CP_CEXT, CP_PREL, CP_GREL, CP_PAC, CP_GAC, CP_CHOSE1, CP_CHOSE2) = range(18)
+CP_SIZE = 18
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -60,6 +64,9 @@ class Cylinder:
     hose_length_head: float = param("m", 0.0, 100.0, doc="hose length valve -> head port", default=1.0)
     hose_length_rod: float = param("m", 0.0, 100.0, doc="hose length valve -> rod port", default=1.0)
     hose_inner_diameter: float = param("m", 0.0, 1.0, lo_open=True, doc="hose bore (3/4 in)", default=0.01905)
+    hose_bulk_modulus: float = param("Pa", 0.0, 1e12, doc="the hoses' own stiffness, their volume's change with "
+                                     "pressure (V_hose / beta_hose of compliance per chamber, on top of the "
+                                     "fluid's); 0: rigid, or counted in the fluid's bulk modulus", default=0.0)
     viscous_friction: float = param("N s/m", 0.0, 1e7, doc="viscous friction b", default=0.0)
     coulomb_friction: float = param("N", 0.0, 1e6, doc="Coulomb friction F_C", default=0.0)
     breakaway_friction: float = param("N", 0.0, 1e6, doc="breakaway (static) friction F_brk >= F_C", default=0.0)
@@ -119,6 +126,9 @@ class Cylinder:
         row[CP_CINT], row[CP_CEXT] = self.internal_leakage, self.external_leakage
         row[CP_PREL], row[CP_GREL] = self.port_relief_pressure, self.port_relief_gain
         row[CP_PAC], row[CP_GAC] = self.anticavitation_pressure, self.anticavitation_gain
+        if self.hose_bulk_modulus > 0.0:
+            row[CP_CHOSE1] = self.hose_area * self.hose_length_head / self.hose_bulk_modulus
+            row[CP_CHOSE2] = self.hose_area * self.hose_length_rod / self.hose_bulk_modulus
         return row
 
 

@@ -43,7 +43,7 @@ import math
 import numpy as np
 from numba import njit
 
-from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CINT, CP_LCLOSED, chamber_volumes,
+from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CHOSE1, CP_CINT, CP_LCLOSED, chamber_volumes,
                                          friction_force, port_valve_flow)
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK, compliance
 from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
@@ -94,9 +94,11 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old
         jac[:, :] = 0.0
     for j in range(n):
         g_new, dg = compliance(fl, y[j])
-        r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (g_new - compliance(fl, p_old[j])[0]) + void_old[j]) / dt
+        c_hose = 0.0 if j == s else cyl[j // 2, CP_CHOSE1 + j % 2]     # the hose's own capacitance [m^3/Pa]
+        r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (g_new - compliance(fl, p_old[j])[0])
+                + c_hose * (y[j] - p_old[j]) + void_old[j]) / dt
         if want_jac:
-            jac[j, j] = vol_new[j] * dg / dt
+            jac[j, j] = (vol_new[j] * dg + c_hose) / dt
     for i in range(n_cyl):
         h, rd = 2 * i, 2 * i + 1
         # cartridge c: flow from node a to node b (-1 = tank)
@@ -340,12 +342,14 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
     for j in range(n):
         void_new = dt * r[j] if (j != s and y[j] <= pcav and r[j] > 0.0) else 0.0
         # compression at the step's midpoint pressure: g_mid V dG (= V (g_k^2 - g_(k-1)^2) / (2 beta) without air)
-        d_g = compliance(fl, y[j])[0] - compliance(fl, p[j])[0]
+        dp = y[j] - p[j]
+        c_hose = 0.0 if j == s else cyl[j // 2, CP_CHOSE1 + j % 2]
+        # the stored volume change of the node: the fluid's V dG and the hoses' swelling C dp
+        d_g = compliance(fl, y[j])[0] - compliance(fl, p[j])[0] + c_hose * dp / vol_new[j]
         compression = vol_new[j] * (0.5 * (y[j] + p[j]) - pt) * d_g
         # backward Euler's own dissipation: the flows act at the step's end pressure g_k, the piston and the
         # compression are booked at its midpoint; the node's eq. 2 times (g_k - g_mid) = dp / 2 is what
         # that leaves, 1/2 dp (dV + V dG) (module doc)
-        dp = y[j] - p[j]
         integration = 0.5 * dp * (vol_new[j] - vol[j] + vol_new[j] * d_g)
         if j == s:
             e[n_cyl, ES_COMPRESSION] += compression
