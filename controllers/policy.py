@@ -29,7 +29,6 @@ class ControllerPolicy:
         if base.action_kind != "volts" or base.action_repeat != 1:
             raise ValueError("a controller policy needs the environment's action='volts' and action_repeat=1 "
                              f"(got {base.action_kind!r}, {base.action_repeat})")
-        self.env = base
         self.controller = controller
         n = len(base.cylinders)
         self.sensors = SensorReadings(n)

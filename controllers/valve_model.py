@@ -70,7 +70,8 @@ def opening_command(row, volts):
 @njit(cache=True)
 def opening_lag(row, volts, x):
     """The modelled opening one sample later, the command `volts` held over the sample."""
-    return opening_command(row, volts) + row[VM_LAG] * (x - opening_command(row, volts))
+    x_cmd = opening_command(row, volts)
+    return x_cmd + row[VM_LAG] * (x - x_cmd)
 
 
 @njit(cache=True)

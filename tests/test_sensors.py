@@ -61,26 +61,16 @@ def test_encoder_quantisation_rounds_to_the_nearest_step():
     assert abs(np.mean(all_err)) < 0.25 * res
 
 
-class Counter:
+class Counter(Recorder):
     """Commands valve 1 of the first cylinder with the sample's index (x 0.01 V: below the deadband, so the
-    plant stays as it is) and records what it commanded."""
+    plant stays as it is) and records what it commanded, in `rows`."""
 
     name = "counter"
-    telemetry_names = ()
-
-    def __init__(self):
-        self.sent = []
-
-    def reset(self, info):
-        self.sent.clear()
 
     def step(self, t, sensors, volts):
         volts[:] = 0.0
-        volts[0, 0] = 0.01 * (len(self.sent) + 1)
-        self.sent.append(volts[0, 0])
-
-    def telemetry(self, out):
-        pass
+        volts[0, 0] = 0.01 * (len(self.rows) + 1)
+        self.rows.append(volts[0, 0])
 
 
 @pytest.mark.parametrize("delay", [0, 1, 3])
@@ -89,7 +79,7 @@ def test_a_computation_delay_holds_each_command_back_that_many_samples(delay):
     ctrl = Counter()
     r = Simulation(s, controller=ctrl).run()
     applied = r.column(f"{r.plant.names[0]}.u_v1_V")           # one row per control sample here
-    sent = np.array(ctrl.sent)
+    sent = np.array(ctrl.rows)
     assert len(applied) == len(sent) == 51
     assert np.array_equal(applied[delay:], sent[:len(sent) - delay])
     assert np.all(applied[:delay] == 0.0)                      # nothing was computed yet: valves shut

@@ -46,7 +46,7 @@ P_N, P_KIND, P_DEADZONE, P_PTANK, P_SIZE = range(5)
 B_SLOT = 0                     # index of the joint's action row (-1: passive)
 B_CMAX = 1                     # command_max of cartridges 1..5 [V]
 B_QMAX = 6                     # flow scale of the "flows" action [m^3/s]
-B_VP = 7                       # nominal inverse-map rows (5 x 4: K, p_tr, deadband, command_max)
+B_VP = 7                       # nominal inverse-map rows (5 x 4: K, DP_REG, deadband, command_max)
 B_SIZE = B_VP + 20
 # state layout: started flag, the reference's start angle per joint (the first encoder reading), the action
 S_STARTED = 0

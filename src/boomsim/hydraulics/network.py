@@ -85,7 +85,7 @@ def _cartridge_nodes(c, head, rod, supply):
 
 
 @njit(cache=True)
-def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old, dt, p_ls, r, jac, want_jac):
+def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, g_old, void_old, dt, p_ls, r, jac, want_jac):
     """Residuals r (m^3/s) of all nodes at pressures y, and their Jacobian when want_jac."""
     pt = fl[FL_PTANK]
     n = 2 * n_cyl + 1
@@ -95,7 +95,7 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, void_old
     for j in range(n):
         g_new, dg = compliance(fl, y[j])
         c_hose = 0.0 if j == s else cyl[j // 2, CP_CHOSE1 + j % 2]     # the hose's own capacitance [m^3/Pa]
-        r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (g_new - compliance(fl, p_old[j])[0])
+        r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (g_new - g_old[j])
                 + c_hose * (y[j] - p_old[j]) + void_old[j]) / dt
         if want_jac:
             jac[j, j] = (vol_new[j] * dg + c_hose) / dt
@@ -183,7 +183,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
     last friction force [N].
     Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), sup (SP_SIZE,), fl (FL_SIZE,).
     Outputs: e (N+1, E_SIZE) accumulated energies, o (N+1, O_SIZE) this step's signals, force_out (N,) [N].
-    Scratch (no allocation per step): work (8, 2N+1), jac (2N+1, 2N+1).
+    Scratch (no allocation per step): work (9, 2N+1), jac (2N+1, 2N+1).
     """
     n_cyl = lengths.shape[0]
     n = 2 * n_cyl + 1
@@ -211,6 +211,9 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
             xv[i, c], xvd[i, c] = poppet_step(row, x_cmd, xv[i, c], xvd[i, c])
 
     vol_new, r, r_try, y, y_try, scale, rhs, d = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
+    g_old = work[8]                  # G(p) at the step's start: the same for every Newton iteration
+    for j in range(n):
+        g_old[j] = compliance(fl, p[j])[0]
     for i in range(n_cyl):
         x = lengths[i] - cyl[i, CP_LCLOSED]
         v1, v2, clamped = chamber_volumes(cyl[i], x)
@@ -226,7 +229,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
     it = 0
     while it < _MAX_IT:
         it += 1
-        _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r, jac, True)
+        _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, g_old, void, dt, p_ls, r, jac, True)
         merit0 = 0.0
         for j in range(n):
             if (ideal and j == s) or (j != s and y[j] <= pcav and r[j] > 0.0):   # held: d_j = 0
@@ -250,7 +253,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
         while True:
             for j in range(n):
                 y_try[j] = max(y[j] + alpha * d[j], pcav) if j != s else y[j] + alpha * d[j]
-            _assemble(y_try, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r_try, jac, False)
+            _assemble(y_try, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, g_old, void, dt, p_ls, r_try, jac, False)
             merit = 0.0
             for j in range(n):
                 if rhs[j] != 0.0 and not (j != s and y_try[j] <= pcav and r_try[j] > 0.0):
@@ -261,7 +264,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
         y[:] = y_try
 
     # converged pressures: final flows, outputs, energy
-    _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, void, dt, p_ls, r, jac, False)
+    _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, g_old, void, dt, p_ls, r, jac, False)
     p_ls_now = 0.0
     q_supply = 0.0
     for i in range(n_cyl):
@@ -345,7 +348,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
         dp = y[j] - p[j]
         c_hose = 0.0 if j == s else cyl[j // 2, CP_CHOSE1 + j % 2]
         # the stored volume change of the node: the fluid's V dG and the hoses' swelling C dp
-        d_g = compliance(fl, y[j])[0] - compliance(fl, p[j])[0] + c_hose * dp / vol_new[j]
+        d_g = compliance(fl, y[j])[0] - g_old[j] + c_hose * dp / vol_new[j]
         compression = vol_new[j] * (0.5 * (y[j] + p[j]) - pt) * d_g
         # backward Euler's own dissipation: the flows act at the step's end pressure g_k, the piston and the
         # compression are booked at its midpoint; the node's eq. 2 times (g_k - g_mid) = dp / 2 is what
@@ -403,7 +406,7 @@ class HydraulicNetwork:
         self.energy = np.zeros((self.n + 1, E_SIZE))
         self.outputs = np.zeros((self.n + 1, O_SIZE))
         self.force = np.zeros(self.n)
-        self._work = np.zeros((8, n_nodes))
+        self._work = np.zeros((9, n_nodes))
         self._jac = np.zeros((n_nodes, n_nodes))
 
     def reset(self, lengths, p_head, p_rod, p_supply=None) -> None:
