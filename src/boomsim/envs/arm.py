@@ -59,7 +59,7 @@ import gymnasium as gym
 import numpy as np
 
 from boomsim.cosim import Simulation
-from boomsim.envs.actions import ACTION_KINDS, HeldAction, action_offset, observe
+from boomsim.envs.actions import ACTION_KINDS, ACTION_WIDTH, HeldAction, action_offset, observe
 from boomsim.errors import InputError
 from boomsim.hydraulics.network import ES_LS, ES_PUMP, O_X
 from boomsim.scenario import read_toml, scenario_from_table, set_value
@@ -182,7 +182,8 @@ class BoomSimEnv(gym.Env):
         self.episode = self.sim.start(sink=sink, keep=False, hold=self.action_repeat)
         self._held_state = held.kernel_state
         off = action_offset(len(self.cylinders))
-        self._action_state = held.kernel_state[off:off + 5 * len(self.active)].reshape(len(self.active), 5)
+        na = len(self.active)
+        self._action_state = held.kernel_state[off:off + ACTION_WIDTH * na].reshape(na, ACTION_WIDTH)
         self._kparams = held.kernel_params
         self._obs = np.zeros(self.observation_space.shape)
         net, pm, d = self.sim.plant.net, self.sim.plant.pm, self.sim.plant.data
