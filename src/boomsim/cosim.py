@@ -397,7 +397,8 @@ class Episode:
                       self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.cmds, self.tele,
                       rec, disturb)
         self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
-                              getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt)
+                              getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt,
+                              control_rows=max(1, sim.n_ctrl // n_row))
         self.kept: list = []
         self.flushed = 0                                 # rows handed over so far
         self.status, self.message = None, ""             # None while the run goes on

@@ -3,8 +3,11 @@
 The run loop hands over each chunk of signal rows (at the run's internal row rate: every control sample,
 and every recording sample if those are finer) and forgets it; `RunStats` keeps, per cylinder, the extremes
 and the time at an end stop, and for a feedback controller's joints the tracking errors (max |e|, RMS),
-the time in each working mode, the mode switches and the supply energy each joint's valves drew in each
-mode ((p_s - p_t)(Q_v2 + Q_v4), summed over rows times the row period). A NaN in a signal propagates to its
+the time in each working mode, the mode switches (in all, and the most in one motion segment: from the start
+of one move of the joint's reference to the start of the next) and the supply energy each joint's valves
+drew in each mode ((p_s - p_t)(Q_v2 + Q_v4), summed over rows times the row period). While every tracked
+joint's reference is at rest (unchanged over a control period) it averages the supply power: what a
+controller draws holding still, where a limit cycle shows. A NaN in a signal propagates to its
 extreme, as a NumPy reduction over the whole run would; a joint whose reference is NaN throughout (passive)
 gets no tracking metrics.
 """
@@ -27,7 +30,8 @@ def _nan_max(a: float, b: float) -> float:
 class RunStats:
     """Accumulates the statistics `cosim.summarize` reports (module doc). `update(rows)` per chunk."""
 
-    def __init__(self, columns: list[str], cylinders, strokes, mode_names, p_tank: float, row_dt: float):
+    def __init__(self, columns: list[str], cylinders, strokes, mode_names, p_tank: float, row_dt: float,
+                 control_rows: int = 1):
         self.columns = columns
         self.ix = {name: i for i, name in enumerate(columns)}
         self.cylinders = tuple(cylinders)
@@ -40,8 +44,13 @@ class RunStats:
         self.joint = {c: {"q_min": math.inf, "q_max": -math.inf, "ph_max": -math.inf, "pr_max": -math.inf,
                           "at_stop": 0} for c in self.cylinders}
         self.track = {c: {"any_ref": False, "err_max": -math.inf, "err_sq": 0.0, "n": 0, "modes": {},
-                          "draw": {}, "switches": 0, "last_mode": None}
+                          "draw": {}, "switches": 0, "last_mode": None, "segment": 0,
+                          "per_segment": np.zeros(1, dtype=np.int64),
+                          "was_moving": False}
                       for c in self.cylinders if f"ctrl.{c}.q_ref_rad" in self.ix}
+        self.control_rows = max(1, int(control_rows))      # rows per control sample (the reference's rate)
+        self.ref_tail: dict[str, np.ndarray] = {}           # the last control_rows references of each joint
+        self.hold = {"n": 0, "cp": 0.0, "ls": 0.0}
 
     def update(self, rows: np.ndarray) -> None:
         if not len(rows):
@@ -58,11 +67,19 @@ class RunStats:
             j["ph_max"] = _nan_max(j["ph_max"], np.max(rows[:, ix[f"{c}.p_head_Pa"]]))
             j["pr_max"] = _nan_max(j["pr_max"], np.max(rows[:, ix[f"{c}.p_rod_Pa"]]))
             j["at_stop"] += int(np.count_nonzero((x < 0.0) | (x > self.strokes[c])))
+        at_rest = None
         for c, tr in self.track.items():
             ref = rows[:, ix[f"ctrl.{c}.q_ref_rad"]]
             if np.all(np.isnan(ref)):                 # a passive joint (no reference): no tracking metrics
                 continue
             tr["any_ref"] = True
+            # at rest: the reference equals its value one control period earlier (the first rows compare
+            # with the run's first reference: a run starts at rest)
+            tail = self.ref_tail.get(c, np.full(self.control_rows, ref[0]))
+            both = np.concatenate([tail, ref])
+            rest = both[self.control_rows:] == both[:-self.control_rows]
+            self.ref_tail[c] = both[-self.control_rows:]
+            at_rest = rest if at_rest is None else (at_rest & rest)
             err = rows[:, ix[f"{c}.q_rad"]] - ref
             tr["err_max"] = _nan_max(tr["err_max"], np.max(np.abs(err)))
             tr["err_sq"] += float(np.sum(err ** 2))
@@ -76,10 +93,24 @@ class RunStats:
                 sel = mode == k
                 tr["modes"][int(k)] = tr["modes"].get(int(k), 0) + int(np.count_nonzero(sel))
                 tr["draw"][int(k)] = tr["draw"].get(int(k), 0.0) + float(np.sum(draw[sel]))
-            tr["switches"] += int(np.count_nonzero(np.diff(mode)))
-            if tr["last_mode"] is not None and tr["last_mode"] != mode[0]:
-                tr["switches"] += 1
+            prev = mode[0] if tr["last_mode"] is None else tr["last_mode"]
+            switched = np.diff(np.concatenate([[prev], mode])) != 0
+            tr["switches"] += int(np.count_nonzero(switched))
+            # segments: a new one at each start of a move (rest -> moving)
+            moving = ~rest
+            starts = moving & ~np.concatenate([[tr["was_moving"]], moving[:-1]])
+            seg = tr["segment"] + np.cumsum(starts)
+            per = np.zeros(int(seg[-1]) + 1, dtype=np.int64)
+            per[:len(tr["per_segment"])] = tr["per_segment"]
+            np.add.at(per, seg[switched], 1)
+            tr["per_segment"], tr["segment"] = per, int(seg[-1])
+            tr["was_moving"] = bool(moving[-1])
             tr["last_mode"] = int(mode[-1])
+        if at_rest is not None and np.any(at_rest):
+            h = self.hold
+            h["n"] += int(np.count_nonzero(at_rest))
+            h["cp"] += float(np.sum(rows[at_rest, ix["supply.power_cp_W"]]))
+            h["ls"] += float(np.sum(rows[at_rest, ix["supply.power_ls_W"]]))
 
     def joint_summary(self, c: str) -> dict:
         """q_min_rad, q_max_rad, end_stop_time_s, p_head_max_Pa, p_rod_max_Pa (NaN without rows)."""
@@ -107,5 +138,10 @@ class RunStats:
                 out["supply_cp_by_mode_J"][name] = tr["draw"][k] * self.row_dt
                 per_mode[name] = per_mode.get(name, 0.0) + out["supply_cp_by_mode_J"][name]
             out["mode_switches"] = tr["switches"]
+            out["mode_switches_per_segment_max"] = int(np.max(tr["per_segment"]))
         if per_mode:
             summary["energy"]["per_mode_cp_J"] = per_mode
+        if self.hold["n"]:
+            n = self.hold["n"]
+            summary["hold"] = {"time_s": n * self.row_dt, "supply_cp_W": self.hold["cp"] / n,
+                               "supply_ls_W": self.hold["ls"] / n}
