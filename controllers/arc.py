@@ -33,8 +33,8 @@ import numpy as np
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
-                                    H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
-                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
+                                    H_HOLD, H_HOLDV, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCMIN, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
@@ -57,6 +57,13 @@ GAINS = {
     # (+240 J per hold, measured)
     "k3": (J_K3, "1/s", 100.0, 0.0, 1e4, "force error feedback (Q_2Lds1, eq. 34)"),
     "ks3": (J_KS3, "1/s", 20.0, 0.0, 1e4, "robust term Q_2Lds2 (eq. 36)"),
+    # the ripple detector that lowers the force and off-side loop gains on a poppet slower than the datasheet
+    # (arc_kernel._detune)
+    "oscillation_pressure": (J_OSCP, "Pa", 5.0e5, 0.0, 1e8,
+                             "force-error ripple (RMS, on the head area) that lowers the loop gains; 0: never"),
+    "oscillation_frequency": (J_OSCW, "rad/s", 50.0, 1.0, 1e4, "ripple detector: high-pass corner"),
+    "detune_time": (J_OSCT, "s", 0.1, 1e-3, 1e3, "time constant of the gain reduction while rippling"),
+    "detune_min": (J_OSCMIN, "1", 0.25, 0.01, 1.0, "least loop-gain scale"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
     "gamma_torque": (J_GD, "N m/rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
@@ -119,6 +126,9 @@ MODES = {
     "reverse_flow_threshold": (H_VSET, "m^3/s", 0.0, 0.0, 1.0,
                                "a chamber flow against the mode's direction opens the other two metering "
                                "cartridges only above this (sec. 3.1 closes them: large; 0: by flow sign)"),
+    "hold_band": (H_HOLD, "rad", 2.0e-3, 0.0, 1.0,
+                  "reference at rest: valves shut within half of this, control resumes past it (0: never hold)"),
+    "hold_speed": (H_HOLDV, "rad/s", 0.02, 0.0, 10.0, "a joint enters the hold only slower than this"),
 }
 
 
@@ -189,6 +199,7 @@ class ArcController:
                 jp[idx] = number(value, lo, hi, field, unit)
             jp[J_FIL:J_FIL + 6] = filter_coefficients(jp[J_WF], jp[J_ZF], info.control_dt)
             jp[J_FEST:J_FEST + 6] = filter_coefficients(jp[J_WE], 1.0, info.control_dt)
+            jp[J_FOSC:J_FOSC + 6] = filter_coefficients(jp[J_OSCW], 0.7, info.control_dt)
             jp[J_EST] = laws[law]
             # the hydraulic estimator's block
             jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = filter_coefficients(jp[J_WH], 1.0, info.control_dt)
@@ -228,7 +239,7 @@ class FourWayArc(ArcController):
 class Pid(ArcController):
     name = "pid"
     kind = KIND_PID
-    produces = ("q_ref_rad",)
+    produces = ("q_ref_rad", "holding")
 
 
 __all__ = ["ArcController", "FourWayArc", "Pid", "GAINS", "MODES", "MODE_NAMES"]

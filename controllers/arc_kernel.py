@@ -50,17 +50,18 @@ MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_rege
 
 # ---- header of the parameter array
 (H_N, H_KIND, H_DT, H_PTANK, H_POFF, H_TAUREF, H_DWELL, H_VON, H_FBAND, H_DPON, H_DPOFF, H_GWMIN,
- H_QDZ, H_FMARGIN, H_VSET) = range(15)
-H_RB = 15                                   # rigid-body row follows
+ H_QDZ, H_FMARGIN, H_VSET, H_HOLD, H_HOLDV) = range(17)
+H_RB = 17                                   # rigid-body row follows
 
 H_SIZE = H_RB + RB_SIZE
 # ---- per joint block
 (J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
  J_BMIN, J_BMAX, J_QMIN, J_QMAX, J_WP, J_WF, J_ZF, J_M0, J_D0, J_B0, J_KP, J_KI, J_KD, J_KV, J_UDB,
- J_NSEG, J_EST, J_WE, J_GME, J_UFG, J_WH) = range(37)
-J_FIL = 37                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
+ J_NSEG, J_EST, J_WE, J_GME, J_UFG, J_WH, J_OSCP, J_OSCW, J_OSCT, J_OSCMIN) = range(41)
+J_FIL = 41                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
 J_FEST = J_FIL + 6                          # the estimator's regressor filter, same form
-J_HE = J_FEST + 6                           # the hydraulic estimator's block (controllers.hydraulic_estimator)
+J_FOSC = J_FEST + 6                         # the ripple detector's filter, same form (module doc, 3c)
+J_HE = J_FOSC + 6                           # the hydraulic estimator's block (controllers.hydraulic_estimator)
 J_CK = J_HE + hest.HP_SIZE                  # cylinder kinematics row
 J_VALVES = J_CK + CK_SIZE                   # 5 x (K, DP_REG, v_deadband, v_max): controllers.valve_model
 J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
@@ -69,14 +70,16 @@ J_PERIOD = J_SEG + 3 * MAX_SEG              # the segments repeat with this peri
 J_SIZE = J_PERIOD + 1
 # ---- per joint state
 (S_INIT, S_QF, S_QDF, S_M, S_D, S_B, S_QH, S_QR, S_MODE, S_TSW, S_PREF, S_DIR, S_CLS, S_REGEN, S_SWITCHES,
- S_FD, S_INT, S_Q0, S_EQ, S_EQD, S_EU, S_EUD, S_EG, S_EGD) = range(24)
-S_HE = 24                                   # the hydraulic estimator's state block
+ S_FD, S_INT, S_Q0, S_EQ, S_EQD, S_EU, S_EUD, S_EG, S_EGD, S_LAM, S_RLP, S_RLPD, S_RMS, S_HOLD) = range(29)
+S_HE = 29                                   # the hydraulic estimator's state block
 S_SIZE = S_HE + hest.HS_SIZE
 EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
 PHI_NORM = 20.0                             # m^2/s^2: regressor scale of the normalised prediction-error law
 # ---- per joint telemetry
 TELEMETRY = ("q_ref_rad", "mode", "payload_hat_kg", "torque_hat_Nm", "beta_hat_Pa", "force_cmd_N", "force_N",
-             "p_offside_ref_Pa", "flow_gain_v1", "flow_gain_v2", "flow_gain_v3", "flow_gain_v4", "flow_gain_v5")
+             "p_offside_ref_Pa", "flow_gain_v1", "flow_gain_v2", "flow_gain_v3", "flow_gain_v4", "flow_gain_v5",
+             "loop_gain_scale", "holding")
+RIPPLE_AVERAGE_TIME = 0.03                  # s: mean-square window of the ripple detector (~3 periods at 15 Hz)
 T_SIZE = len(TELEMETRY)
 
 
@@ -273,6 +276,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_M], st[S_D], st[S_B] = jp[J_M0], jp[J_D0], jp[J_B0]
             st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
+            st[S_LAM], st[S_RLP], st[S_RLPD], st[S_RMS], st[S_HOLD] = 1.0, 0.0, 0.0, 0.0, 0.0
             hest.reset(jp[J_HE:J_HE + hest.HP_SIZE], st[S_HE:S_HE + hest.HS_SIZE], p1, p2)
         # 2. velocity: state-variable filter on the encoder, discretised exactly (zero-order hold on q), so
         # that it stays stable for any w_f dt (explicit Euler diverges past w_f dt ~ 1: 500 rad/s at 500 Hz)
@@ -293,7 +297,12 @@ def controller_step(t, sensors, state, params, volts, tele):
             continue
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
         te[0] = qd
+        holding = _hold(hp, st, q[i] - qd, qd_dot, qdot) and not first   # first: the mode is chosen
+        te[T_SIZE - 1] = 1.0 if holding else 0.0
         if kind == KIND_PID:
+            if holding:                      # in position: valves shut, the integrator kept
+                te[1] = M_FOURWAY
+                continue
             e = qd - q[i]
             u = jp[J_KP] * e + jp[J_KI] * st[S_INT] + jp[J_KD] * (qd_dot - qdot) + jp[J_KV] * qd_dot
             if -1.0 < u < 1.0:
@@ -321,8 +330,26 @@ def controller_step(t, sensors, state, params, volts, tele):
         m_lo, m_hi = max(m_lo, jp[J_MMIN]), min(m_hi, jp[J_MMAX])
         if m_shared_at < 0:
             m_shared_at = i
+        if holding:
+            # in position: valves shut (they hold the load), the payload law goes on (a still arm is a clean
+            # static measurement), T_n is frozen (z2 is noise), the estimator's valve observer sees them shut
+            te[1] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
+            # bumpless resumption: the off-side reference restarts from the measured pressure, as at a switch
+            mode = int(st[S_MODE])
+            st[S_PREF] = p2 if (mode == M_ER or mode == M_RO or mode == M_ROR) else p1
+            te[2], te[3], te[4], te[5], te[6] = st[S_M], st[S_D], st[S_B], f_d, force
+            te[7] = st[S_PREF] if kind == KIND_PV else np.nan
+            for c in range(5):
+                te[8 + c] = vp[4 * c] / jp[J_VALVES + 4 * c]
+            te[13] = st[S_LAM]
+            if jp[J_EST] == EST_PREDICTION:
+                _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
+            continue
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
         z3 = force - f_d
+        lam = _detune(jp, st, z3 / a1, first, dt)
+        if qd_dot != 0.0:                    # moving: full gains (tracking needs them; the ripple is held)
+            lam = 1.0
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
         qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
         h = 1e-4
@@ -337,11 +364,17 @@ def controller_step(t, sensors, state, params, volts, tele):
         fm = force_command(jp, rb, joint, qm, qdot - h * qddot_c, t - h, st[S_Q0], st[S_M], st[S_D], ck,
                            qdd_other)[0]
         fdot_c = (fp - fm) / (2.0 * h)
-        fdot_target = fdot_c - (jp[J_K3] + jp[J_KS3]) * z3 - jp[J_W23] * r / m_tot * z2
+        fdot_model = fdot_c - jp[J_W23] * r / m_tot * z2
+        fdot_fb = -lam * (jp[J_K3] + jp[J_KS3]) * z3
         beta = st[S_B]
+        # the feedback terms are turned into flow with the nominal beta, the model terms with beta_hat: the
+        # loop gain is then k3 beta / beta_nom whatever the estimate does (unmodelled valve lag biases it low,
+        # which raised the gain, then the limit cycle biased it further: a Rohrs-type loop, measured)
+        fdot_target = fdot_model + fdot_fb * beta / jp[J_B0]
         te[1], te[2], te[3], te[4], te[5], te[6] = 0.0, st[S_M], st[S_D], beta, f_d, force
         for c in range(5):              # the flow gains the inverse maps use (nominal: 1)
             te[8 + c] = vp[4 * c] / jp[J_VALVES + 4 * c]
+        te[13] = lam
         if kind == KIND_FOUR_WAY:
             # F' = beta [u g(sign u) - (A1^2/V1 + A2^2/V2) xdot]; solve for u, adapt beta on psi = F'/beta
             c_x = a1 * a1 / v1 + a2 * a2 / v2
@@ -355,7 +388,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             psi = u * g - c_x * xdot
             _linked_pair(vp, volts, i, u, jp[J_UDB])
             if jp[J_EST] == EST_PREDICTION:
-                _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot)
+                _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
             else:
                 _tracking_beta(jp, st, beta, psi, z3, dt)
             te[1] = M_FOURWAY
@@ -385,7 +418,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             q_head = a1 * xdot + v1 * (fdot_target + a2 * pref_dot) / (a1 * beta)
             psi = a1 * (q_head - a1 * xdot) / v1
             e_p = p2 - st[S_PREF]
-            kp = v2 * jp[J_WP] / beta
+            kp = lam * v2 * jp[J_WP] / jp[J_B0]
             q_rod = -a2 * xdot + v2 * pref_dot / beta - st[S_QR] - kp * e_p
             # in retract-overrunning regeneration valve 5 vents the rod: nothing regulates p2, so theta_Q
             # (eq. 18) is held; integrating p2 - P_ref there wound it to its bound in every paper run, and
@@ -396,7 +429,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             q_rod = -a2 * xdot + v2 * (a1 * pref_dot - fdot_target) / (a2 * beta)
             psi = -a2 * (q_rod + a2 * xdot) / v2
             e_p = p1 - st[S_PREF]
-            kp = v1 * jp[J_WP] / beta
+            kp = lam * v1 * jp[J_WP] / jp[J_B0]
             q_head = a1 * xdot + v1 * pref_dot / beta - st[S_QH] - kp * e_p
             st[S_QH] = min(max(st[S_QH] + dt * jp[J_GQ] * e_p / v1, jp[J_QMIN]), jp[J_QMAX])
         # 3e. chamber flows -> cartridges of the mode -> volts (valve c's flow is positive in its port direction)
@@ -428,7 +461,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             volts[i, 0] = flow_to_volts(vp[0:4], -q_head, p1 - pt, qdz_ret)
             volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz_ret)
         if jp[J_EST] == EST_PREDICTION:
-            _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot)
+            _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
         else:
             # the tracking law only while the working flow is realisable: well above the dead zone and no
             # cartridge saturated (flow the valves cannot deliver would read as a softer fluid)
@@ -440,6 +473,48 @@ def controller_step(t, sensors, state, params, volts, tele):
             if abs(q_work) > 3.0 * qdz and not saturated:
                 _tracking_beta(jp, st, beta, psi, z3, dt)
     _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
+
+
+@njit(cache=True)
+def _hold(hp, st, z1, qd_dot, qdot):
+    """In-position hold (load holding, as a mobile machine's valves do with the lever at neutral): with the
+    reference at rest, a joint within half of `hold_band` of it and slower than `hold_speed` has all its
+    cartridges shut, and leaves the hold when the error passes `hold_band` or the reference moves. A shut
+    valve holds the load with no supply flow; tracking at rest instead keeps every cartridge at the edge of
+    its deadband, where any loop with too little margin for the real poppets cycles (measured: 800 W)."""
+    band = hp[H_HOLD]
+    if band <= 0.0 or qd_dot != 0.0:
+        st[S_HOLD] = 0.0
+    elif st[S_HOLD] != 0.0:
+        if abs(z1) > band:
+            st[S_HOLD] = 0.0
+    elif abs(z1) < 0.5 * band and abs(qdot) < hp[H_HOLDV]:
+        st[S_HOLD] = 1.0
+    return st[S_HOLD] != 0.0
+
+
+@njit(cache=True)
+def _detune(jp, st, ripple_now, first, dt):
+    """The loop-gain scale lambda (0 < lambda_min <= lambda <= 1) of the force and off-side pressure feedback.
+
+    Those loops are integrators closed through the poppets: for a response w_n^2 / (s^2 + 2 zeta w_n s + w_n^2)
+    the Routh bound is k < 2 zeta w_n (k: the loop's gain in 1/s). The defaults keep it for the datasheet
+    valve (25 Hz, zeta 0.8: 251 1/s) but not for a poppet a third as fast, which the controller cannot know
+    beforehand; past the bound the loop settles into a limit cycle near w_n (measured: 16 Hz, +-2 MPa,
+    ~800 W at rest). The ripple of the force error above `oscillation_frequency` (as pressure on the head
+    area, RMS over RIPPLE_AVERAGE_TIME) reveals it; while it exceeds `oscillation_pressure`, lambda falls
+    with time constant `detune_time`. It never rises again in a run: a gain that once cycled stays lowered."""
+    if jp[J_OSCP] <= 0.0:
+        return 1.0
+    if first:
+        st[S_RLP], st[S_RLPD] = ripple_now, 0.0
+    filter2(jp[J_FOSC:J_FOSC + 6], st, S_RLP, ripple_now)
+    hf = ripple_now - st[S_RLP]                          # what the low-pass leaves: the ripple
+    a = math.exp(-dt / RIPPLE_AVERAGE_TIME)
+    st[S_RMS] = a * st[S_RMS] + (1.0 - a) * hf * hf
+    if st[S_RMS] > jp[J_OSCP] * jp[J_OSCP]:
+        st[S_LAM] = max(st[S_LAM] * math.exp(-dt / jp[J_OSCT]), jp[J_OSCMIN])
+    return st[S_LAM]
 
 
 @njit(cache=True)
@@ -488,10 +563,13 @@ def _tracking_beta(jp, st, beta, psi, z3, dt):
 
 
 @njit(cache=True)
-def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
-    """beta_e (theta_3) and the cartridges' flow gains from the chamber pressures (hydraulic_estimator)."""
+def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
+    """beta_e (theta_3) and the cartridges' flow gains from the chamber pressures (hydraulic_estimator).
+    `learn` only while the reference moves: at rest the valves work at the edge of their deadband (settling,
+    small corrections out of the hold), where the datasheet model is least true (measured: each correction
+    out of a hold moved beta_hat by ~1.5 %)."""
     he = st[S_HE:S_HE + hest.HS_SIZE]
-    hest.step(jp[J_HE:J_HE + hest.HP_SIZE], he, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot)
+    hest.step(jp[J_HE:J_HE + hest.HP_SIZE], he, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn)
     st[S_B] = hest.beta_hat(jp[J_HE:J_HE + hest.HP_SIZE], he)
 
 

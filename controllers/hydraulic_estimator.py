@@ -122,9 +122,9 @@ def _project(hp, st):
 
 
 @njit(cache=True)
-def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
-    """One control sample: modelled flows from the observer, filters, two RLS updates (head, rod), projection,
-    then the observer advanced over the next period with the commands volts_i just set."""
+def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn=True):
+    """One control sample: modelled flows from the observer, filters, two RLS updates (head, rod; only with
+    `learn`), projection, then the observer advanced over the next period with the commands volts_i just set."""
     vr = hp[HP_VROWS:HP_VROWS + 5 * VM_SIZE]
     fa = hp[HP_FIL:HP_FIL + 6]
     drops = (p1 - pt, ps - p1, p1 - p2, ps - p2, p2 - pt)          # Fig. 1: each cartridge's port drop
@@ -138,9 +138,9 @@ def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot):
     f0, f1, f2, f3, f4 = st[HS_F], st[HS_F + 2], st[HS_F + 4], st[HS_F + 6], st[HS_F + 8]
     fv = st[HS_V]
     scale = 1.0 / (hp[HP_BNOM] * FLOW_SCALE)
-    if p1 > P_VALID and max(abs(f0), abs(f1), abs(f2), abs(a1 * fv)) > EXCITATION:
+    if learn and p1 > P_VALID and max(abs(f0), abs(f1), abs(f2), abs(a1 * fv)) > EXCITATION:
         _rls(hp, st, (-f0, f1, -f2, 0.0, 0.0, -a1 * fv), v1 * st[HS_P1 + 1] * scale)
-    if p2 > P_VALID and max(abs(f2), abs(f3), abs(f4), abs(a2 * fv)) > EXCITATION:
+    if learn and p2 > P_VALID and max(abs(f2), abs(f3), abs(f4), abs(a2 * fv)) > EXCITATION:
         _rls(hp, st, (0.0, 0.0, f2, f3, -f4, a2 * fv), v2 * st[HS_P2 + 1] * scale)
     _project(hp, st)
     for c in range(5):

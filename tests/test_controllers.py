@@ -287,10 +287,12 @@ def test_offside_adaptation_holds_while_regeneration_vents_the_rod():
 
 
 #: Pa, margins over the measured RMS of (off-side pressure - reference) on the modes tour: extend resistive
-#: 37 / 55 kPa (boom / stick), extend overrunning 128 kPa (stick), retract resistive 20 kPa (stick),
-#: retract overrunning 44 kPa (boom); the reference is 0.5 MPa and up
-OFFSIDE_RMS_BOUND = {"extend_resistive": 85e3, "extend_overrunning": 200e3, "retract_resistive": 35e3,
-                     "retract_overrunning": 70e3}
+#: 27 / 93 kPa (boom / stick: the stick's 0.1 s in it as its move starts), extend overrunning 171 kPa (stick),
+#: retract resistive 21 kPa (stick), retract overrunning 62 kPa (boom); the reference is 0.5 MPa and up. The
+#: loop's gain is set on the nominal beta (robust to the estimate): on this plant's softer oil it is looser
+#: than on beta_hat (it was 37 / 55, 128, 20, 44 kPa)
+OFFSIDE_RMS_BOUND = {"extend_resistive": 120e3, "extend_overrunning": 220e3, "retract_resistive": 35e3,
+                     "retract_overrunning": 90e3}
 
 #: the modes tour without regeneration visits the four non-regenerative modes (with it, ER, RR, EOR, ROR)
 NO_REGENERATION = "control.pv-arc.modes.regen_on=1e7"
@@ -324,7 +326,8 @@ def test_the_papers_valve_sets_use_only_their_two_cartridges():
 def test_off_side_pressure_follows_its_reference_in_each_mode():
     """The pressure ARC (eqs. 6-18) holds the off-side chamber (the rod when the head works: extend
     resistive, retract overrunning; the head otherwise) on its reference in every mode it runs in, after
-    the 50 ms of each switch's bumpless approach. Bounds: margins over the measured RMS per mode."""
+    the 50 ms of each switch's (and each hold's end's) bumpless approach. Bounds: margins over the measured
+    RMS per mode."""
     rms = {}
     for regen in (True, False):
         r, sig = _tour(*([] if regen else [NO_REGENERATION]))
@@ -336,16 +339,18 @@ def test_off_side_pressure_follows_its_reference_in_each_mode():
 
 
 def _offside_rms(sig, rms):
-    """RMS of (off-side pressure - its reference) per (joint, mode), outside the 50 ms after each switch."""
+    """RMS of (off-side pressure - its reference) per (joint, mode), outside the 50 ms after each switch and
+    outside the in-position hold (its valves are shut: nothing regulates)."""
     from controllers.arc import MODE_NAMES
     t = sig["time_s"]
     for joint in ("boom", "stick"):
         mode = sig[f"ctrl.{joint}.mode"].astype(int)
         settled = np.ones(len(t), bool)
-        for ts in t[1:][np.diff(mode) != 0]:
+        holding = sig[f"ctrl.{joint}.holding"]
+        for ts in t[1:][(np.diff(mode) != 0) | (np.diff(holding) < 0)]:      # a switch, or the hold's end
             settled &= ~((t >= ts) & (t < ts + 0.05))
         for k, name in enumerate(MODE_NAMES[:5]):
-            rows = (mode == k) & settled
+            rows = (mode == k) & settled & (holding == 0.0)
             if name == "extend_overrunning_regeneration" or rows.sum() < 50:
                 continue
             head_works = name in ("extend_resistive", "retract_overrunning")
@@ -370,3 +375,70 @@ def test_a_mode_switch_hands_the_force_over_bumplessly():
             near |= (t >= ts) & (t < ts + 0.05)
         active = np.isfinite(err) & (t > 0.5)
         assert err[near & active].max() < 2.0 * np.percentile(err[~near & active], 99) + 200.0, joint
+
+
+SLOW_POPPETS = "hydraulics.valves.bandwidth=12.0"         # half the datasheet's 25 Hz: 2 zeta w_n = 121 1/s
+
+
+def _paper(*overrides):
+    r = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", list(overrides))).run()
+    return r, r.summary
+
+
+def test_poppets_half_as_fast_as_the_datasheet_do_not_cycle():
+    """Issue 9: with 12 Hz poppets the force loop (gain 160 1/s with its backstepping part) is past the
+    Routh bound 2 zeta w_n = 121 1/s. Each of the three measures counts: without the hold and the ripple
+    detector the boom draws 186 W at rest (a 16 Hz pressure cycle), with the detector alone 23 W, with both
+    1 W; tracking stays within 0.0033 rad and the cycle's energy within 5 % of the nominal plant's."""
+    _, nominal = _paper()
+    r, both = _paper(SLOW_POPPETS)
+    _, detector = _paper(SLOW_POPPETS, "control.pv-arc.modes.hold_band=0")
+    _, neither = _paper(SLOW_POPPETS, "control.pv-arc.modes.hold_band=0",
+                        "control.pv-arc.gains.oscillation_pressure=0")
+    assert neither["hold"]["supply_cp_W"] > 120.0                              # measured 186 W
+    assert detector["hold"]["supply_cp_W"] < 40.0                              # measured 23 W
+    assert both["hold"]["supply_cp_W"] < 5.0                                   # measured 1.1 W
+    assert max(s["joints"]["boom"]["max_abs_error_rad"] for s in (both, detector, neither)) < 0.005
+    assert both["energy"]["supply_cp_J"] < 1.08 * nominal["energy"]["supply_cp_J"]     # 2253 against 2146 J
+    assert np.nanmin(r.column("ctrl.boom.loop_gain_scale")) == pytest.approx(0.25)  # detuned to detune_min
+
+
+def test_the_ripple_detector_leaves_the_datasheet_plant_alone():
+    """On the paper's plant (datasheet poppets) the gains stay full: the detector sees no ripple."""
+    r, _ = _paper()
+    assert np.all(r.column("ctrl.boom.loop_gain_scale") == 1.0)
+
+
+def test_a_joint_in_position_holds_with_its_valves_shut_and_leaves_the_hold_when_pushed():
+    """The reference at rest, the boom within half the hold band: every cartridge at 0 V (measured: 99.97 %
+    of the rest time held, the rest is the settling after each move). The shut valves are stiff: the
+    disturbance scenario's 150 N at the tip deflects the held boom by 0.6 mrad (oil compliance), within the
+    default band; with a 0.5 mrad band the push's reversal takes it out and control resumes."""
+    r, s = _paper()
+    t, holding = r.column("time_s"), r.column("ctrl.boom.holding")
+    rest = (t < 0.5) | ((t > 3.5) & (t < 5.5)) | (t > 8.5)
+    assert holding[rest].mean() > 0.99 and not np.any(holding[~rest & (t > 0.6) & (t < 3.4)])
+    volts = sum(np.abs(r.column(f"boom.u_v{c}_V")) for c in range(1, 6))
+    assert np.all(volts[holding == 1.0] == 0.0)
+    assert s["hold"]["supply_cp_W"] < 0.1                                      # measured 0.02 W
+    path = SCENARIOS / "disturbance_tip_push.toml"
+    for band, leaves in ((2e-3, False), (5e-4, True)):
+        pushed = Simulation(load_scenario(path, [f"control.pv-arc.modes.hold_band={band}"])).run()
+        t, holding = pushed.column("time_s"), pushed.column("ctrl.boom.holding")
+        during = (t > 1.0) & (t < 3.0)                                         # the push, the boom at rest
+        assert holding[t < 1.0][-1] == 1.0 and np.any(np.diff(holding[during]) < 0) == leaves, band
+        assert pushed.summary["joints"]["boom"]["max_abs_error_rad"] < 0.005       # measured 0.0027, 0.0037
+
+
+def test_the_summary_hold_power_and_switches_per_move_are_the_signals():
+    """summary.hold is the mean supply power over the rows whose reference did not change over a control
+    period; mode_switches_per_segment_max counts the switches from one move's start to the next's."""
+    r, s = _paper("control.pv-arc.modes.hold_band=0")
+    ref, power = r.column("ctrl.boom.q_ref_rad"), r.column("supply.power_cp_W")
+    rest = np.concatenate([[True], ref[1:] == ref[:-1]])
+    assert s["hold"]["supply_cp_W"] == pytest.approx(power[rest].mean(), rel=1e-12)
+    assert s["hold"]["time_s"] == pytest.approx(rest.sum() * 1e-3)
+    mode = r.column("ctrl.boom.mode")
+    starts = np.nonzero(~rest[1:] & rest[:-1])[0] + 1                        # each move's first row
+    per_move = [np.count_nonzero(np.diff(mode[a:b])) for a, b in zip([0, *starts], [*starts, len(mode)])]
+    assert s["joints"]["boom"]["mode_switches_per_segment_max"] == max(per_move) == 1

@@ -60,7 +60,10 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     for j in ("swing", "boom", "stick"):
         js = summary["joints"][j]
         assert js["max_abs_error_rad"] < 0.004                          # measured 0.0010 / 0.0022 / 0.0029
-        assert js["mode_switches"] <= 2 * 120 + 2                       # two per cycle (out, back)
+        # two per cycle (out, back); the swing, whose load is its own inertia, leaves regeneration and
+        # re-enters it in a few of its 240 moves (measured: 250 switches, at most 3 in one move)
+        assert js["mode_switches"] <= 2 * 120 + 15
+        assert js["mode_switches_per_segment_max"] <= 3
         e = np.abs(s[f"{j}.q_rad"] - s[f"ctrl.{j}.q_ref_rad"])
         first, last = e[hold & (cycle < 10)].max(), e[hold & (cycle >= 110)].max()
         assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.22-0.47 mrad, no growth

@@ -68,7 +68,8 @@ def test_the_largest_seed_is_accepted_and_seeds_are_not_rounded_through_a_float(
 
     assert main(["check", str(PAPER), "--set", f"run.seed={2**63 - 1}"]) == 0
     # the feedback controller reads the noisy transducers: another seed, other valve commands
-    a, b = (Simulation(load_scenario(PAPER, [f"run.seed={s}", "run.duration=0.3"])).run() for s in (2**62, 2**62 + 1))
+    # 0.8 s: the move starts at 0.5 s (before it the valves are shut in the hold, whatever the noise)
+    a, b = (Simulation(load_scenario(PAPER, [f"run.seed={s}", "run.duration=0.8"])).run() for s in (2**62, 2**62 + 1))
     assert a.summary["seed"] == 2**62 and b.summary["seed"] == 2**62 + 1
     assert not (a.column("boom.u_v2_V") == b.column("boom.u_v2_V")).all()
 
