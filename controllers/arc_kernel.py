@@ -15,13 +15,15 @@ Per joint and per sample (dt = the control period), in this order; the derivatio
       eq. 19, as mass and torque), projection;
    c. ARC motion, step 2 (eqs. 29-36): flow into the working chamber so that F tracks F_d, with beta_e
       (theta_3) and the cartridges' flow gains identified from the pressures (controllers.hydraulic_estimator)
-      or, with adaptation = "tracking", the paper's gradient law, by projection;
+      or, with adaptation = "tracking", the paper's gradient law, by projection; the feedback terms on the
+      nominal beta, lowered at rest by the ripple detector (`_detune`);
    d. ARC pressure control of the off-side chamber (eqs. 6-18): model compensation (11), robust feedback
       (12, 15), adaptation of theta_Q (18) with projection;
    e. pressure-compensated inverse valve mappings: chamber flows -> the mode's cartridges -> volts;
    kind FOUR_WAY: steps b-c with a four-way valve (meter-in and meter-out linked, no cross port), as in
    Yao et al. 2000: one spool command u, cartridges 2+5 (u > 0) or 4+1 (u < 0) at the same opening;
    kind PID: u = Kp e + Ki int(e) + Kd edot + Kv qdot_d on the same linked cartridges.
+   Every kind: a joint in position with its reference at rest holds with its valves shut (`_hold`).
 
 All parameters arrive in one flat float64 array (layout below), the state in another; nothing here can see
 the plant.

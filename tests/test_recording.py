@@ -99,8 +99,9 @@ def test_the_camera_frames_the_whole_workspace(tmp_path):
 
 
 @pytest.mark.parametrize("controller,absent,present", [
-    ("pid", ("/boom/mode", "/boom/force", "/boom/estimates"), ("/boom/angle",)),
-    ("4way-arc", ("/boom/mode", "/boom/pressure/offside_reference"), ("/boom/force", "/boom/estimates/beta_Pa")),
+    ("pid", ("/boom/mode/index", "/boom/force", "/boom/estimates"), ("/boom/angle", "/boom/mode/holding")),
+    ("4way-arc", ("/boom/mode/index", "/boom/pressure/offside_reference"),
+     ("/boom/force", "/boom/estimates/beta_Pa", "/boom/mode/holding", "/boom/mode/loop_gain_scale")),
 ])
 def test_a_run_shows_only_what_its_controller_produces(controller, absent, present, tmp_path):
     path = _record(tmp_path, "paper_boom_50lb", f'control.controller="{controller}"')

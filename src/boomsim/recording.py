@@ -8,7 +8,8 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
     /<robot>/...                 the arm from its URDF (static), moved by joint transforms in /transforms/<joint>
     /cylinders/<name>            each cylinder drawn as a line between its two pins
     /<joint>/angle               q [rad] (and the controller's reference when it has one)
-    /<joint>/mode, /force, /estimates/*   the controller's working mode, force command and measured force,
+    /<joint>/mode/*, /force, /estimates/*   the controller's working mode, hold and loop-gain scale, force
+                                 command and measured force,
                                  parameter estimates (known telemetry names; any other under /controller)
     /<joint>/pressure            P1 head, P2 rod [Pa] (and the off-side reference)
     /<joint>/valve_opening       x_v1..x_v5 [fraction]
@@ -53,7 +54,9 @@ _TELEMETRY_ROUTES = {
     "p_offside_ref_Pa": ("pressure/offside_reference", "off-side reference"),
     "force_cmd_N": ("force/command", "command F_d"),
     "force_N": ("force/measured", "measured P1 A1 - P2 A2"),
-    "mode": ("mode", "mode index"),
+    "mode": ("mode/index", "mode index"),
+    "holding": ("mode/holding", "in-position hold (1: valves shut)"),
+    "loop_gain_scale": ("mode/loop_gain_scale", "force and off-side loop gain scale"),
     "payload_hat_kg": ("estimates/payload_kg", "payload estimate [kg]"),
     "torque_hat_Nm": ("estimates/torque_Nm", "lumped torque estimate [N m]"),
     "beta_hat_Pa": ("estimates/beta_Pa", "bulk modulus estimate [Pa]"),
@@ -96,8 +99,8 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
     for c in cylinders:
         mine = {t.partition(".")[2] for t in telemetry if t.startswith(f"{c}.")}
         views = [rrb.TimeSeriesView(origin=f"/{c}/angle", name=f"{c}: angle [rad]")]
-        if "mode" in mine:
-            views.append(rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: working mode"))
+        if "mode" in mine or "holding" in mine:
+            views.append(rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: working mode, hold, loop gain"))
         if "force_cmd_N" in mine:
             views.append(rrb.TimeSeriesView(origin=f"/{c}/force", name=f"{c}: cylinder force [N]"))
         views += [rrb.TimeSeriesView(origin=f"/{c}/pressure", name=f"{c}: pressures [Pa]"),
