@@ -36,7 +36,7 @@ from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, 
                                     H_HOLD, H_HOLDV, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCMIN, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
-                                    J_UDB, J_VALVES, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients as filter_coefficients
@@ -206,7 +206,7 @@ class ArcController:
             jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
             jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
-            jp[J_VALVES:J_VALVES + 20] = inverse_map_rows(nominal, joint, info.control_dt).ravel()
+            jp[J_VALVES:J_VALVES + J_VALVES_SIZE] = inverse_map_rows(nominal, joint, info.control_dt).ravel()
             for c, valve in enumerate(nominal.valves[joint]):
                 jp[J_HE + hest.HP_VROWS + VM_SIZE * c:J_HE + hest.HP_VROWS + VM_SIZE * (c + 1)] = \
                     valve_row(valve, info.control_dt)

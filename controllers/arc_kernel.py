@@ -36,10 +36,11 @@ import math
 import numpy as np
 from numba import carray, cfunc, njit
 
-from controllers.valve_model import flow_to_volts, model_flow  # noqa: F401  (flow_to_volts: used below)
+from controllers.valve_model import VM_K, VM_UDB, VM_UMAX, flow_to_volts, model_flow
 from controllers import hydraulic_estimator as hest
 from controllers.filters import filter2
 from controllers.base import KERNEL_SIGNATURE, Kernel
+from boomsim.layout import Layout
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  GRAVITY,
                                  RB_CB, RB_CS, RB_CTURRET, RB_IB, RB_IS, RB_ITURRET, RB_LB, RB_LS, RB_MB, RB_MS,
@@ -50,39 +51,88 @@ MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_rege
               "retract_overrunning", "retract_overrunning_regeneration", "four_way")
 (M_ER, M_EO, M_EOR, M_RR, M_RO, M_ROR, M_FOURWAY) = range(7)
 
-# ---- header of the parameter array
-(H_N, H_KIND, H_DT, H_PTANK, H_POFF, H_TAUREF, H_DWELL, H_VON, H_FBAND, H_DPON, H_DPOFF, H_GWMIN,
- H_QDZ, H_FMARGIN, H_VSET, H_HOLD, H_HOLDV) = range(17)
-H_RB = 17                                   # rigid-body row follows
-
-H_SIZE = H_RB + RB_SIZE
-# ---- per joint block
-(J_INDEX, J_ACTIVE, J_K1, J_K2, J_KS2, J_K3, J_KS3, J_W23, J_GM, J_GD, J_GB, J_GQ, J_MMIN, J_MMAX, J_DMIN, J_DMAX,
- J_BMIN, J_BMAX, J_QMIN, J_QMAX, J_WP, J_WF, J_ZF, J_M0, J_D0, J_B0, J_KP, J_KI, J_KD, J_KV, J_UDB,
- J_NSEG, J_EST, J_WE, J_GME, J_UFG, J_WH, J_OSCP, J_OSCW, J_OSCT, J_OSCMIN) = range(41)
-J_FIL = 41                                  # encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)
-J_FEST = J_FIL + 6                          # the estimator's regressor filter, same form
-J_FOSC = J_FEST + 6                         # the ripple detector's filter, same form (module doc, 3c)
-J_HE = J_FOSC + 6                           # the hydraulic estimator's block (controllers.hydraulic_estimator)
-J_CK = J_HE + hest.HP_SIZE                  # cylinder kinematics row
-J_VALVES = J_CK + CK_SIZE                   # 5 x (K, DP_REG, v_deadband, v_max): controllers.valve_model
-J_SEG = J_VALVES + 20                       # segments: (t0, t1, q1) x MAX_SEG
+IM_W = 4                                    # an inverse-map row: VM_K, VM_DPREG, VM_UDB, VM_UMAX of valve_model
+CV1, CV2, CV3, CV4, CV5 = range(5)          # the cartridges (Fig. 1): 1 A->T, 2 P->A, 3 A<->B, 4 P->B, 5 B->T
 MAX_SEG = 16
-J_PERIOD = J_SEG + 3 * MAX_SEG              # the segments repeat with this period [s] (0: once)
-J_SIZE = J_PERIOD + 1
-# ---- per joint state
-(S_INIT, S_QF, S_QDF, S_M, S_D, S_B, S_QH, S_QR, S_MODE, S_TSW, S_PREF, S_DIR, S_CLS, S_REGEN, S_SWITCHES,
- S_FD, S_INT, S_Q0, S_EQ, S_EQD, S_EU, S_EUD, S_EG, S_EGD, S_LAM, S_RLP, S_RLPD, S_RMS, S_HOLD) = range(29)
-S_HE = 29                                   # the hydraulic estimator's state block
-S_SIZE = S_HE + hest.HS_SIZE
 EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
 PHI_NORM = 20.0                             # m^2/s^2: regressor scale of the normalised prediction-error law
-# ---- per joint telemetry
-TELEMETRY = ("q_ref_rad", "mode", "payload_hat_kg", "torque_hat_Nm", "beta_hat_Pa", "force_cmd_N", "force_N",
-             "p_offside_ref_Pa", "flow_gain_v1", "flow_gain_v2", "flow_gain_v3", "flow_gain_v4", "flow_gain_v5",
-             "loop_gain_scale", "holding")
 RIPPLE_AVERAGE_TIME = 0.03                  # s: mean-square window of the ripple detector (~3 periods at 15 Hz)
-T_SIZE = len(TELEMETRY)
+
+# The kernel's arrays, declared (boomsim.layout): each line generates the constant <prefix><NAME> (its offset),
+# and <prefix>SIZE. The units and meanings of the gains are those of controllers.arc.GAINS and MODES.
+HEADER = Layout("H_", [
+    ("n", 1, "1", "number of joint blocks"), ("kind", 1, "1", "KIND_PV, KIND_FOUR_WAY or KIND_PID"),
+    ("dt", 1, "s", "control period"), ("ptank", 1, "Pa", "tank pressure (nominal)"),
+    ("poff", 1, "Pa", "modes.offside_pressure"), ("tauref", 1, "s", "modes.offside_time_constant"),
+    ("dwell", 1, "s", "modes.dwell"), ("von", 1, "m/s", "modes.velocity_threshold"),
+    ("fband", 1, "N", "modes.force_band"), ("dpon", 1, "Pa", "modes.regen_on"),
+    ("dpoff", 1, "Pa", "modes.regen_off"), ("gwmin", 1, "Pa", "modes.working_pressure_min"),
+    ("qdz", 1, "m^3/s", "modes.flow_deadzone"), ("fmargin", 1, "N", "modes.force_margin"),
+    ("vset", 1, "m^3/s", "modes.reverse_flow_threshold"), ("hold", 1, "rad", "modes.hold_band"),
+    ("holdv", 1, "rad/s", "modes.hold_speed"),
+    ("rb", RB_SIZE, "-", "the nominal rigid body (controllers.nominal, RB_*)"),
+])
+globals().update(HEADER.constants())
+JOINT = Layout("J_", [
+    ("index", 1, "1", "the joint: 0 swing, 1 boom, 2 stick"), ("active", 1, "1", "0: passive (valves shut)"),
+    ("k1", 1, "1/s", "gains.k1"), ("k2", 1, "1/s", "gains.k2"), ("ks2", 1, "1/s", "gains.ks2"),
+    ("k3", 1, "1/s", "gains.k3"), ("ks3", 1, "1/s", "gains.ks3"), ("w23", 1, "kg^2 m^2/s^2", "gains.w23"),
+    ("gm", 1, "kg s^2/m^2", "gains.gamma_payload"), ("gd", 1, "N m/rad", "gains.gamma_torque"),
+    ("gb", 1, "1/m^4", "gains.gamma_beta"), ("gq", 1, "m^6/(s^2 Pa)", "gains.gamma_q"),
+    ("mmin", 1, "kg", "gains.payload_min"), ("mmax", 1, "kg", "gains.payload_max"),
+    ("dmin", 1, "N m", "gains.torque_min"), ("dmax", 1, "N m", "gains.torque_max"),
+    ("bmin", 1, "Pa", "gains.beta_min"), ("bmax", 1, "Pa", "gains.beta_max"),
+    ("qmin", 1, "m^3/s", "gains.q_min"), ("qmax", 1, "m^3/s", "gains.q_max"),
+    ("wp", 1, "rad/s", "gains.pressure_bandwidth"), ("wf", 1, "rad/s", "gains.filter_frequency"),
+    ("zf", 1, "1", "gains.filter_damping"), ("m0", 1, "kg", "gains.payload_initial"),
+    ("d0", 1, "N m", "gains.torque_initial"), ("b0", 1, "Pa", "the nominal bulk modulus"),
+    ("kp", 1, "1/rad", "gains.kp"), ("ki", 1, "1/(rad s)", "gains.ki"), ("kd", 1, "s/rad", "gains.kd"),
+    ("kv", 1, "s/rad", "gains.kv"), ("udb", 1, "1", "gains.spool_deadband"),
+    ("nseg", 1, "1", "number of trajectory segments"), ("est", 1, "1", "EST_TRACKING or EST_PREDICTION"),
+    ("we", 1, "rad/s", "gains.estimator_frequency"), ("gme", 1, "kg/(N m s)", "gains.gamma_payload_prediction"),
+    ("ufg", 1, "1", "gains.use_flow_gains"), ("wh", 1, "rad/s", "gains.identification_frequency"),
+    ("oscp", 1, "Pa", "gains.oscillation_pressure"), ("oscw", 1, "rad/s", "gains.oscillation_frequency"),
+    ("osct", 1, "s", "gains.detune_time"), ("oscmin", 1, "1", "gains.detune_min"),
+    ("fil", 6, "-", "encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)"),
+    ("fest", 6, "-", "the payload estimator's regressor filter, same form"),
+    ("fosc", 6, "-", "the ripple detector's filter, same form"),
+    ("he", hest.HP_SIZE, "-", "the hydraulic estimator's block (controllers.hydraulic_estimator, HP_*)"),
+    ("ck", CK_SIZE, "-", "cylinder kinematics (controllers.nominal, CK_*)"),
+    ("valves", 5 * IM_W, "-", "per cartridge an inverse-map row (IM_W wide: controllers.valve_model VM_*)"),
+    ("seg", 3 * MAX_SEG, "s, s, rad", "trajectory segments (t0, t1, q1) x MAX_SEG"),
+    ("period", 1, "s", "the segments repeat with this period (0: once)"),
+])
+globals().update(JOINT.constants())
+STATE = Layout("S_", [
+    ("init", 1, "1", "1 once the joint has started"),
+    ("qf", 2, "rad, rad/s", "encoder filter: angle, velocity (S_QDF = S_QF + 1)"),
+    ("m", 1, "kg", "payload estimate (shared by the joints)"), ("d", 1, "N m", "lumped torque estimate T_n"),
+    ("b", 1, "Pa", "bulk modulus estimate"), ("qh", 1, "m^3/s", "theta_Q of the head (eq. 18)"),
+    ("qr", 1, "m^3/s", "theta_Q of the rod"), ("mode", 1, "1", "working mode (M_*)"),
+    ("tsw", 1, "s", "time of the last switch"), ("pref", 1, "Pa", "off-side pressure reference"),
+    ("dir", 1, "1", "+1 extend, -1 retract"), ("cls", 1, "1", "+1 resistive, -1 overrunning"),
+    ("regen", 1, "1", "1: regenerating"), ("switches", 1, "1", "mode switches so far"),
+    ("int", 1, "rad s", "PID integrator"),
+    ("q0", 1, "rad", "the angle the run started at"),
+    ("eq", 2, "rad, rad/s", "payload estimator filter of q (S_EQD = S_EQ + 1)"),
+    ("eu", 2, "N m, N m/s", "of r F - G0 (S_EUD)"), ("eg", 2, "N m/kg, (N m/kg)/s", "of g lg (S_EGD)"),
+    ("lam", 1, "1", "loop-gain scale (_detune)"),
+    ("rlp", 2, "Pa, Pa/s", "ripple detector low-pass (S_RLPD = S_RLP + 1)"),
+    ("rms", 1, "Pa^2", "ripple mean square"), ("hold", 1, "1", "1: in the in-position hold"),
+    ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
+])
+globals().update(STATE.constants())
+S_QDF, S_EQD, S_EUD, S_EGD, S_RLPD = S_QF + 1, S_EQ + 1, S_EU + 1, S_EG + 1, S_RLP + 1   # the rates
+TELE = Layout("T_", [
+    ("q_ref_rad", 1, "rad", "reference angle"), ("mode", 1, "1", "working mode (M_*)"),
+    ("payload_hat_kg", 1, "kg", "payload estimate"), ("torque_hat_Nm", 1, "N m", "lumped torque estimate"),
+    ("beta_hat_Pa", 1, "Pa", "bulk modulus estimate"), ("force_cmd_N", 1, "N", "force command F_d"),
+    ("force_N", 1, "N", "measured force P1 A1 - P2 A2"), ("p_offside_ref_Pa", 1, "Pa", "off-side reference"),
+    *((f"flow_gain_v{k}", 1, "1", f"valve {k}'s identified flow gain (plant / nominal)") for k in range(1, 6)),
+    ("loop_gain_scale", 1, "1", "lambda of _detune"), ("holding", 1, "1", "1: in the in-position hold"),
+])
+globals().update(TELE.constants())
+TELEMETRY = TELE.names()                    # the per-joint telemetry names, in the kernel's order
 
 
 @njit(cache=True)
@@ -290,7 +340,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         v1 = ck[CK_VD1] + a1 * x
         v2 = ck[CK_VD2] + a2 * (ck[CK_STROKE] - x)
         xdot = r * qdot
-        vp = jp[J_VALVES:J_VALVES + 20]
+        vp = jp[J_VALVES:J_VALVES + 5 * IM_W]
         for c in range(5):
             volts[i, c] = 0.0
         if jp[J_ACTIVE] == 0.0:              # passive: valves shut, nothing to track
@@ -298,25 +348,25 @@ def controller_step(t, sensors, state, params, volts, tele):
                 te[k] = np.nan
             continue
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
-        te[0] = qd
+        te[T_Q_REF_RAD] = qd
         holding = _hold(hp, st, q[i] - qd, qd_dot, qdot) and not first   # first: the mode is chosen
-        te[T_SIZE - 1] = 1.0 if holding else 0.0
+        te[T_HOLDING] = 1.0 if holding else 0.0
         if kind == KIND_PID:
             if holding:                      # in position: valves shut, the integrator kept
-                te[1] = M_FOURWAY
+                te[T_MODE] = M_FOURWAY
                 continue
             e = qd - q[i]
             u = jp[J_KP] * e + jp[J_KI] * st[S_INT] + jp[J_KD] * (qd_dot - qdot) + jp[J_KV] * qd_dot
             if -1.0 < u < 1.0:
                 st[S_INT] += dt * e                                  # anti-windup: integrate unsaturated only
             _linked_pair(vp, volts, i, min(max(u, -1.0), 1.0) * (1.0 if r > 0.0 else -1.0), jp[J_UDB])
-            te[1] = M_FOURWAY
+            te[T_MODE] = M_FOURWAY
             continue
         if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
             # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known)
             vp = vp.copy()
             for c in range(5):
-                vp[4 * c] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
+                vp[IM_W * c + VM_K] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
@@ -335,15 +385,16 @@ def controller_step(t, sensors, state, params, volts, tele):
         if holding:
             # in position: valves shut (they hold the load), the payload law goes on (a still arm is a clean
             # static measurement), T_n is frozen (z2 is noise), the estimator's valve observer sees them shut
-            te[1] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
+            te[T_MODE] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
             # bumpless resumption: the off-side reference restarts from the measured pressure, as at a switch
             mode = int(st[S_MODE])
             st[S_PREF] = p2 if (mode == M_ER or mode == M_RO or mode == M_ROR) else p1
-            te[2], te[3], te[4], te[5], te[6] = st[S_M], st[S_D], st[S_B], f_d, force
-            te[7] = st[S_PREF] if kind == KIND_PV else np.nan
+            te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = st[S_M], st[S_D], st[S_B]
+            te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
+            te[T_P_OFFSIDE_REF_PA] = st[S_PREF] if kind == KIND_PV else np.nan
             for c in range(5):
-                te[8 + c] = vp[4 * c] / jp[J_VALVES + 4 * c]
-            te[13] = st[S_LAM]
+                te[T_FLOW_GAIN_V1 + c] = vp[IM_W * c + VM_K] / jp[J_VALVES + IM_W * c + VM_K]
+            te[T_LOOP_GAIN_SCALE] = st[S_LAM]
             if jp[J_EST] == EST_PREDICTION:
                 _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
             continue
@@ -373,18 +424,19 @@ def controller_step(t, sensors, state, params, volts, tele):
         # loop gain is then k3 beta / beta_nom whatever the estimate does (unmodelled valve lag biases it low,
         # which raised the gain, then the limit cycle biased it further: a Rohrs-type loop, measured)
         fdot_target = fdot_model + fdot_fb * beta / jp[J_B0]
-        te[1], te[2], te[3], te[4], te[5], te[6] = 0.0, st[S_M], st[S_D], beta, f_d, force
+        te[T_MODE], te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = 0.0, st[S_M], st[S_D], beta
+        te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
         for c in range(5):              # the flow gains the inverse maps use (nominal: 1)
-            te[8 + c] = vp[4 * c] / jp[J_VALVES + 4 * c]
-        te[13] = lam
+            te[T_FLOW_GAIN_V1 + c] = vp[IM_W * c + VM_K] / jp[J_VALVES + IM_W * c + VM_K]
+        te[T_LOOP_GAIN_SCALE] = lam
         if kind == KIND_FOUR_WAY:
             # F' = beta [u g(sign u) - (A1^2/V1 + A2^2/V2) xdot]; solve for u, adapt beta on psi = F'/beta
             c_x = a1 * a1 / v1 + a2 * a2 / v2
             need = fdot_target / beta + c_x * xdot
             if need >= 0.0:
-                g = a1 / v1 * _orifice_gain(vp[4:8], ps - p1) + a2 / v2 * _orifice_gain(vp[16:20], p2 - pt)
+                g = a1 / v1 * _orifice_gain(_row(vp, CV2), ps - p1) + a2 / v2 * _orifice_gain(_row(vp, CV5), p2 - pt)
             else:
-                g = a1 / v1 * _orifice_gain(vp[0:4], p1 - pt) + a2 / v2 * _orifice_gain(vp[12:16], ps - p2)
+                g = a1 / v1 * _orifice_gain(_row(vp, CV1), p1 - pt) + a2 / v2 * _orifice_gain(_row(vp, CV4), ps - p2)
             u = need / g if g > 0.0 else 0.0
             u = min(max(u, -1.0), 1.0)
             psi = u * g - c_x * xdot
@@ -393,7 +445,7 @@ def controller_step(t, sensors, state, params, volts, tele):
                 _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
             else:
                 _tracking_beta(jp, st, beta, psi, z3, dt)
-            te[1] = M_FOURWAY
+            te[T_MODE] = M_FOURWAY
             continue
         # 3a. task level: the mode, from the load force the model predicts along the reference (F_d at z1 = z2
         # = 0). Not F_d itself: its feedback terms answer the transient a switch causes, and near zero load the
@@ -414,7 +466,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             p_need = pt + (f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]) / a1
         pref_dot = (max(hp[H_POFF], p_need) - st[S_PREF]) / hp[H_TAUREF]
         st[S_PREF] += dt * pref_dot
-        te[1], te[7] = mode, st[S_PREF]
+        te[T_MODE], te[T_P_OFFSIDE_REF_PA] = mode, st[S_PREF]
         # working chamber flow (step 2) and off-side flow (pressure ARC, eqs. 10-12)
         if head_works:
             q_head = a1 * xdot + v1 * (fdot_target + a2 * pref_dot) / (a1 * beta)
@@ -438,19 +490,19 @@ def controller_step(t, sensors, state, params, volts, tele):
         qdz = hp[H_QDZ]
         if mode == M_EOR:
             q_rh = max(-q_rod, 0.0)                                   # rod -> head through valve 3
-            volts[i, 2] = flow_to_volts(vp[8:12], q_rh, p2 - p1, qdz)   # rod -> head (opening is direction-free)
+            volts[i, CV3] = flow_to_volts(_row(vp, CV3), q_rh, p2 - p1, qdz)   # rod -> head (opening is direction-free)
             if q_rod > 0.0:
-                volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz)
+                volts[i, CV4] = flow_to_volts(_row(vp, CV4), q_rod, ps - p2, qdz)
             rest = q_head - q_rh
-            volts[i, 1] = flow_to_volts(vp[4:8], rest, ps - p1, qdz)
-            volts[i, 0] = flow_to_volts(vp[0:4], -rest, p1 - pt, qdz)
+            volts[i, CV2] = flow_to_volts(_row(vp, CV2), rest, ps - p1, qdz)
+            volts[i, CV1] = flow_to_volts(_row(vp, CV1), -rest, p1 - pt, qdz)
         elif mode == M_ROR:
             q_out = max(-q_head, 0.0)
             q3 = min(q_out, 1.2 * a2 * abs(xdot))
-            volts[i, 2] = flow_to_volts(vp[8:12], q3, p1 - p2, qdz)
-            volts[i, 0] = flow_to_volts(vp[0:4], q_out - q3, p1 - pt, qdz)
-            volts[i, 1] = flow_to_volts(vp[4:8], q_head, ps - p1, qdz)
-            volts[i, 4] = vp[19]                                      # valve 5 fully open (anti-cavitation)
+            volts[i, CV3] = flow_to_volts(_row(vp, CV3), q3, p1 - p2, qdz)
+            volts[i, CV1] = flow_to_volts(_row(vp, CV1), q_out - q3, p1 - pt, qdz)
+            volts[i, CV2] = flow_to_volts(_row(vp, CV2), q_head, ps - p1, qdz)
+            volts[i, CV5] = _row(vp, CV5)[VM_UMAX]                    # valve 5 fully open (anti-cavitation)
         else:
             # sec. 3.1: extending, valve 2 feeds the head and valve 5 drains the rod; retracting, valve 4 feeds
             # the rod and valve 1 drains the head; "the remaining three valves are closed". Here the other two
@@ -458,10 +510,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             extend = mode == M_ER or mode == M_EO
             qdz_ext = qdz if extend else max(qdz, hp[H_VSET])      # the mode's own two cartridges: qdz
             qdz_ret = qdz if not extend else max(qdz, hp[H_VSET])  # the other two: only past the threshold
-            volts[i, 1] = flow_to_volts(vp[4:8], q_head, ps - p1, qdz_ext)
-            volts[i, 4] = flow_to_volts(vp[16:20], -q_rod, p2 - pt, qdz_ext)
-            volts[i, 0] = flow_to_volts(vp[0:4], -q_head, p1 - pt, qdz_ret)
-            volts[i, 3] = flow_to_volts(vp[12:16], q_rod, ps - p2, qdz_ret)
+            volts[i, CV2] = flow_to_volts(_row(vp, CV2), q_head, ps - p1, qdz_ext)
+            volts[i, CV5] = flow_to_volts(_row(vp, CV5), -q_rod, p2 - pt, qdz_ext)
+            volts[i, CV1] = flow_to_volts(_row(vp, CV1), -q_head, p1 - pt, qdz_ret)
+            volts[i, CV4] = flow_to_volts(_row(vp, CV4), q_rod, ps - p2, qdz_ret)
         if jp[J_EST] == EST_PREDICTION:
             _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
         else:
@@ -470,8 +522,8 @@ def controller_step(t, sensors, state, params, volts, tele):
             q_work = q_head if head_works else q_rod
             saturated = False
             for c in range(5):
-                if c != 4 or mode != M_ROR:
-                    saturated = saturated or volts[i, c] >= vp[4 * c + 3]
+                if c != CV5 or mode != M_ROR:
+                    saturated = saturated or volts[i, c] >= vp[IM_W * c + VM_UMAX]
             if abs(q_work) > 3.0 * qdz and not saturated:
                 _tracking_beta(jp, st, beta, psi, z3, dt)
     _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
@@ -588,6 +640,18 @@ def _update_payload(params, state, n, at, dm, m_lo, m_hi):
             state[k * S_SIZE + S_M] = m_new
 
 
+@njit(cache=True, inline="always")
+def _row(vp, c):
+    """Cartridge c's inverse-map row (IM_W wide) of a joint's valve block."""
+    return vp[IM_W * c:IM_W * (c + 1)]
+
+
+@njit(cache=True, inline="always")
+def _spool_volts(row, x):
+    """The command that opens a cartridge to x (0-1) past its deadband (the linked pairs' static map)."""
+    return row[VM_UDB] + x * (row[VM_UMAX] - row[VM_UDB])
+
+
 @njit(cache=True)
 def _linked_pair(vp, volts, i, u, u_deadband):
     """Four-way valve on the cartridges: u > 0 opens 2 (P->A) and 5 (B->T), u < 0 opens 4 (P->B) and 1 (A->T),
@@ -596,11 +660,11 @@ def _linked_pair(vp, volts, i, u, u_deadband):
     if x <= u_deadband:
         return
     if u > 0.0:
-        volts[i, 1] = vp[6] + x * (vp[7] - vp[6])
-        volts[i, 4] = vp[18] + x * (vp[19] - vp[18])
+        volts[i, CV2] = _spool_volts(_row(vp, CV2), x)
+        volts[i, CV5] = _spool_volts(_row(vp, CV5), x)
     else:
-        volts[i, 3] = vp[14] + x * (vp[15] - vp[14])
-        volts[i, 0] = vp[2] + x * (vp[3] - vp[2])
+        volts[i, CV4] = _spool_volts(_row(vp, CV4), x)
+        volts[i, CV1] = _spool_volts(_row(vp, CV1), x)
 
 
 @cfunc(KERNEL_SIGNATURE, cache=True)
@@ -610,3 +674,17 @@ def _arc_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
 
 
 ARC_KERNEL = Kernel(_arc_cfunc)
+
+
+def layout_doc() -> str:
+    """controllers/KERNEL_LAYOUT.md: the kernel's declared arrays."""
+    parts = ["# The ARC kernel's arrays", "",
+             "Generated from the declarations in `controllers/arc_kernel.py`; a test checks it is current. To",
+             "rewrite it: `python -c \"from controllers.arc_kernel import layout_doc; "
+             "open('controllers/KERNEL_LAYOUT.md', 'w').write(layout_doc())\"`.",
+             "Offsets within each array; the parameter array is the header, then one joint block per joint; the",
+             "state and telemetry arrays are one block per joint."]
+    for title, layout in (("Parameter header (H_)", HEADER), ("Joint parameter block (J_)", JOINT),
+                          ("Joint state block (S_)", STATE), ("Joint telemetry (T_): the `ctrl.<joint>.*` signals", TELE)):
+        parts += ["", f"## {title}", "", layout.markdown()]
+    return "\n".join(parts) + "\n"

@@ -201,16 +201,17 @@ MUJOCO_FOR_CONTROLLERS = {"MjSpec", "from_file", "mju_quat2Mat"}
 
 def test_controllers_never_touch_the_plant():
     """Architecture: the controller package imports nothing of the plant (boomsim's hydraulics, model,
-    co-simulation: of boomsim only its InputError), and uses mujoco only to read the nominal URDF (no MjModel,
-    MjData, compile or step)."""
+    co-simulation: of boomsim only its InputError and the array-layout bookkeeping), and uses mujoco only to
+    read the nominal URDF (no MjModel, MjData, compile or step)."""
     for path in (ROOT / "controllers").glob("*.py"):
         tree = ast.parse(path.read_text())
         names = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
         names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         # of boomsim only the one-line input errors: no plant code (hydraulics, model, co-simulation), so the
         # controllers' valve and fluid model is their own datasheet model (controllers/valve_model.py)
-        assert all(n == "boomsim.errors" for n in names if n.split(".")[0] == "boomsim"), \
-            f"{path.name} imports {sorted(n for n in names if n.startswith('boomsim') and n != 'boomsim.errors')}"
+        allowed = {"boomsim.errors", "boomsim.layout"}
+        assert all(n in allowed for n in names if n.split(".")[0] == "boomsim"), \
+            f"{path.name} imports {sorted(n for n in names if n.startswith('boomsim') and n not in allowed)}"
         assert not any(isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("mujoco")
                        for n in ast.walk(tree)), f"{path.name}: use mujoco.<name>, so its use is visible"
         used = {n.attr for n in ast.walk(tree)
@@ -442,3 +443,25 @@ def test_the_summary_hold_power_and_switches_per_move_are_the_signals():
     starts = np.nonzero(~rest[1:] & rest[:-1])[0] + 1                        # each move's first row
     per_move = [np.count_nonzero(np.diff(mode[a:b])) for a, b in zip([0, *starts], [*starts, len(mode)])]
     assert s["joints"]["boom"]["mode_switches_per_segment_max"] == max(per_move) == 1
+
+
+def test_the_kernels_arrays_are_declared_and_their_doc_is_current():
+    """Issue 9: the ARC kernel's parameter, state and telemetry offsets come from one declaration each
+    (boomsim.layout); the GAINS and MODES tables point at the fields declared for them, with the same unit,
+    and controllers/KERNEL_LAYOUT.md is what the declarations say."""
+    import controllers.arc_kernel as k
+    from boomsim.layout import Layout
+    from controllers.arc import GAINS
+    assert (ROOT / "controllers" / "KERNEL_LAYOUT.md").read_text() == k.layout_doc()
+    assert k.TELEMETRY == k.TELE.names() and k.T_SIZE == len(k.TELEMETRY)
+    for table, layout, section in ((GAINS, k.JOINT, "gains"), (MODES, k.HEADER, "modes")):
+        fields = {f.offset: f for f in layout.fields}
+        for name, (index, unit, *_rest) in table.items():
+            if name.startswith("identification_noise") or name.startswith("identification_covariance"):
+                assert k.J_HE <= index < k.J_HE + k.J_HE_SIZE        # inside the hydraulic estimator's block
+                continue
+            assert fields[index].meaning == f"{section}.{name}" and fields[index].unit == unit, name
+    for layout in (k.HEADER, k.JOINT, k.STATE, k.TELE):              # contiguous, nothing counted twice
+        assert [f.offset for f in layout.fields] == list(np.cumsum([0] + [f.size for f in layout.fields[:-1]]))
+    with pytest.raises(ValueError, match="repeated"):
+        Layout("X_", [("a", 1, "1", ""), ("a", 1, "1", "")])

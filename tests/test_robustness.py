@@ -251,3 +251,20 @@ def test_an_unreadable_scenario_is_exit_2(tmp_path, capsys):
     (tmp_path / "dir.toml").mkdir()
     assert_input_error(main(["check", str(tmp_path / "bin.toml")]), capsys, "bin.toml")
     assert_input_error(main(["check", str(tmp_path / "dir.toml")]), capsys, "scenario")
+
+
+def test_ctrl_c_inside_numbas_compiler_callback_stops_the_run_before_it_starts():
+    """A Ctrl-C that lands inside llvmlite's object-cache callback (a kernel compiled at start-up) cannot be
+    raised there (ctypes prints and swallows it: measured once in the suite, a traceback on stderr and the run
+    went on to t = 0.5 s); it is held and raised where the run would start."""
+    import types
+    from boomsim.cli import _Interrupts
+    it = _Interrupts()
+    frame = types.SimpleNamespace(f_code=types.SimpleNamespace(co_filename="/x/llvmlite/binding/executionengine.py"))
+    it.handler(signal.SIGINT, frame)                          # no exception inside the callback
+    assert it.fired
+    with pytest.raises(KeyboardInterrupt):
+        it.running()
+    it = _Interrupts()
+    with pytest.raises(KeyboardInterrupt):                    # anywhere else at start-up: at once
+        it.handler(signal.SIGINT, types.SimpleNamespace(f_code=types.SimpleNamespace(co_filename="cli.py")))

@@ -76,10 +76,18 @@ class _Interrupts:
     def handler(self, signum, frame):
         self.fired = True
         if self.phase == "raise":
+            if frame is not None and "llvmlite" in frame.f_code.co_filename:
+                # inside numba's compiler callback (a kernel compiled at start-up): an exception raised
+                # there is printed and swallowed by ctypes, so stop at the run's start instead
+                self.phase = "pending"
+                return
             self.phase = "hold"
             raise KeyboardInterrupt
 
     def running(self) -> None:
+        if self.phase == "pending":         # interrupted during start-up: the run does not start
+            self.phase = "hold"
+            raise KeyboardInterrupt
         self.phase = "flag"
 
     def hold(self) -> None:
