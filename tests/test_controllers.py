@@ -465,3 +465,18 @@ def test_the_kernels_arrays_are_declared_and_their_doc_is_current():
         assert [f.offset for f in layout.fields] == list(np.cumsum([0] + [f.size for f in layout.fields[:-1]]))
     with pytest.raises(ValueError, match="repeated"):
         Layout("X_", [("a", 1, "1", ""), ("a", 1, "1", "")])
+
+
+def test_a_joint_pushed_out_of_position_at_rest_gets_its_full_gains_back():
+    """The ripple detector lowers the loop gains at rest; a joint then displaced by more than
+    `detune_band` (0.01 rad) gets them back. Sample 124 of sweeps/three_joints_uncertainty.toml: the flow-limited
+    pump sags to 0.5 MPa, and with the gains left low the stick fell 0.33 rad during a common rest
+    (measured; now 0.049 rad, its largest error over the cycle)."""
+    import copy
+    from boomsim.scenario import scenario_from_table
+    from boomsim.sweep import expand, load_sweep
+    path = ROOT / "sweeps" / "three_joints_uncertainty.toml"
+    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 124 and r.controller == "pv-arc")
+    s = Simulation(scenario_from_table(copy.deepcopy(run.raw), path)).run().summary
+    assert s["status"] == "completed"
+    assert s["joints"]["stick"]["max_abs_error_rad"] < 0.08
