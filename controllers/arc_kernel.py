@@ -40,7 +40,7 @@ from controllers.valve_model import VM_K, VM_UDB, VM_UMAX, flow_to_volts, model_
 from controllers import hydraulic_estimator as hest
 from controllers.filters import filter2
 from controllers.base import KERNEL_SIGNATURE, Kernel
-from boomsim.layout import Layout
+from boomsim.layout import Layout, document
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  GRAVITY,
                                  RB_CB, RB_CS, RB_CTURRET, RB_IB, RB_IS, RB_ITURRET, RB_LB, RB_LS, RB_MB, RB_MS,
@@ -680,13 +680,11 @@ ARC_KERNEL = Kernel(_arc_cfunc)
 
 def layout_doc() -> str:
     """controllers/KERNEL_LAYOUT.md: the kernel's declared arrays."""
-    parts = ["# The ARC kernel's arrays", "",
-             "Generated from the declarations in `controllers/arc_kernel.py`; a test checks it is current. To",
-             "rewrite it: `python -c \"from controllers.arc_kernel import layout_doc; "
-             "open('controllers/KERNEL_LAYOUT.md', 'w').write(layout_doc())\"`.",
-             "Offsets within each array; the parameter array is the header, then one joint block per joint; the",
-             "state and telemetry arrays are one block per joint."]
-    for title, layout in (("Parameter header (H_)", HEADER), ("Joint parameter block (J_)", JOINT),
-                          ("Joint state block (S_)", STATE), ("Joint telemetry (T_): the `ctrl.<joint>.*` signals", TELE)):
-        parts += ["", f"## {title}", "", layout.markdown()]
-    return "\n".join(parts) + "\n"
+    return document("The ARC kernel's arrays", [
+        "Generated from the declarations in `controllers/arc_kernel.py`; a test checks it is current. To",
+        "rewrite it: `python -c \"from controllers.arc_kernel import layout_doc; "
+        "open('controllers/KERNEL_LAYOUT.md', 'w').write(layout_doc())\"`.",
+        "Offsets within each array; the parameter array is the header, then one joint block per joint; the",
+        "state and telemetry arrays are one block per joint."], (
+        ("Parameter header (H_)", HEADER), ("Joint parameter block (J_)", JOINT), ("Joint state block (S_)", STATE),
+        ("Joint telemetry (T_): the `ctrl.<joint>.*` signals", TELE)))

@@ -87,3 +87,26 @@ def test_shared_supply_sags_when_demand_exceeds_pump_flow():
     p_all = net.outputs[3, OS_PS]
     assert p_one > 6.8e6                  # within the compensator band
     assert p_all < p_one - 1e6            # the pump saturated: everyone sees the lower supply pressure
+
+
+def test_the_kernels_rows_are_declared_and_their_doc_is_current():
+    """Issue 9: every parameter row, accumulator and output array of the hydraulic kernel is generated from
+    one declaration (boomsim.layout): contiguous offsets, the supply's rows inside the cylinders' width,
+    every kernel_row filled by name, and src/boomsim/hydraulics/KERNEL_LAYOUT.md current."""
+    from pathlib import Path
+    from boomsim.hydraulics import network
+    from boomsim.hydraulics.cylinder import CYLINDER_ROW
+    from boomsim.hydraulics.fluid import FLUID_ROW
+    from boomsim.hydraulics.supply import SUPPLY_ROW
+    from boomsim.hydraulics.valve import VALVE_ROW
+    doc = Path(network.__file__).with_name("KERNEL_LAYOUT.md")
+    assert doc.read_text() == network.layout_doc()
+    for layout in (VALVE_ROW, CYLINDER_ROW, FLUID_ROW, SUPPLY_ROW, network.ENERGY, network.SUPPLY_ENERGY,
+                   network.OUTPUT, network.SUPPLY_OUTPUT):
+        offsets = [f.offset for f in layout.fields]
+        assert offsets == list(np.cumsum([0] + [f.size for f in layout.fields[:-1]])), layout.prefix
+        assert all(f.unit for f in layout.fields), layout.prefix
+    assert network.ES_SIZE <= network.E_SIZE and network.OS_SIZE <= network.O_SIZE
+    fluid = Fluid(bulk_modulus=8e8, air_fraction=0.01)
+    row = fluid.kernel_row()
+    assert row.shape == (FLUID_ROW.size,) and row[FLUID_ROW["beta"]] == 8e8 and row[FLUID_ROW["air"]] == 0.01

@@ -65,3 +65,12 @@ class Layout:
         rows += [f"| {f.offset} | `{self.prefix}{f.name.upper()}` | {f.size} | {f.unit} | {f.meaning} |"
                  for f in self.fields]
         return "\n".join(rows)
+
+
+def document(title: str, intro: list[str], sections) -> str:
+    """A markdown page of layouts: `# title`, the intro lines, then `## heading` and the table of each
+    (heading, layout) in `sections`."""
+    parts = [f"# {title}", "", *intro]
+    for heading, layout in sections:
+        parts += ["", f"## {heading}", "", layout.markdown()]
+    return "\n".join(parts) + "\n"

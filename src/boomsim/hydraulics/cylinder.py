@@ -40,13 +40,24 @@ import numpy as np
 from numba import njit
 
 from boomsim.errors import InputError
+from boomsim.layout import Layout
 from boomsim.params import param
 
 MIN_VOLUME_FRACTION = 0.05
 
-(CP_A1, CP_A2, CP_STROKE, CP_LCLOSED, CP_VD1, CP_VD2, CP_BVISC, CP_FC, CP_FBRK, CP_VBRK, CP_CINT,
- CP_CEXT, CP_PREL, CP_GREL, CP_PAC, CP_GAC, CP_CHOSE1, CP_CHOSE2) = range(18)
-CP_SIZE = 18
+#: one cylinder's row in the kernel parameter array (boomsim.layout: CP_<NAME> offsets, CP_SIZE)
+CYLINDER_ROW = Layout("CP_", [
+    ("a1", 1, "m^2", "head area"), ("a2", 1, "m^2", "annulus (rod-side) area"), ("stroke", 1, "m", "stroke"),
+    ("lclosed", 1, "m", "pin-to-pin length retracted"), ("vd1", 1, "m^3", "head dead volume"),
+    ("vd2", 1, "m^3", "rod dead volume"), ("bvisc", 1, "N s/m", "viscous friction"),
+    ("fc", 1, "N", "Coulomb friction"), ("fbrk", 1, "N", "breakaway friction"),
+    ("vbrk", 1, "m/s", "breakaway (Stribeck) velocity"), ("cint", 1, "m^3/(s Pa)", "internal (cross-piston) leakage"),
+    ("cext", 1, "m^3/(s Pa)", "external leakage per chamber"), ("prel", 1, "Pa", "port relief cracking pressure"),
+    ("grel", 1, "m^3/(s Pa)", "port relief gain"), ("pac", 1, "Pa", "anti-cavitation cracking depression"),
+    ("gac", 1, "m^3/(s Pa)", "anti-cavitation gain"), ("chose1", 1, "m^3/Pa", "head hose capacitance"),
+    ("chose2", 1, "m^3/Pa", "rod hose capacitance"),
+])
+globals().update(CYLINDER_ROW.constants())
 
 
 @dataclass(frozen=True, kw_only=True)

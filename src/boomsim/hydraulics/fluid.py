@@ -23,10 +23,16 @@ import numpy as np
 from numba import njit
 
 from boomsim.errors import InputError
+from boomsim.layout import Layout
 from boomsim.params import param
 
-FL_BETA, FL_PTANK, FL_PCAV, FL_PGUARD, FL_AIR, FL_NPOLY = range(6)
-FL_SIZE = 6
+#: the fluid's row in the kernel parameter array (boomsim.layout: FL_<NAME> offsets, FL_SIZE)
+FLUID_ROW = Layout("FL_", [
+    ("beta", 1, "Pa", "bulk modulus of the oil with the hoses"), ("ptank", 1, "Pa", "tank pressure"),
+    ("pcav", 1, "Pa", "vapour (cavitation) pressure"), ("pguard", 1, "Pa", "divergence guard: pressures past this stop the run"),
+    ("air", 1, "1", "entrained air, volume fraction at tank pressure"), ("npoly", 1, "1", "air polytropic index"),
+])
+globals().update(FLUID_ROW.constants())
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,8 +62,11 @@ class Fluid:
                              f"got {self.cavitation_pressure:g}; allowed: (0, tank_pressure={self.tank_pressure:g}) Pa")
 
     def kernel_row(self) -> np.ndarray:
-        return np.array([self.bulk_modulus, self.tank_pressure, self.cavitation_pressure, self.divergence_pressure,
-                         self.air_fraction, self.air_polytropic_index])
+        row = np.zeros(FL_SIZE)
+        row[FL_BETA], row[FL_PTANK], row[FL_PCAV] = self.bulk_modulus, self.tank_pressure, self.cavitation_pressure
+        row[FL_PGUARD], row[FL_AIR], row[FL_NPOLY] = (self.divergence_pressure, self.air_fraction,
+                                                      self.air_polytropic_index)
+        return row
 
     def effective_bulk_modulus(self, p: float) -> float:
         """beta_e(p) [Pa] at absolute pressure p (module doc)."""

@@ -45,24 +45,58 @@ from numba import njit
 
 from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CHOSE1, CP_CINT, CP_LCLOSED, chamber_volumes,
                                          friction_force, port_valve_flow)
+from boomsim.layout import Layout, document
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK, compliance
 from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
 from boomsim.hydraulics.valve import (V2, V4, VP_PFF, cartridge_flow, command_opening, command_play,
                                      flow_force_factor, poppet_step)
 
-# Per-cylinder energy accumulators, e[i, :] (J unless noted); the supply's are in row N.
-(E_THROTTLE1, E_THROTTLE2, E_THROTTLE3, E_THROTTLE4, E_THROTTLE5, E_LEAK, E_FRICTION, E_WORK, E_CAVITATION,
- E_REGEN_VOLUME, E_CAVITATION_VOLUME, E_CAVITATION_STEPS, E_VMIN_STEPS, E_PISTON, E_COMPRESSION, E_PORT,
- E_PORT_RELIEF_VOLUME, E_ANTICAV_VOLUME, E_INTEGRATION) = range(19)
-(ES_PUMP, ES_LS, ES_RELIEF, ES_PUMP_VOLUME, ES_RELIEF_VOLUME, ES_VOLUME, ES_NEWTON_MAX, ES_P_MAX, ES_P_MIN,
- ES_NOT_CONVERGED, ES_COMPRESSION, ES_INTEGRATION) = range(12)
-E_SIZE = 19
-
-# Per-cylinder outputs, o[i, :]; supply outputs in row N.
-(O_FORCE, O_X, O_V, O_P1, O_P2, O_Q1, O_Q2, O_Q3, O_Q4, O_Q5, O_QHEAD, O_QROD, O_FRICTION, O_VOID1,
- O_VOID2) = range(15)
-(OS_PS, OS_QPUMP, OS_QRELIEF, OS_QSUPPLY, OS_PLS, OS_ITERATIONS) = range(6)
-O_SIZE = 15
+# The kernel's accumulators and outputs, declared (boomsim.layout): <prefix><NAME> offsets and <prefix>SIZE.
+#: per-cylinder energy accumulators, e[i, :] (J unless noted)
+ENERGY = Layout("E_", [
+    *((f"throttle{k}", 1, "J", f"throttling loss in cartridge {k}") for k in range(1, 6)),
+    ("leak", 1, "J", "leakage loss (internal and external)"), ("friction", 1, "J", "seal friction loss"),
+    ("work", 1, "J", "work on the arm (piston force on the mechanism)"),
+    ("cavitation", 1, "J", "energy of the vapour/void volume (eq. 2's guard)"),
+    ("regen_volume", 1, "m^3", "volume through the cross port (valve 3)"),
+    ("cavitation_volume", 1, "m^3", "largest void volume"), ("cavitation_steps", 1, "1", "steps with a void"),
+    ("vmin_steps", 1, "1", "steps at the minimum chamber volume"),
+    ("piston", 1, "J", "work of the chamber pressures on the piston (sum of (p - p_t) dV)"),
+    ("compression", 1, "J", "energy stored by compression"), ("port", 1, "J", "loss in the port relief and anti-cavitation valves"),
+    ("port_relief_volume", 1, "m^3", "volume out through the port reliefs"),
+    ("anticav_volume", 1, "m^3", "volume in through the anti-cavitation valves"),
+    ("integration", 1, "J", "backward Euler's own dissipation (energy ledger)"),
+])
+globals().update(ENERGY.constants())
+#: the supply's accumulators, row N of the same array
+SUPPLY_ENERGY = Layout("ES_", [
+    ("pump", 1, "J", "pump energy at constant pressure, (p_s - p_t) Q_pump"),
+    ("ls", 1, "J", "pump energy with load sensing, (p_LS + margin - p_t) Q_valves"),
+    ("relief", 1, "J", "relief loss"), ("pump_volume", 1, "m^3", "volume the pump delivered"),
+    ("relief_volume", 1, "m^3", "volume through the relief"), ("volume", 1, "m^3", "volume into the valves"),
+    ("newton_max", 1, "1", "most Newton iterations in a step"), ("p_max", 1, "Pa", "highest node pressure"),
+    ("p_min", 1, "Pa", "lowest node pressure"), ("not_converged", 1, "1", "steps whose Newton did not converge"),
+    ("compression", 1, "J", "energy stored by compression in the supply line"),
+    ("integration", 1, "J", "backward Euler's own dissipation in the supply line"),
+])
+globals().update(SUPPLY_ENERGY.constants())
+#: per-cylinder outputs of the step, o[i, :]
+OUTPUT = Layout("O_", [
+    ("force", 1, "N", "cylinder force on the mechanism"), ("x", 1, "m", "piston position"), ("v", 1, "m/s", "piston velocity"),
+    ("p1", 1, "Pa", "head pressure"), ("p2", 1, "Pa", "rod pressure"),
+    *((f"q{k}", 1, "m^3/s", f"flow through cartridge {k}, its port direction positive") for k in range(1, 6)),
+    ("qhead", 1, "m^3/s", "flow into the head (eq. 3)"), ("qrod", 1, "m^3/s", "flow out of the rod end"),
+    ("friction", 1, "N", "seal friction force"), ("void1", 1, "m^3", "head void volume"), ("void2", 1, "m^3", "rod void volume"),
+])
+globals().update(OUTPUT.constants())
+#: the supply's outputs, row N of the same array
+SUPPLY_OUTPUT = Layout("OS_", [
+    ("ps", 1, "Pa", "supply pressure"), ("qpump", 1, "m^3/s", "pump flow"), ("qrelief", 1, "m^3/s", "relief flow"),
+    ("qsupply", 1, "m^3/s", "flow into the valves"), ("pls", 1, "Pa", "load-sensing signal"),
+    ("iterations", 1, "1", "Newton iterations of the step"),
+])
+globals().update(SUPPLY_OUTPUT.constants())
+assert ES_SIZE <= E_SIZE and OS_SIZE <= O_SIZE         # the supply's rows share the cylinders' width
 
 STATUS_OK, STATUS_NOT_CONVERGED, STATUS_DIVERGED = 0, 1, 2
 
@@ -441,3 +475,21 @@ class HydraulicNetwork:
 
     def stored_energy(self) -> float:
         return stored_energy(self.p, self.vol, self.fluid.bulk_modulus, self.fluid.tank_pressure)
+
+
+def layout_doc() -> str:
+    """src/boomsim/hydraulics/KERNEL_LAYOUT.md: the hydraulic kernel's declared rows and accumulators."""
+    from boomsim.hydraulics.cylinder import CYLINDER_ROW
+    from boomsim.hydraulics.fluid import FLUID_ROW
+    from boomsim.hydraulics.supply import SUPPLY_ROW
+    from boomsim.hydraulics.valve import VALVE_ROW
+    return document("The hydraulic kernel's arrays", [
+        "Generated from the declarations in `src/boomsim/hydraulics/` (boomsim.layout); a test checks it is",
+        "current. To rewrite it: `python -c \"from boomsim.hydraulics.network import layout_doc; "
+        "open('src/boomsim/hydraulics/KERNEL_LAYOUT.md', 'w').write(layout_doc())\"`.",
+        "Parameter rows: one per cartridge (5 per cylinder), per cylinder, one fluid and one supply row. The",
+        "energy and output arrays have one row per cylinder and the supply's in row N, with its own layout."], (
+        ("Cartridge row (VP_, valve.py)", VALVE_ROW), ("Cylinder row (CP_, cylinder.py)", CYLINDER_ROW),
+        ("Fluid row (FL_, fluid.py)", FLUID_ROW), ("Supply row (SP_, supply.py)", SUPPLY_ROW),
+        ("Energy accumulators per cylinder (E_)", ENERGY), ("Energy accumulators of the supply (ES_)", SUPPLY_ENERGY),
+        ("Step outputs per cylinder (O_)", OUTPUT), ("Step outputs of the supply (OS_)", SUPPLY_OUTPUT)))

@@ -25,13 +25,21 @@ import numpy as np
 from numba import njit
 
 from boomsim.errors import InputError
+from boomsim.layout import Layout
 from boomsim.params import param
 
 SUPPLY_KINDS = ("ideal", "fixed_displacement", "pressure_compensated", "load_sensing")
 KIND_IDEAL, KIND_FIXED, KIND_PC, KIND_LS = range(4)
 
-SP_KIND, SP_PSET, SP_BAND, SP_QMAX, SP_VOL, SP_PCRACK, SP_KRELIEF, SP_LSMARGIN, SP_LSSTANDBY = range(9)
-SP_SIZE = 9
+#: the supply's row in the kernel parameter array (boomsim.layout: SP_<NAME> offsets, SP_SIZE)
+SUPPLY_ROW = Layout("SP_", [
+    ("kind", 1, "1", "KIND_IDEAL, KIND_FIXED, KIND_PC or KIND_LS"), ("pset", 1, "Pa", "set pressure"),
+    ("band", 1, "Pa", "compensator band"), ("qmax", 1, "m^3/s", "pump's largest flow"),
+    ("vol", 1, "m^3", "supply line volume"), ("pcrack", 1, "Pa", "relief cracking pressure"),
+    ("krelief", 1, "m^3/(s Pa)", "relief gain"), ("lsmargin", 1, "Pa", "load-sensing margin"),
+    ("lsstandby", 1, "Pa", "load-sensing standby pressure"),
+])
+globals().update(SUPPLY_ROW.constants())
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -35,6 +35,7 @@ from numba import njit
 
 from boomsim.errors import InputError
 from boomsim.hydraulics.orifice import orifice_flow, transition_pressure
+from boomsim.layout import Layout
 from boomsim.params import param
 
 N_CARTRIDGES = 5
@@ -43,11 +44,20 @@ V1, V2, V3, V4, V5 = range(N_CARTRIDGES)
 #: (upstream node, downstream node) of each cartridge, positive flow direction (eq. 4).
 CARTRIDGE_PORTS = (("head", "tank"), ("supply", "head"), ("head", "rod"), ("supply", "rod"), ("rod", "tank"))
 
-# Layout of one cartridge's row in the kernel parameter array.
-VP_K, VP_PTR, VP_VDB, VP_VMAX, VP_PHI00, VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1, VP_LAMX, VP_HYST, VP_PFF = range(13)
 N_CHAR = 6                     # the characteristic's openings at commands 0, 0.2, ..., 1 of the range
-VP_CHAR = 13
-VP_SIZE = VP_CHAR + N_CHAR
+#: one cartridge's row in the kernel parameter array (boomsim.layout: VP_<NAME> offsets, VP_SIZE)
+VALVE_ROW = Layout("VP_", [
+    ("k", 1, "m^3/(s Pa^0.5)", "flow coefficient Cd A_max sqrt(2 / rho)"),
+    ("ptr", 1, "Pa", "laminar-turbulent transition drop at full opening"),
+    ("vdb", 1, "V", "command deadband"), ("vmax", 1, "V", "command at full opening"),
+    ("phi00", 1, "1", "poppet step matrix (exact discretisation), row 0"), ("phi01", 1, "s", ""),
+    ("phi10", 1, "1/s", "row 1"), ("phi11", 1, "1", ""),
+    ("g0", 1, "1", "poppet step input vector"), ("g1", 1, "1/s", ""),
+    ("lamx", 1, "1", "1: the laminar transition is computed at the present opening"),
+    ("hyst", 1, "V", "command play (hysteresis) width"), ("pff", 1, "Pa", "drop that halves the opening (flow forces; 0: none)"),
+    ("char", N_CHAR, "1", "steady opening at commands 0, 0.2, ..., 1 of the range"),
+])
+globals().update(VALVE_ROW.constants())
 LINEAR = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 #: below this opening the laminar transition pressure stops growing (the flow there is ~0 anyway)
 X_LAMINAR_MIN = 1.0e-4
