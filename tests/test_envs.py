@@ -255,6 +255,6 @@ def test_the_demo_prints_a_random_policy_beside_the_arc(capsys):
     out = capsys.readouterr().out
     rows = {line[:30].strip(): line[30:].split() for line in out.splitlines()[1:] if line[:30].strip()}
     random_err, arc_err = (float(x) for x in rows["boom max |error| [rad]"])
-    assert arc_err < 0.005 < 0.1 < random_err                 # measured: 0.0037 and 0.42 rad
+    assert arc_err < 0.005 < 0.1 < random_err                 # measured: 0.0012 and 0.42 rad
     random_ret, arc_ret = (float(x) for x in rows["return"])
-    assert arc_ret > 10 * random_ret                          # both negative: the ARC's is 400 times smaller
+    assert arc_ret > 10 * random_ret                          # both negative: the ARC's is 390 times smaller
