@@ -386,16 +386,12 @@ def controller_step(t, sensors, state, params, volts, tele):
         if holding:
             # in position: valves shut (they hold the load), the payload law goes on (a still arm is a clean
             # static measurement), T_n is frozen (z2 is noise), the estimator's valve observer sees them shut
-            te[T_MODE] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
             # bumpless resumption: the off-side reference restarts from the measured pressure, as at a switch
             mode = int(st[S_MODE])
             st[S_PREF] = p2 if (mode == M_ER or mode == M_RO or mode == M_ROR) else p1
-            te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = st[S_M], st[S_D], st[S_B]
-            te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
+            _report(te, jp, vp, st, st[S_B], f_d, force, st[S_LAM])
+            te[T_MODE] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
             te[T_P_OFFSIDE_REF_PA] = st[S_PREF] if kind == KIND_PV else np.nan
-            for c in range(5):
-                te[T_FLOW_GAIN_V1 + c] = vp[IM_W * c + VM_K] / jp[J_VALVES + IM_W * c + VM_K]
-            te[T_LOOP_GAIN_SCALE] = st[S_LAM]
             if jp[J_EST] == EST_PREDICTION:
                 _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
             continue
@@ -425,11 +421,8 @@ def controller_step(t, sensors, state, params, volts, tele):
         # loop gain is then k3 beta / beta_nom whatever the estimate does (unmodelled valve lag biases it low,
         # which raised the gain, then the limit cycle biased it further: a Rohrs-type loop, measured)
         fdot_target = fdot_model + fdot_fb * beta / jp[J_B0]
-        te[T_MODE], te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = 0.0, st[S_M], st[S_D], beta
-        te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
-        for c in range(5):              # the flow gains the inverse maps use (nominal: 1)
-            te[T_FLOW_GAIN_V1 + c] = vp[IM_W * c + VM_K] / jp[J_VALVES + IM_W * c + VM_K]
-        te[T_LOOP_GAIN_SCALE] = lam
+        _report(te, jp, vp, st, beta, f_d, force, lam)
+        te[T_MODE] = 0.0
         if kind == KIND_FOUR_WAY:
             # F' = beta [u g(sign u) - (A1^2/V1 + A2^2/V2) xdot]; solve for u, adapt beta on psi = F'/beta
             c_x = a1 * a1 / v1 + a2 * a2 / v2
@@ -528,6 +521,17 @@ def controller_step(t, sensors, state, params, volts, tele):
             if abs(q_work) > 3.0 * qdz and not saturated:
                 _tracking_beta(jp, st, beta, psi, z3, dt)
     _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
+
+
+@njit(cache=True)
+def _report(te, jp, vp, st, beta, f_d, force, lam):
+    """The telemetry every ARC sample reports: estimates, force command and force, the flow gains the
+    inverse maps use (nominal: 1) and the loop-gain scale (mode and off-side reference: the caller)."""
+    te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = st[S_M], st[S_D], beta
+    te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
+    for c in range(5):
+        te[T_FLOW_GAIN_V1 + c] = vp[IM_W * c + VM_K] / jp[J_VALVES + IM_W * c + VM_K]
+    te[T_LOOP_GAIN_SCALE] = lam
 
 
 @njit(cache=True)
