@@ -34,7 +34,7 @@ from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
                                     H_HOLD, H_HOLDV, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
-                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
+                                    J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
@@ -66,6 +66,10 @@ GAINS = {
     "detune_min": (J_OSCMIN, "1", 0.25, 0.01, 1.0, "least loop-gain scale"),
     # 0.01 rad: with the gains left low, a stick whose pump had sagged fell 0.33 rad at rest (measured)
     "detune_band": (J_OSCBAND, "rad", 0.01, 0.0, 10.0, "farther than this from its reference a joint has full gains"),
+    # 1 (no detuning in motion). 0.7 trades accuracy for energy, measured on the sweeps (README): base set pv/PID
+    # energy at the 95th percentile 0.78 -> 0.69 (LS 0.57 -> 0.49), error p95 0.0044 -> 0.0054 rad; extended
+    # 0.80 -> 0.71, error 0.0174 -> 0.0218; three joints' median errors up by 15-100 %
+    "detune_motion_min": (J_OSCMOVE, "1", 1.0, 0.0, 1.0, "least loop-gain scale while the reference moves"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
     "gamma_torque": (J_GD, "N m/rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),

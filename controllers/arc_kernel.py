@@ -93,7 +93,7 @@ JOINT = Layout("J_", [
     ("ufg", 1, "1", "gains.use_flow_gains"), ("wh", 1, "rad/s", "gains.identification_frequency"),
     ("oscp", 1, "Pa", "gains.oscillation_pressure"), ("oscw", 1, "rad/s", "gains.oscillation_frequency"),
     ("osct", 1, "s", "gains.detune_time"), ("oscmin", 1, "1", "gains.detune_min"),
-    ("oscband", 1, "rad", "gains.detune_band"),
+    ("oscband", 1, "rad", "gains.detune_band"), ("oscmove", 1, "1", "gains.detune_motion_min"),
     ("fil", 6, "-", "encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)"),
     ("fest", 6, "-", "the payload estimator's regressor filter, same form"),
     ("fosc", 6, "-", "the ripple detector's filter, same form"),
@@ -398,8 +398,10 @@ def controller_step(t, sensors, state, params, volts, tele):
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
         z3 = force - f_d
         lam = _detune(jp, st, z3 / a1, first, dt)
-        if qd_dot != 0.0 or abs(q[i] - qd) > jp[J_OSCBAND]:
-            lam = 1.0                        # moving, or pushed out of position: full gains (tracking needs them)
+        if abs(q[i] - qd) > jp[J_OSCBAND]:
+            lam = 1.0                        # pushed out of position: full gains
+        elif qd_dot != 0.0:
+            lam = max(lam, jp[J_OSCMOVE])    # moving: no lower than detune_motion_min (tracking needs gain)
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
         qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
         h = 1e-4
@@ -563,7 +565,8 @@ def _detune(jp, st, ripple_now, first, dt):
     ~800 W at rest). The ripple of the force error above `oscillation_frequency` (as pressure on the head
     area, RMS over RIPPLE_AVERAGE_TIME) reveals it; while it exceeds `oscillation_pressure`, lambda falls
     with time constant `detune_time`. It never rises again in a run: a gain that once cycled stays lowered.
-    The caller uses it only at rest and in position (within `detune_band`)."""
+    The caller uses it in position (within `detune_band`), and while the reference moves no lower than
+    `detune_motion_min`."""
     if jp[J_OSCP] <= 0.0:
         return 1.0
     if first:
