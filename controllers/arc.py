@@ -33,7 +33,7 @@ import numpy as np
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
-                                    H_HOLD, H_HOLDV, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    H_FHOLD, H_HOLD, H_HOLDV, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
@@ -176,6 +176,7 @@ class ArcController:
         for key, (idx, unit, default, lo, hi, _) in MODES.items():
             header[idx] = number(modes.get(key, default), lo, hi, f"{where}.modes.{key}", unit)
         header[H_RB:H_RB + RB_SIZE] = rigid_body_row(info.urdf)
+        header[H_FHOLD:H_FHOLD + 6] = filter_coefficients(HOLD_FILTER_FREQUENCY, 1.0, info.control_dt)
         ck = cylinder_rows(info.urdf, info.cylinders, nominal.cylinders)
         task, passive = task_blocks({k: params[k] for k in TASK_FIELDS if k in params}, info.cylinders)
         gains = _table(params, "gains", where)

@@ -57,6 +57,9 @@ MAX_SEG = 16
 EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
 PHI_NORM = 20.0                             # m^2/s^2: regressor scale of the normalised prediction-error law
 RIPPLE_AVERAGE_TIME = 0.03                  # s: mean-square window of the ripple detector (~3 periods at 15 Hz)
+#: rad/s: the hold decides on the position error through a critically damped low-pass at this corner, so that
+#: a joint vibrating about its reference (a 13-17 Hz cycle attenuated ~90 times) can still enter it
+HOLD_FILTER_FREQUENCY = 10.0
 
 # The kernel's arrays, declared (boomsim.layout): each line generates the constant <prefix><NAME> (its offset),
 # and <prefix>SIZE. The units and meanings of the gains are those of controllers.arc.GAINS and MODES.
@@ -70,6 +73,7 @@ HEADER = Layout("H_", [
     ("qdz", 1, "m^3/s", "modes.flow_deadzone"), ("fmargin", 1, "N", "modes.force_margin"),
     ("vset", 1, "m^3/s", "modes.reverse_flow_threshold"), ("hold", 1, "rad", "modes.hold_band"),
     ("holdv", 1, "rad/s", "modes.hold_speed"),
+    ("fhold", 6, "-", "the hold's error filter (HOLD_FILTER_FREQUENCY), exact discretisation as J_FIL"),
     ("rb", RB_SIZE, "-", "the nominal rigid body (controllers.nominal, RB_*)"),
 ])
 globals().update(HEADER.constants())
@@ -120,6 +124,7 @@ STATE = Layout("S_", [
     ("lam", 1, "1", "loop-gain scale (_detune)"),
     ("rlp", 2, "Pa, Pa/s", "ripple detector low-pass (S_RLPD = S_RLP + 1)"),
     ("rms", 1, "Pa^2", "ripple mean square"), ("hold", 1, "1", "1: in the in-position hold"),
+    ("zf", 2, "rad, rad/s", "the hold's low-passed position error (S_ZFD = S_ZF + 1)"),
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
 ])
 globals().update(STATE.constants())
@@ -350,7 +355,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             continue
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
         te[T_Q_REF_RAD] = qd
-        holding = _hold(hp, st, q[i] - qd, qd_dot, qdot) and not first   # first: the mode is chosen
+        if first:
+            st[S_ZF], st[S_ZF + 1] = 0.0, 0.0
+        filter2(hp[H_FHOLD:H_FHOLD + 6], st, S_ZF, q[i] - qd)
+        holding = _hold(hp, st, q[i] - qd, qd_dot) and not first   # first: the mode is chosen
         te[T_HOLDING] = 1.0 if holding else 0.0
         if kind == KIND_PID:
             if holding:                      # in position: valves shut, the integrator kept
@@ -537,19 +545,20 @@ def _report(te, jp, vp, st, beta, f_d, force, lam):
 
 
 @njit(cache=True)
-def _hold(hp, st, z1, qd_dot, qdot):
+def _hold(hp, st, z1, qd_dot):
     """In-position hold (load holding, as a mobile machine's valves do with the lever at neutral): with the
-    reference at rest, a joint within half of `hold_band` of it and slower than `hold_speed` has all its
-    cartridges shut, and leaves the hold when the error passes `hold_band` or the reference moves. A shut
-    valve holds the load with no supply flow; tracking at rest instead keeps every cartridge at the edge of
-    its deadband, where any loop with too little margin for the real poppets cycles (measured: 800 W)."""
+    reference at rest, a joint whose low-passed error (HOLD_FILTER_FREQUENCY) is within half of `hold_band`
+    and changes slower than `hold_speed` has all its cartridges shut, and leaves the hold when that error
+    passes `hold_band` (the error itself five times that: a push) or the reference moves. A shut valve holds the load with no supply flow;
+    tracking at rest instead keeps every cartridge at the edge of its deadband, where any loop with too
+    little margin for the real poppets cycles (measured: 800 W)."""
     band = hp[H_HOLD]
     if band <= 0.0 or qd_dot != 0.0:
         st[S_HOLD] = 0.0
     elif st[S_HOLD] != 0.0:
-        if abs(z1) > band:
+        if abs(st[S_ZF]) > band or abs(z1) > 5.0 * band:
             st[S_HOLD] = 0.0
-    elif abs(z1) < 0.5 * band and abs(qdot) < hp[H_HOLDV]:
+    elif abs(st[S_ZF]) < 0.5 * band and abs(st[S_ZF + 1]) < hp[H_HOLDV]:
         st[S_HOLD] = 1.0
     return st[S_HOLD] != 0.0
 

@@ -414,7 +414,7 @@ def test_a_joint_in_position_holds_with_its_valves_shut_and_leaves_the_hold_when
     """The reference at rest, the boom within half the hold band: every cartridge at 0 V (measured: 99.97 %
     of the rest time held, the rest is the settling after each move). The shut valves are stiff: the
     disturbance scenario's 150 N at the tip deflects the held boom by 0.6 mrad (oil compliance), within the
-    default band; with a 0.5 mrad band the push's reversal takes it out and control resumes."""
+    default band; with a 0.3 mrad band the push's reversal takes it out and control resumes."""
     r, s = _paper()
     t, holding = r.column("time_s"), r.column("ctrl.boom.holding")
     rest = (t < 0.5) | ((t > 3.5) & (t < 5.5)) | (t > 8.5)
@@ -423,12 +423,12 @@ def test_a_joint_in_position_holds_with_its_valves_shut_and_leaves_the_hold_when
     assert np.all(volts[holding == 1.0] == 0.0)
     assert s["hold"]["supply_cp_W"] < 0.1                                      # measured 0.02 W
     path = SCENARIOS / "disturbance_tip_push.toml"
-    for band, leaves in ((2e-3, False), (5e-4, True)):
+    for band, leaves in ((2e-3, False), (3e-4, True)):
         pushed = Simulation(load_scenario(path, [f"control.pv-arc.modes.hold_band={band}"])).run()
         t, holding = pushed.column("time_s"), pushed.column("ctrl.boom.holding")
         during = (t > 1.0) & (t < 3.0)                                         # the push, the boom at rest
         assert holding[t < 1.0][-1] == 1.0 and np.any(np.diff(holding[during]) < 0) == leaves, band
-        assert pushed.summary["joints"]["boom"]["max_abs_error_rad"] < 0.005       # measured 0.0027, 0.0037
+        assert pushed.summary["joints"]["boom"]["max_abs_error_rad"] < 0.005       # measured 0.0027 both
 
 
 def test_the_summary_hold_power_and_switches_per_move_are_the_signals():
