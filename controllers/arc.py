@@ -133,7 +133,8 @@ MODES = {
                                "a chamber flow against the mode's direction opens the other two metering "
                                "cartridges only above this (sec. 3.1 closes them: large; 0: by flow sign)"),
     "hold_band": (H_HOLD, "rad", 2.0e-3, 0.0, 1.0,
-                  "reference at rest: valves shut within half of this, control resumes past it (0: never hold)"),
+                  "reference at rest: valves shut while the low-passed error is within half of this, control "
+                  "resumes past it (0: never hold)"),
     "hold_speed": (H_HOLDV, "rad/s", 0.02, 0.0, 10.0, "a joint enters the hold only slower than this"),
 }
 
