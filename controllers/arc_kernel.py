@@ -36,13 +36,13 @@ import math
 import numpy as np
 from numba import carray, cfunc, njit
 
-from controllers.valve_model import VM_K, VM_UDB, VM_UMAX, flow_to_volts, model_flow
+from controllers.valve_model import IM_SIZE, VM_K, VM_UDB, VM_UMAX, flow_to_volts, inverse_row, model_flow
 from controllers import hydraulic_estimator as hest
 from controllers.filters import filter2
 from controllers.base import KERNEL_SIGNATURE, Kernel
 from boomsim.layout import Layout, document
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
-                                 GRAVITY,
+                                 CV1, CV2, CV3, CV4, CV5, GRAVITY,
                                  RB_CB, RB_CS, RB_CTURRET, RB_IB, RB_IS, RB_ITURRET, RB_LB, RB_LS, RB_MB, RB_MS,
                                  RB_IT, RB_MT, RB_MTURRET, RB_SIZE, RB_XB0)
 
@@ -51,8 +51,6 @@ MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_rege
               "retract_overrunning", "retract_overrunning_regeneration", "four_way")
 (M_ER, M_EO, M_EOR, M_RR, M_RO, M_ROR, M_FOURWAY) = range(7)
 
-IM_W = 4                                    # an inverse-map row: VM_K, VM_DPREG, VM_UDB, VM_UMAX of valve_model
-CV1, CV2, CV3, CV4, CV5 = range(5)          # the cartridges (Fig. 1): 1 A->T, 2 P->A, 3 A<->B, 4 P->B, 5 B->T
 MAX_SEG = 16
 EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
 PHI_NORM = 20.0                             # m^2/s^2: regressor scale of the normalised prediction-error law
@@ -103,7 +101,7 @@ JOINT = Layout("J_", [
     ("fosc", 6, "-", "the ripple detector's filter, same form"),
     ("he", hest.HP_SIZE, "-", "the hydraulic estimator's block (controllers.hydraulic_estimator, HP_*)"),
     ("ck", CK_SIZE, "-", "cylinder kinematics (controllers.nominal, CK_*)"),
-    ("valves", 5 * IM_W, "-", "per cartridge an inverse-map row (IM_W wide: controllers.valve_model VM_*)"),
+    ("valves", 5 * IM_SIZE, "-", "per cartridge an inverse-map row (valve_model.IM_SIZE wide, VM_*)"),
     ("seg", 3 * MAX_SEG, "s, s, rad", "trajectory segments (t0, t1, q1) x MAX_SEG"),
     ("period", 1, "s", "the segments repeat with this period (0: once)"),
 ])
@@ -128,7 +126,7 @@ STATE = Layout("S_", [
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
 ])
 globals().update(STATE.constants())
-S_QDF, S_EQD, S_EUD, S_EGD, S_RLPD = S_QF + 1, S_EQ + 1, S_EU + 1, S_EG + 1, S_RLP + 1   # the rates
+S_QDF, S_EQD, S_EUD, S_EGD, S_RLPD, S_ZFD = S_QF + 1, S_EQ + 1, S_EU + 1, S_EG + 1, S_RLP + 1, S_ZF + 1   # rates
 TELE = Layout("T_", [
     ("q_ref_rad", 1, "rad", "reference angle"), ("mode", 1, "1", "working mode (M_*)"),
     ("payload_hat_kg", 1, "kg", "payload estimate"), ("torque_hat_Nm", 1, "N m", "lumped torque estimate"),
@@ -335,6 +333,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
             st[S_LAM], st[S_RLP], st[S_RLPD], st[S_RMS], st[S_HOLD] = 1.0, 0.0, 0.0, 0.0, 0.0
+            st[S_ZF], st[S_ZFD] = 0.0, 0.0
             hest.reset(jp[J_HE:J_HE + hest.HP_SIZE], st[S_HE:S_HE + hest.HS_SIZE], p1, p2)
         # 2. velocity: state-variable filter on the encoder, discretised exactly (zero-order hold on q), so
         # that it stays stable for any w_f dt (explicit Euler diverges past w_f dt ~ 1: 500 rad/s at 500 Hz)
@@ -346,7 +345,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         v1 = ck[CK_VD1] + a1 * x
         v2 = ck[CK_VD2] + a2 * (ck[CK_STROKE] - x)
         xdot = r * qdot
-        vp = jp[J_VALVES:J_VALVES + 5 * IM_W]
+        vp = jp[J_VALVES:J_VALVES + 5 * IM_SIZE]
         for c in range(5):
             volts[i, c] = 0.0
         if jp[J_ACTIVE] == 0.0:              # passive: valves shut, nothing to track
@@ -355,8 +354,6 @@ def controller_step(t, sensors, state, params, volts, tele):
             continue
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
         te[T_Q_REF_RAD] = qd
-        if first:
-            st[S_ZF], st[S_ZF + 1] = 0.0, 0.0
         filter2(hp[H_FHOLD:H_FHOLD + 6], st, S_ZF, q[i] - qd)
         holding = _hold(hp, st, q[i] - qd, qd_dot) and not first   # first: the mode is chosen
         te[T_HOLDING] = 1.0 if holding else 0.0
@@ -375,7 +372,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known)
             vp = vp.copy()
             for c in range(5):
-                vp[IM_W * c + VM_K] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
+                vp[IM_SIZE * c + VM_K] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
@@ -438,9 +435,11 @@ def controller_step(t, sensors, state, params, volts, tele):
             c_x = a1 * a1 / v1 + a2 * a2 / v2
             need = fdot_target / beta + c_x * xdot
             if need >= 0.0:
-                g = a1 / v1 * _orifice_gain(_row(vp, CV2), ps - p1) + a2 / v2 * _orifice_gain(_row(vp, CV5), p2 - pt)
+                g = (a1 / v1 * _orifice_gain(inverse_row(vp, CV2), ps - p1)
+                     + a2 / v2 * _orifice_gain(inverse_row(vp, CV5), p2 - pt))
             else:
-                g = a1 / v1 * _orifice_gain(_row(vp, CV1), p1 - pt) + a2 / v2 * _orifice_gain(_row(vp, CV4), ps - p2)
+                g = (a1 / v1 * _orifice_gain(inverse_row(vp, CV1), p1 - pt)
+                     + a2 / v2 * _orifice_gain(inverse_row(vp, CV4), ps - p2))
             u = need / g if g > 0.0 else 0.0
             u = min(max(u, -1.0), 1.0)
             psi = u * g - c_x * xdot
@@ -494,19 +493,20 @@ def controller_step(t, sensors, state, params, volts, tele):
         qdz = hp[H_QDZ]
         if mode == M_EOR:
             q_rh = max(-q_rod, 0.0)                                   # rod -> head through valve 3
-            volts[i, CV3] = flow_to_volts(_row(vp, CV3), q_rh, p2 - p1, qdz)   # rod -> head (opening is direction-free)
+            # rod -> head (an opening is direction-free)
+            volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q_rh, p2 - p1, qdz)
             if q_rod > 0.0:
-                volts[i, CV4] = flow_to_volts(_row(vp, CV4), q_rod, ps - p2, qdz)
+                volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_rod, ps - p2, qdz)
             rest = q_head - q_rh
-            volts[i, CV2] = flow_to_volts(_row(vp, CV2), rest, ps - p1, qdz)
-            volts[i, CV1] = flow_to_volts(_row(vp, CV1), -rest, p1 - pt, qdz)
+            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), rest, ps - p1, qdz)
+            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -rest, p1 - pt, qdz)
         elif mode == M_ROR:
             q_out = max(-q_head, 0.0)
             q3 = min(q_out, 1.2 * a2 * abs(xdot))
-            volts[i, CV3] = flow_to_volts(_row(vp, CV3), q3, p1 - p2, qdz)
-            volts[i, CV1] = flow_to_volts(_row(vp, CV1), q_out - q3, p1 - pt, qdz)
-            volts[i, CV2] = flow_to_volts(_row(vp, CV2), q_head, ps - p1, qdz)
-            volts[i, CV5] = _row(vp, CV5)[VM_UMAX]                    # valve 5 fully open (anti-cavitation)
+            volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q3, p1 - p2, qdz)
+            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), q_out - q3, p1 - pt, qdz)
+            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz)
+            volts[i, CV5] = inverse_row(vp, CV5)[VM_UMAX]                    # valve 5 fully open (anti-cavitation)
         else:
             # sec. 3.1: extending, valve 2 feeds the head and valve 5 drains the rod; retracting, valve 4 feeds
             # the rod and valve 1 drains the head; "the remaining three valves are closed". Here the other two
@@ -514,10 +514,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             extend = mode == M_ER or mode == M_EO
             qdz_ext = qdz if extend else max(qdz, hp[H_VSET])      # the mode's own two cartridges: qdz
             qdz_ret = qdz if not extend else max(qdz, hp[H_VSET])  # the other two: only past the threshold
-            volts[i, CV2] = flow_to_volts(_row(vp, CV2), q_head, ps - p1, qdz_ext)
-            volts[i, CV5] = flow_to_volts(_row(vp, CV5), -q_rod, p2 - pt, qdz_ext)
-            volts[i, CV1] = flow_to_volts(_row(vp, CV1), -q_head, p1 - pt, qdz_ret)
-            volts[i, CV4] = flow_to_volts(_row(vp, CV4), q_rod, ps - p2, qdz_ret)
+            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz_ext)
+            volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -q_rod, p2 - pt, qdz_ext)
+            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -q_head, p1 - pt, qdz_ret)
+            volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_rod, ps - p2, qdz_ret)
         if jp[J_EST] == EST_PREDICTION:
             _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
         else:
@@ -527,7 +527,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             saturated = False
             for c in range(5):
                 if c != CV5 or mode != M_ROR:
-                    saturated = saturated or volts[i, c] >= vp[IM_W * c + VM_UMAX]
+                    saturated = saturated or volts[i, c] >= vp[IM_SIZE * c + VM_UMAX]
             if abs(q_work) > 3.0 * qdz and not saturated:
                 _tracking_beta(jp, st, beta, psi, z3, dt)
     _update_payload(params, state, n, m_shared_at, dm_payload, m_lo, m_hi)
@@ -540,7 +540,7 @@ def _report(te, jp, vp, st, beta, f_d, force, lam):
     te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = st[S_M], st[S_D], beta
     te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
     for c in range(5):
-        te[T_FLOW_GAIN_V1 + c] = vp[IM_W * c + VM_K] / jp[J_VALVES + IM_W * c + VM_K]
+        te[T_FLOW_GAIN_V1 + c] = vp[IM_SIZE * c + VM_K] / jp[J_VALVES + IM_SIZE * c + VM_K]
     te[T_LOOP_GAIN_SCALE] = lam
 
 
@@ -549,16 +549,16 @@ def _hold(hp, st, z1, qd_dot):
     """In-position hold (load holding, as a mobile machine's valves do with the lever at neutral): with the
     reference at rest, a joint whose low-passed error (HOLD_FILTER_FREQUENCY) is within half of `hold_band`
     and changes slower than `hold_speed` has all its cartridges shut, and leaves the hold when that error
-    passes `hold_band` (the error itself five times that: a push) or the reference moves. A shut valve holds the load with no supply flow;
-    tracking at rest instead keeps every cartridge at the edge of its deadband, where any loop with too
-    little margin for the real poppets cycles (measured: 800 W)."""
+    passes `hold_band` (the error itself five times that: a push) or the reference moves. A shut valve holds
+    the load with no supply flow; tracking at rest instead keeps every cartridge at the edge of its deadband,
+    where any loop with too little margin for the real poppets cycles (measured: 800 W)."""
     band = hp[H_HOLD]
     if band <= 0.0 or qd_dot != 0.0:
         st[S_HOLD] = 0.0
     elif st[S_HOLD] != 0.0:
         if abs(st[S_ZF]) > band or abs(z1) > 5.0 * band:
             st[S_HOLD] = 0.0
-    elif abs(st[S_ZF]) < 0.5 * band and abs(st[S_ZF + 1]) < hp[H_HOLDV]:
+    elif abs(st[S_ZF]) < 0.5 * band and abs(st[S_ZFD]) < hp[H_HOLDV]:
         st[S_HOLD] = 1.0
     return st[S_HOLD] != 0.0
 
@@ -659,12 +659,6 @@ def _update_payload(params, state, n, at, dm, m_lo, m_hi):
 
 
 @njit(cache=True, inline="always")
-def _row(vp, c):
-    """Cartridge c's inverse-map row (IM_W wide) of a joint's valve block."""
-    return vp[IM_W * c:IM_W * (c + 1)]
-
-
-@njit(cache=True, inline="always")
 def _spool_volts(row, x):
     """The command that opens a cartridge to x (0-1) past its deadband (the linked pairs' static map)."""
     return row[VM_UDB] + x * (row[VM_UMAX] - row[VM_UDB])
@@ -678,11 +672,11 @@ def _linked_pair(vp, volts, i, u, u_deadband):
     if x <= u_deadband:
         return
     if u > 0.0:
-        volts[i, CV2] = _spool_volts(_row(vp, CV2), x)
-        volts[i, CV5] = _spool_volts(_row(vp, CV5), x)
+        volts[i, CV2] = _spool_volts(inverse_row(vp, CV2), x)
+        volts[i, CV5] = _spool_volts(inverse_row(vp, CV5), x)
     else:
-        volts[i, CV4] = _spool_volts(_row(vp, CV4), x)
-        volts[i, CV1] = _spool_volts(_row(vp, CV1), x)
+        volts[i, CV4] = _spool_volts(inverse_row(vp, CV4), x)
+        volts[i, CV1] = _spool_volts(inverse_row(vp, CV1), x)
 
 
 @cfunc(KERNEL_SIGNATURE, cache=True)

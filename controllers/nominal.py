@@ -32,6 +32,7 @@ import mujoco
 import numpy as np
 
 GRAVITY = 9.81
+CV1, CV2, CV3, CV4, CV5 = range(5)    # the cartridges (Fig. 1): 1 A->T, 2 P->A, 3 A<->B, 4 P->B, 5 B->T
 
 # flat layout of the rigid-body parameters (kernel row "RB")
 (RB_MB, RB_CB, RB_IB, RB_LB, RB_MS, RB_CS, RB_IS, RB_LS, RB_MT, RB_MTURRET, RB_CTURRET, RB_ITURRET,
@@ -103,7 +104,8 @@ def cylinder_rows(urdf_path: Path, joint_names, cylinders) -> np.ndarray:
 
 
 def inverse_map_rows(nominal, joint: str, control_dt: float) -> np.ndarray:
-    """(5, 4) rows of the pressure-compensated inverse valve maps (`valve_model.flow_to_volts`) of one joint's
-    cartridges from their datasheet: K [m^3/(s Pa^0.5)], DP_REG [Pa], deadband [V], command_max [V]."""
-    from controllers.valve_model import valve_row
-    return np.array([valve_row(v, control_dt)[:4] for v in nominal.valves[joint]])
+    """(5, IM_SIZE) rows of the pressure-compensated inverse valve maps (`valve_model.flow_to_volts`) of one
+    joint's cartridges CV1..CV5 from their datasheet: K [m^3/(s Pa^0.5)], DP_REG [Pa], deadband [V],
+    command_max [V]."""
+    from controllers.valve_model import IM_SIZE, valve_row
+    return np.array([valve_row(v, control_dt)[:IM_SIZE] for v in nominal.valves[joint]])

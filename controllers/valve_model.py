@@ -26,6 +26,7 @@ from numba import njit
 DP_REG = 1.0e4                   # Pa: below this drop the model's flow is linear in dp
 VM_K, VM_DPREG, VM_UDB, VM_UMAX, VM_LAG = range(5)
 VM_SIZE = 5
+IM_SIZE = VM_UMAX + 1            # an inverse-map row (`flow_to_volts`): the first four fields, no lag
 
 
 def equivalent_time_constant(valve) -> float:
@@ -72,6 +73,12 @@ def opening_lag(row, volts, x):
     """The modelled opening one sample later, the command `volts` held over the sample."""
     x_cmd = opening_command(row, volts)
     return x_cmd + row[VM_LAG] * (x - x_cmd)
+
+
+@njit(cache=True, inline="always")
+def inverse_row(rows, c):
+    """Cartridge c's row (IM_SIZE wide) of a valve block's inverse-map rows, flattened (nominal.inverse_map_rows)."""
+    return rows[IM_SIZE * c:IM_SIZE * (c + 1)]
 
 
 @njit(cache=True)

@@ -33,9 +33,9 @@ import numpy as np
 from numba import carray, cfunc, njit
 
 from controllers.arc_kernel import J_ACTIVE, J_SIZE, reference
-from controllers.valve_model import flow_to_volts
+from controllers.valve_model import IM_SIZE, flow_to_volts, inverse_row
 from controllers.base import KERNEL_SIGNATURE, Kernel, PlantInfo, SensorReadings
-from controllers.nominal import inverse_map_rows
+from controllers.nominal import CV1, CV2, CV3, CV4, CV5, inverse_map_rows
 from controllers.task import task_blocks
 
 ACTION_KINDS = ("valves", "valves01", "volts", "flows")
@@ -46,8 +46,8 @@ P_N, P_KIND, P_DEADZONE, P_PTANK, P_SIZE = range(5)
 B_SLOT = 0                     # index of the joint's action row (-1: passive)
 B_CMAX = 1                     # command_max of cartridges 1..5 [V]
 B_QMAX = 6                     # flow scale of the "flows" action [m^3/s]
-B_VP = 7                       # nominal inverse-map rows (5 x 4: K, DP_REG, deadband, command_max)
-B_SIZE = B_VP + 20
+B_VP = 7                       # nominal inverse-map rows (5 x IM_SIZE: K, DP_REG, deadband, command_max)
+B_SIZE = B_VP + 5 * IM_SIZE
 # state layout: started flag, the reference's start angle per joint (the first encoder reading), the action
 S_STARTED = 0
 S_Q0 = 1
@@ -93,7 +93,7 @@ def held_step(t, sensors, state, params, volts, tele):
         a = state[a0 + ACTION_WIDTH * slot:a0 + ACTION_WIDTH * (slot + 1)]
         if kind == A_FLOWS:
             p1, p2 = sensors[n + i], sensors[2 * n + i]
-            vp = jb[B_VP:B_VP + 20]
+            vp = jb[B_VP:B_VP + 5 * IM_SIZE]
             qh = min(max(a[0], -1.0), 1.0) * jb[B_QMAX]
             qr = min(max(a[1], -1.0), 1.0) * jb[B_QMAX]
             qx = min(max(a[2], -1.0), 1.0) * jb[B_QMAX]
@@ -101,17 +101,17 @@ def held_step(t, sensors, state, params, volts, tele):
                 volts[i, 0] = np.nan
                 continue
             if qh > 0.0:
-                volts[i, 1] = flow_to_volts(vp[4:8], qh, ps - p1, dz)
+                volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), qh, ps - p1, dz)
             elif qh < 0.0:
-                volts[i, 0] = flow_to_volts(vp[0:4], -qh, p1 - pt, dz)
+                volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -qh, p1 - pt, dz)
             if qr > 0.0:
-                volts[i, 3] = flow_to_volts(vp[12:16], qr, ps - p2, dz)
+                volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), qr, ps - p2, dz)
             elif qr < 0.0:
-                volts[i, 4] = flow_to_volts(vp[16:20], -qr, p2 - pt, dz)
+                volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -qr, p2 - pt, dz)
             if qx > 0.0:
-                volts[i, 2] = flow_to_volts(vp[8:12], qx, p1 - p2, dz)
+                volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), qx, p1 - p2, dz)
             elif qx < 0.0:
-                volts[i, 2] = flow_to_volts(vp[8:12], -qx, p2 - p1, dz)
+                volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), -qx, p2 - p1, dz)
             continue
         for c in range(5):
             cmax = jb[B_CMAX + c]
@@ -185,7 +185,7 @@ class HeldAction:
             jb[B_SLOT] = self.active.index(c) if c in self.active else -1
             jb[B_CMAX:B_CMAX + 5] = info.command_max[i]
             jb[B_QMAX] = max(v.rated_flow for v in info.nominal.valves[c])
-            jb[B_VP:B_VP + 20] = inverse_map_rows(info.nominal, c, info.control_dt).ravel()
+            jb[B_VP:B_VP + 5 * IM_SIZE] = inverse_map_rows(info.nominal, c, info.control_dt).ravel()
         p[P_SIZE + n * B_SIZE:] = self.task.ravel()
         assert np.all(self.task[:, J_ACTIVE] == [0.0 if c in self.passive else 1.0 for c in info.cylinders])
         self.kernel_state[:] = 0.0
