@@ -44,9 +44,8 @@ class RunStats:
         self.joint = {c: {"q_min": math.inf, "q_max": -math.inf, "ph_max": -math.inf, "pr_max": -math.inf,
                           "at_stop": 0} for c in self.cylinders}
         self.track = {c: {"any_ref": False, "err_max": -math.inf, "err_sq": 0.0, "n": 0, "modes": {},
-                          "draw": {}, "switches": 0, "last_mode": None, "segment": 0,
-                          "per_segment": np.zeros(1, dtype=np.int64),
-                          "was_moving": False}
+                          "draw": {}, "last_mode": None, "was_moving": False,
+                          "per_segment": np.zeros(1, dtype=np.int64)}     # switches in each move so far
                       for c in self.cylinders if f"ctrl.{c}.q_ref_rad" in self.ix}
         self.control_rows = max(1, int(control_rows))      # rows per control sample (the reference's rate)
         self.ref_tail: dict[str, np.ndarray] = {}           # the last control_rows references of each joint
@@ -95,15 +94,14 @@ class RunStats:
                 tr["draw"][int(k)] = tr["draw"].get(int(k), 0.0) + float(np.sum(draw[sel]))
             prev = mode[0] if tr["last_mode"] is None else tr["last_mode"]
             switched = np.diff(np.concatenate([[prev], mode])) != 0
-            tr["switches"] += int(np.count_nonzero(switched))
             # segments: a new one at each start of a move (rest -> moving)
             moving = ~rest
             starts = moving & ~np.concatenate([[tr["was_moving"]], moving[:-1]])
-            seg = tr["segment"] + np.cumsum(starts)
+            seg = len(tr["per_segment"]) - 1 + np.cumsum(starts)
             per = np.zeros(int(seg[-1]) + 1, dtype=np.int64)
             per[:len(tr["per_segment"])] = tr["per_segment"]
             np.add.at(per, seg[switched], 1)
-            tr["per_segment"], tr["segment"] = per, int(seg[-1])
+            tr["per_segment"] = per
             tr["was_moving"] = bool(moving[-1])
             tr["last_mode"] = int(mode[-1])
         if at_rest is not None and np.any(at_rest):
@@ -137,7 +135,7 @@ class RunStats:
                 out["time_in_mode_s"][name] = tr["modes"][k] * self.row_dt
                 out["supply_cp_by_mode_J"][name] = tr["draw"][k] * self.row_dt
                 per_mode[name] = per_mode.get(name, 0.0) + out["supply_cp_by_mode_J"][name]
-            out["mode_switches"] = tr["switches"]
+            out["mode_switches"] = int(np.sum(tr["per_segment"]))
             out["mode_switches_per_segment_max"] = int(np.max(tr["per_segment"]))
         if per_mode:
             summary["energy"]["per_mode_cp_J"] = per_mode
