@@ -29,7 +29,8 @@ from boomsim.params import param
 #: the fluid's row in the kernel parameter array (boomsim.layout: FL_<NAME> offsets, FL_SIZE)
 FLUID_ROW = Layout("FL_", [
     ("beta", 1, "Pa", "bulk modulus of the oil with the hoses"), ("ptank", 1, "Pa", "tank pressure"),
-    ("pcav", 1, "Pa", "vapour (cavitation) pressure"), ("pguard", 1, "Pa", "divergence guard: pressures past this stop the run"),
+    ("pcav", 1, "Pa", "vapour (cavitation) pressure"),
+    ("pguard", 1, "Pa", "divergence guard: pressures past this stop the run"),
     ("air", 1, "1", "entrained air, volume fraction at tank pressure"), ("npoly", 1, "1", "air polytropic index"),
 ])
 globals().update(FLUID_ROW.constants())

@@ -62,7 +62,8 @@ ENERGY = Layout("E_", [
     ("cavitation_volume", 1, "m^3", "largest void volume"), ("cavitation_steps", 1, "1", "steps with a void"),
     ("vmin_steps", 1, "1", "steps at the minimum chamber volume"),
     ("piston", 1, "J", "work of the chamber pressures on the piston (sum of (p - p_t) dV)"),
-    ("compression", 1, "J", "energy stored by compression"), ("port", 1, "J", "loss in the port relief and anti-cavitation valves"),
+    ("compression", 1, "J", "energy stored by compression"),
+    ("port", 1, "J", "loss in the port relief and anti-cavitation valves"),
     ("port_relief_volume", 1, "m^3", "volume out through the port reliefs"),
     ("anticav_volume", 1, "m^3", "volume in through the anti-cavitation valves"),
     ("integration", 1, "J", "backward Euler's own dissipation (energy ledger)"),
@@ -82,11 +83,13 @@ SUPPLY_ENERGY = Layout("ES_", [
 globals().update(SUPPLY_ENERGY.constants())
 #: per-cylinder outputs of the step, o[i, :]
 OUTPUT = Layout("O_", [
-    ("force", 1, "N", "cylinder force on the mechanism"), ("x", 1, "m", "piston position"), ("v", 1, "m/s", "piston velocity"),
+    ("force", 1, "N", "cylinder force on the mechanism"), ("x", 1, "m", "piston position"),
+    ("v", 1, "m/s", "piston velocity"),
     ("p1", 1, "Pa", "head pressure"), ("p2", 1, "Pa", "rod pressure"),
     *((f"q{k}", 1, "m^3/s", f"flow through cartridge {k}, its port direction positive") for k in range(1, 6)),
     ("qhead", 1, "m^3/s", "flow into the head (eq. 3)"), ("qrod", 1, "m^3/s", "flow out of the rod end"),
-    ("friction", 1, "N", "seal friction force"), ("void1", 1, "m^3", "head void volume"), ("void2", 1, "m^3", "rod void volume"),
+    ("friction", 1, "N", "seal friction force"), ("void1", 1, "m^3", "head void volume"),
+    ("void2", 1, "m^3", "rod void volume"),
 ])
 globals().update(OUTPUT.constants())
 #: the supply's outputs, row N of the same array
@@ -102,6 +105,13 @@ STATUS_OK, STATUS_NOT_CONVERGED, STATUS_DIVERGED = 0, 1, 2
 
 _TOL_P = 1e-3        # Pa: Newton stops when no pressure moves by more than this
 _MAX_IT = 60
+
+
+@njit(cache=True, inline="always")
+def _hose_capacitance(cyl, j, supply):
+    """Node j's hose capacitance [m^3/Pa] (its own, beside the oil's V G(p)): a chamber's from its cylinder
+    row, 0 for the supply node."""
+    return 0.0 if j == supply else cyl[j // 2, CP_CHOSE1 + j % 2]
 
 
 @njit(cache=True, inline="always")
@@ -128,7 +138,7 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, g_old, v
         jac[:, :] = 0.0
     for j in range(n):
         g_new, dg = compliance(fl, y[j])
-        c_hose = 0.0 if j == s else cyl[j // 2, CP_CHOSE1 + j % 2]     # the hose's own capacitance [m^3/Pa]
+        c_hose = _hose_capacitance(cyl, j, s)
         r[j] = (vol_new[j] - vol_old[j] + vol_new[j] * (g_new - g_old[j])
                 + c_hose * (y[j] - p_old[j]) + void_old[j]) / dt
         if want_jac:
@@ -380,7 +390,7 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
         void_new = dt * r[j] if (j != s and y[j] <= pcav and r[j] > 0.0) else 0.0
         # compression at the step's midpoint pressure: g_mid V dG (= V (g_k^2 - g_(k-1)^2) / (2 beta) without air)
         dp = y[j] - p[j]
-        c_hose = 0.0 if j == s else cyl[j // 2, CP_CHOSE1 + j % 2]
+        c_hose = _hose_capacitance(cyl, j, s)
         # the stored volume change of the node: the fluid's V dG and the hoses' swelling C dp
         d_g = compliance(fl, y[j])[0] - g_old[j] + c_hose * dp / vol_new[j]
         compression = vol_new[j] * (0.5 * (y[j] + p[j]) - pt) * d_g

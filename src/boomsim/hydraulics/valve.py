@@ -54,7 +54,8 @@ VALVE_ROW = Layout("VP_", [
     ("phi10", 1, "1/s", "row 1"), ("phi11", 1, "1", ""),
     ("g0", 1, "1", "poppet step input vector"), ("g1", 1, "1/s", ""),
     ("lamx", 1, "1", "1: the laminar transition is computed at the present opening"),
-    ("hyst", 1, "V", "command play (hysteresis) width"), ("pff", 1, "Pa", "drop that halves the opening (flow forces; 0: none)"),
+    ("hyst", 1, "V", "command play (hysteresis) width"),
+    ("pff", 1, "Pa", "drop that halves the opening (flow forces; 0: none)"),
     ("char", N_CHAR, "1", "steady opening at commands 0, 0.2, ..., 1 of the range"),
 ])
 globals().update(VALVE_ROW.constants())
