@@ -561,6 +561,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
     buf, vis_t, vis_q, vis_sites, ls_margin, p_tank = rec
     while True:
         t = k * dt
+        sampled = resume                             # a control sample whose commands are to be set now
         if not resume:
             if k % n_ctrl == 0 and counters[2] >= noise.shape[0]:
                 return k, _CODE_NOISE
@@ -582,10 +583,8 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
                     volts[:, :] = cmds[counters[3]]
                 if not compiled or (hold > 0 and (k // n_ctrl) % hold == 0):
                     return k, _CODE_CONTROL
-                call_kernel(kernel, t, values, kstate, kparams, cmds[counters[3]] if delay > 0 else volts, tele)
-                if delay > 0:
-                    counters[3] = (counters[3] + 1) % delay
-        else:           # resumed at a Python controller's or a held-action sample (the action is set)
+                sampled = True
+        if sampled:     # the compiled kernel sets the commands (resumed: a Python controller, or the held action)
             if compiled:
                 call_kernel(kernel, t, values, kstate, kparams, cmds[counters[3]] if delay > 0 else volts, tele)
             if delay > 0:
