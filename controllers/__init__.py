@@ -51,6 +51,11 @@ def make(name: str, params: dict, info: PlantInfo, task: dict | None = None) -> 
                          f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
 
 
+def controller_class(name: str) -> type:
+    """The class a scenario's `control.controller` names (registry key or "module:Class"); InputError if none."""
+    return _resolve(name)
+
+
 def _resolve(name: str) -> type:
     if name in REGISTRY:
         return REGISTRY[name]
@@ -72,4 +77,4 @@ def _resolve(name: str) -> type:
     return obj
 
 
-__all__ = ["Controller", "PlantInfo", "SensorReadings", "REGISTRY", "make"]
+__all__ = ["Controller", "PlantInfo", "SensorReadings", "REGISTRY", "make", "controller_class"]

@@ -3,7 +3,9 @@
     pv-arc    programmable valve: task-level mode selection, ARC motion control of the working chamber,
               ARC pressure control of the off-side chamber (Yao & DeBoer 2002, sec. 3)
     4way-arc  the same ARC motion controller on a conventional four-way valve (meter-in and meter-out linked,
-              no cross port; Yao et al. 2000): the reference for energy savings
+              no cross port; Yao et al. 2000): the reference for energy savings. It drives the plant's
+              four-way spool (`hydraulics.valve_block`, default: the spool) or, on the programmable valve,
+              cartridges 2+5 / 4+1 at one opening
     pid       a PID with velocity feed-forward on the same four-way valve (industrial practice)
 
 The scenario's `[task]` table (shared by all three, so one scenario compares them):
@@ -36,14 +38,14 @@ from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, 
                                     H_FHOLD, H_HOLD, H_HOLDV, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
-                                    J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients as filter_coefficients
 from controllers.base import PlantInfo, SensorReadings
-from controllers.nominal import CK_SIZE, cylinder_rows, inverse_map_rows, rigid_body_row
+from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row, valve_rows
 from controllers.task import TASK_FIELDS, number, task_blocks
-from controllers.valve_model import VM_SIZE, valve_row
+from controllers.valve_model import IM_SIZE, VM_SIZE
 
 ARM_JOINTS = ("swing", "boom", "stick")
 
@@ -155,6 +157,7 @@ class ArcController:
     uses_task = True
     task_fields = TASK_FIELDS
     mode_names = MODE_NAMES            # telemetry `<joint>.mode` indexes this
+    valve_blocks = ("programmable",)   # the five cartridges of Fig. 1, each commanded on its own
 
     def __init__(self, params: dict, info: PlantInfo):
         where = f"control.{self.name}"
@@ -167,6 +170,10 @@ class ArcController:
                 raise InputError(f"{where}.{key}", f"unknown field; allowed fields: {', '.join(sorted(allowed))}")
         n = len(info.cylinders)
         nominal = info.nominal
+        block = getattr(info, "valve_block", "programmable")
+        if block not in self.valve_blocks:
+            raise InputError("hydraulics.valve_block", f"got {block!r}; {self.name!r} drives: "
+                             f"{', '.join(self.valve_blocks)}")
         header = np.zeros(H_SIZE)
         header[H_N], header[H_KIND], header[H_DT] = n, self.kind, info.control_dt
         header[H_PTANK] = nominal.fluid.tank_pressure
@@ -214,10 +221,13 @@ class ArcController:
             jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
             jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
-            jp[J_VALVES:J_VALVES + J_VALVES_SIZE] = inverse_map_rows(nominal, joint, info.control_dt).ravel()
-            for c, valve in enumerate(nominal.valves[joint]):
-                jp[J_HE + hest.HP_VROWS + VM_SIZE * c:J_HE + hest.HP_VROWS + VM_SIZE * (c + 1)] = \
-                    valve_row(valve, info.control_dt)
+            rows = valve_rows(nominal, joint, info.control_dt, block)
+            jp[J_VALVES:J_VALVES + J_VALVES_SIZE] = rows[:, :IM_SIZE].ravel()
+            jp[J_HE + hest.HP_VROWS:J_HE + hest.HP_VROWS + 5 * VM_SIZE] = rows.ravel()
+            if block == "four_way_spool":
+                sp = nominal.spool
+                jp[J_SPOOL], jp[J_SPOOLO], jp[J_SPOOLDB], jp[J_SPOOLMAX] = (1.0, sp.overlap, sp.deadband,
+                                                                            sp.command_max)
             blocks.append(jp)
         self.kernel_params = np.concatenate([header] + blocks)
         self.kernel_state = np.zeros(n * S_SIZE)
@@ -241,12 +251,15 @@ class ArcController:
 class FourWayArc(ArcController):
     name = "4way-arc"
     kind = KIND_FOUR_WAY
+    # a real four-way spool first; on the cartridges, pairs 2+5 / 4+1 at one opening emulate one
+    valve_blocks = ("four_way_spool", "programmable")
     produces = tuple(t for t in TELEMETRY if t not in ("mode", "p_offside_ref_Pa"))   # one mode, no off-side loop
 
 
 class Pid(ArcController):
     name = "pid"
     kind = KIND_PID
+    valve_blocks = ("four_way_spool", "programmable")
     produces = ("q_ref_rad", "holding")
 
 

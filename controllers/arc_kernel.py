@@ -21,7 +21,8 @@ Per joint and per sample (dt = the control period), in this order; the derivatio
       (12, 15), adaptation of theta_Q (18) with projection;
    e. pressure-compensated inverse valve mappings: chamber flows -> the mode's cartridges -> volts;
    kind FOUR_WAY: steps b-c with a four-way valve (meter-in and meter-out linked, no cross port), as in
-   Yao et al. 2000: one spool command u, cartridges 2+5 (u > 0) or 4+1 (u < 0) at the same opening;
+   Yao et al. 2000: one spool command u, on the plant's four-way spool (its datasheet overlap jumped) or
+   on cartridges 2+5 (u > 0) or 4+1 (u < 0) at the same opening (`_four_way`);
    kind PID: u = Kp e + Ki int(e) + Kd edot + Kv qdot_d on the same linked cartridges.
    Every kind: a joint in position with its reference at rest holds with its valves shut (`_hold`).
 
@@ -36,7 +37,8 @@ import math
 import numpy as np
 from numba import carray, cfunc, njit
 
-from controllers.valve_model import IM_SIZE, VM_K, VM_UDB, VM_UMAX, flow_to_volts, inverse_row, model_flow
+from controllers.valve_model import (IM_SIZE, VM_K, VM_UDB, VM_UMAX, flow_to_volts, inverse_row, model_flow,
+                                    spool_volts)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import filter2
 from controllers.base import KERNEL_SIGNATURE, Kernel
@@ -101,7 +103,11 @@ JOINT = Layout("J_", [
     ("fosc", 6, "-", "the ripple detector's filter, same form"),
     ("he", hest.HP_SIZE, "-", "the hydraulic estimator's block (controllers.hydraulic_estimator, HP_*)"),
     ("ck", CK_SIZE, "-", "cylinder kinematics (controllers.nominal, CK_*)"),
-    ("valves", 5 * IM_SIZE, "-", "per cartridge an inverse-map row (valve_model.IM_SIZE wide, VM_*)"),
+    ("valves", 5 * IM_SIZE, "-", "per cartridge an inverse-map row (valve_model.IM_SIZE wide, VM_*); a spool: "
+     "its edges in their places"),
+    ("spool", 1, "1", "1: the valve block is a four-way spool (4way-arc, pid), 0: the cartridges"),
+    ("spoolo", 1, "1", "the spool's datasheet overlap (fraction of the stroke)"),
+    ("spooldb", 1, "V", "the spool's command deadband"), ("spoolmax", 1, "V", "its full-stroke command"),
     ("seg", 3 * MAX_SEG, "s, s, rad", "trajectory segments (t0, t1, q1) x MAX_SEG"),
     ("period", 1, "s", "the segments repeat with this period (0: once)"),
 ])
@@ -319,6 +325,7 @@ def controller_step(t, sensors, state, params, volts, tele):
     q = sensors[:n]
     ps = sensors[3 * n]
     dm_payload, m_lo, m_hi, m_shared_at = 0.0, -np.inf, np.inf, -1
+    edges = np.zeros(5)              # a four-way command's edge openings, for the estimator (_four_way)
     for i in range(n):
         jp = params[H_SIZE + i * J_SIZE:H_SIZE + (i + 1) * J_SIZE]
         st = state[i * S_SIZE:(i + 1) * S_SIZE]
@@ -365,7 +372,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             u = jp[J_KP] * e + jp[J_KI] * st[S_INT] + jp[J_KD] * (qd_dot - qdot) + jp[J_KV] * qd_dot
             if -1.0 < u < 1.0:
                 st[S_INT] += dt * e                                  # anti-windup: integrate unsaturated only
-            _linked_pair(vp, volts, i, min(max(u, -1.0), 1.0) * (1.0 if r > 0.0 else -1.0), jp[J_UDB])
+            _four_way(jp, vp, volts, edges, i, min(max(u, -1.0), 1.0) * (1.0 if r > 0.0 else -1.0))
             te[T_MODE] = M_FOURWAY
             continue
         if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
@@ -443,9 +450,9 @@ def controller_step(t, sensors, state, params, volts, tele):
             u = need / g if g > 0.0 else 0.0
             u = min(max(u, -1.0), 1.0)
             psi = u * g - c_x * xdot
-            _linked_pair(vp, volts, i, u, jp[J_UDB])
+            _four_way(jp, vp, volts, edges, i, u)
             if jp[J_EST] == EST_PREDICTION:
-                _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
+                _identify(jp, st, edges, p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
             else:
                 _tracking_beta(jp, st, beta, psi, z3, dt)
             te[T_MODE] = M_FOURWAY
@@ -540,7 +547,8 @@ def _report(te, jp, vp, st, beta, f_d, force, lam):
     te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = st[S_M], st[S_D], beta
     te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
     for c in range(5):
-        te[T_FLOW_GAIN_V1 + c] = vp[IM_SIZE * c + VM_K] / jp[J_VALVES + IM_SIZE * c + VM_K]
+        k_nominal = jp[J_VALVES + IM_SIZE * c + VM_K]         # 0: none there (a spool's cross port)
+        te[T_FLOW_GAIN_V1 + c] = vp[IM_SIZE * c + VM_K] / k_nominal if k_nominal > 0.0 else np.nan
     te[T_LOOP_GAIN_SCALE] = lam
 
 
@@ -662,6 +670,27 @@ def _update_payload(params, state, n, at, dm, m_lo, m_hi):
 def _spool_volts(row, x):
     """The command that opens a cartridge to x (0-1) past its deadband (the linked pairs' static map)."""
     return row[VM_UDB] + x * (row[VM_UMAX] - row[VM_UDB])
+
+
+@njit(cache=True)
+def _four_way(jp, vp, volts, edges, i, u):
+    """Four-way valve command u (-1..1): u > 0 opens P->A and B->T, u < 0 P->B and A->T, both at opening |u|
+    (meter-in and meter-out linked). On a spool (J_SPOOL) its signed command, in column 0; on the cartridges
+    2+5 or 4+1 (`_linked_pair`). `edges` gets the modelled opening command of each edge in the cartridges'
+    places (a spool's rows take openings as commands, valve_model.spool_edge_rows; the cartridges' their volts)."""
+    if jp[J_SPOOL] == 0.0:
+        _linked_pair(vp, volts, i, u, jp[J_UDB])
+        edges[:] = volts[i]
+        return
+    edges[:] = 0.0
+    x = min(abs(u), 1.0)
+    if x <= jp[J_UDB]:
+        return
+    volts[i, 0] = spool_volts(x, u > 0.0, jp[J_SPOOLO], jp[J_SPOOLDB], jp[J_SPOOLMAX])
+    if u > 0.0:
+        edges[CV2], edges[CV5] = x, x
+    else:
+        edges[CV4], edges[CV1] = x, x
 
 
 @njit(cache=True)

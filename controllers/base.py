@@ -50,8 +50,12 @@ class PlantInfo:
     """What a controller may know about the plant it drives.
 
     cylinders/joints: names in actuation order; control_dt: sampling period [s]; nominal: the nominal
-    `HydraulicParams` (the model's parameter file, without a scenario's deviations); urdf: the nominal
-    kinematics; payload_nominal: the payload [kg] the controller is told about (0 unless a scenario says).
+    `HydraulicParams` (the model's parameter file, without a scenario's deviations: its `valves` are the
+    cartridges' datasheet, its `spool` the four-way spool's); urdf: the nominal kinematics; command_max: the
+    cartridges' full-opening commands; valve_block: what the commands drive, "programmable" (the five
+    cartridges, valve 1..5 per row) or "four_way_spool" (one spool per cylinder: its signed command [V] in
+    column 0 of the row, the rest ignored; a class lists the blocks it can drive in `valve_blocks`, default
+    the programmable valve only).
     """
 
     cylinders: tuple[str, ...]
@@ -60,6 +64,7 @@ class PlantInfo:
     nominal: Any
     urdf: Path | None
     command_max: np.ndarray           # (N, 5) V
+    valve_block: str = "programmable"
 
 
 class SensorReadings:

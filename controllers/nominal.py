@@ -103,9 +103,17 @@ def cylinder_rows(urdf_path: Path, joint_names, cylinders) -> np.ndarray:
     return rows
 
 
-def inverse_map_rows(nominal, joint: str, control_dt: float) -> np.ndarray:
+def valve_rows(nominal, joint: str, control_dt: float, valve_block: str = "programmable") -> np.ndarray:
+    """(5, VM_SIZE) model rows (`controllers.valve_model`) of one joint's valve block from its datasheet: the
+    cartridges CV1..CV5, or a four-way spool's edges in their places (`valve_model.spool_edge_rows`)."""
+    from controllers.valve_model import spool_edge_rows, valve_row
+    if valve_block == "four_way_spool":
+        return np.array(spool_edge_rows(nominal.spool, control_dt))
+    return np.array([valve_row(v, control_dt) for v in nominal.valves[joint]])
+
+
+def inverse_map_rows(nominal, joint: str, control_dt: float, valve_block: str = "programmable") -> np.ndarray:
     """(5, IM_SIZE) rows of the pressure-compensated inverse valve maps (`valve_model.flow_to_volts`) of one
-    joint's cartridges CV1..CV5 from their datasheet: K [m^3/(s Pa^0.5)], DP_REG [Pa], deadband [V],
-    command_max [V]."""
-    from controllers.valve_model import IM_SIZE, valve_row
-    return np.array([valve_row(v, control_dt)[:IM_SIZE] for v in nominal.valves[joint]])
+    joint's valve block (`valve_rows`): K [m^3/(s Pa^0.5)], DP_REG [Pa], deadband [V], command_max [V]."""
+    from controllers.valve_model import IM_SIZE
+    return valve_rows(nominal, joint, control_dt, valve_block)[:, :IM_SIZE].copy()

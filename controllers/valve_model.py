@@ -52,6 +52,29 @@ def valve_row(valve, control_dt: float) -> tuple[float, ...]:
             math.exp(-control_dt / tau) if tau > 0.0 else 0.0)
 
 
+def spool_edge_rows(spool, control_dt: float) -> list[tuple[float, ...]]:
+    """The VM_* rows of a four-way spool's metering edges, in the places of the cartridges they replace
+    (1 A->T, 2 P->A, 4 P->B, 5 B->T; 3 none), from its datasheet (rated_flow per edge, rated_pressure_drop,
+    rod_side_ratio, bandwidth): each edge is modelled as a cartridge "commanded" by its opening, u_db = 0,
+    u_max = 1, with the spool's lag. The spool command itself is `spool_volts`."""
+    k = spool.rated_flow / math.sqrt(spool.rated_pressure_drop)
+    tau = equivalent_time_constant(spool)
+    lag = math.exp(-control_dt / tau) if tau > 0.0 else 0.0
+    a, b = (k, DP_REG, 0.0, 1.0, lag), (k * spool.rod_side_ratio, DP_REG, 0.0, 1.0, lag)
+    return [a, a, (0.0, DP_REG, 0.0, 1.0, lag), b, b]
+
+
+@njit(cache=True, inline="always")
+def spool_volts(opening, positive, overlap, deadband, command_max):
+    """The signed spool command [V] that opens the edges of one direction (positive: P->A and B->T) to
+    `opening` (0-1) on the datasheet's spool: past its deadband and, when it is overlapped, past the
+    overlap (the amplifier's jump); an underlapped spool is commanded from centre."""
+    o = max(overlap, 0.0)
+    s = o + opening * (1.0 - o)
+    v = deadband + s * (command_max - deadband)
+    return v if positive else -v
+
+
 @njit(cache=True)
 def model_flow(row, opening, dp):
     """Modelled flow [m^3/s] through a cartridge at `opening` (0-1) and drop dp [Pa] (module doc)."""

@@ -55,10 +55,13 @@ def test_a_controller_through_the_environment_is_boomsim_run_bit_for_bit(tmp_pat
     """The paper cycle: pv-arc (and pid; and pv-arc behind a one-sample computation delay) stepped by
     ControllerPolicy on the env's observations give the same signals and summary as `boomsim run` of the
     same scenario and seed: the env is the plant."""
-    overrides = [f'control.controller="{controller}"', f"run.computation_delay={delay}"]
+    # the environment drives the cartridges: pid runs on them here too (its default is the four-way spool)
+    overrides = [f'control.controller="{controller}"', f"run.computation_delay={delay}",
+                 'hydraulics.valve_block="programmable"']
     run = Simulation(load_scenario(PAPER, overrides)).run()
     env = RecordEpisodes(gym.make("BoomSim-v0", scenario=PAPER, action="volts", action_repeat=1,
-                                  overrides={"control.controller": controller, "run.computation_delay": delay}),
+                                  overrides={"control.controller": controller, "run.computation_delay": delay,
+                                             "hydraulics.valve_block": "programmable"}),
                          tmp_path, recording=False)
     env.reset(seed=1)
     policy = ControllerPolicy.from_scenario(env)

@@ -188,10 +188,13 @@ def _whole_ratio(period: float, dt: float, where: str, what: str) -> int:
 class Plant:
     """The plant of a scenario: MuJoCo model and data, hydraulic network, initial state, sensor settings."""
 
-    def __init__(self, scenario: Scenario):
+    def __init__(self, scenario: Scenario, valve_block: str = "programmable"):
+        """valve_block: "programmable" (each cylinder behind its five cartridges, Fig. 1) or
+        "four_way_spool" (behind the scenario's `hydraulics.spool`); `valve_block_for` picks it."""
         s = self.scenario = scenario
         dt = s.run.dt
         hyd = s.hydraulics
+        self.valve_block = valve_block
         self.names = s.cylinder_names
         if s.kind == "arm":
             self.pm = build_arm(s.urdf, hyd.cylinders, s.arm.payload, dt, s.links)
@@ -203,7 +206,9 @@ class Plant:
         assert list(self.pm.actuator_ids) == list(range(len(self.names)))
         #: each cartridge of this plant, its scatter drawn from the run's seed
         self.valves = hyd.scatter.apply([list(hyd.valves[n]) for n in self.names], s.run.seed)
-        self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], self.valves, hyd.supply, hyd.fluid, dt)
+        spools = [hyd.spool] * len(self.names) if valve_block == "four_way_spool" else None
+        self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], self.valves, hyd.supply, hyd.fluid, dt,
+                                    spools)
         self.reset()
         check_step_size(self.pm, self.data, hyd.cylinders, hyd.fluid.bulk_modulus, dt)   # reads, changes no state
 
@@ -243,7 +248,27 @@ class Plant:
     def info(self, control_dt: float, nominal) -> PlantInfo:
         cmax = np.array([[v.command_max for v in self.scenario.hydraulics.valves[n]] for n in self.names])
         return PlantInfo(cylinders=self.names, joints=self.pm.joints, control_dt=control_dt, nominal=nominal,
-                         urdf=self.scenario.urdf, command_max=cmax)
+                         urdf=self.scenario.urdf, command_max=cmax, valve_block=self.valve_block)
+
+
+def valve_block_for(scenario: Scenario, controller) -> str:
+    """The valve block a run's plant has: the scenario's `hydraulics.valve_block`, or with "auto" the first of
+    the controller's `valve_blocks` (a class or an instance; default: the programmable valve only) that the
+    model describes. A controller that cannot drive the scenario's block is an InputError."""
+    if scenario.kind != "arm":
+        return "programmable"
+    blocks = tuple(getattr(controller, "valve_blocks", ("programmable",)))
+    name = getattr(controller, "name", getattr(controller, "__name__", "the controller"))
+    wanted = scenario.hydraulics.valve_block
+    if wanted == "auto":
+        for block in blocks:
+            if block == "programmable" or scenario.hydraulics.spool is not None:
+                return block
+        raise InputError("hydraulics.valve_block", f"{name!r} drives only {', '.join(blocks)}; this model's "
+                         "hydraulics file has no [spool]")
+    if wanted not in blocks:
+        raise InputError("hydraulics.valve_block", f"got {wanted!r}; {name!r} drives: {', '.join(blocks)}")
+    return wanted
 
 
 def nominal_hydraulics(scenario: Scenario):
@@ -284,7 +309,10 @@ class Simulation:
         else:
             self.n_rec = self.n_ctrl * auto_decimation(int(round(s.run.duration / dt)) // self.n_ctrl)
         self.n_vis = max(1, int(round(1.0 / (s.run.visual_rate * dt))))
-        self.plant = Plant(s)
+        if controller is None and s.kind == "arm":
+            self.plant = Plant(s, valve_block_for(s, controllers.controller_class(s.controller)))
+        else:
+            self.plant = Plant(s, valve_block_for(s, controller) if controller is not None else "programmable")
         info = self.plant.info(self.n_ctrl * dt, nominal_hydraulics(s))
         if controller is None:
             if s.kind == "bench":
@@ -556,7 +584,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
     chunk, the end of the run or a failure. Returns (k, code)."""
     n_steps, n_ctrl, n_row, n_vis, hold, delay = rates
     ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
-    p, vol, void, xv, xvd, uplay, mech, cyl, vlv, sup, fl, e, o, work, jac = hyd
+    p, vol, void, xv, xvd, uplay, spool, mech, cyl, vlv, blk, sup, fl, e, o, work, jac = hyd
     values, std_q, res_q, std_p, res_p, alpha, p_sensor = sense
     buf, vis_t, vis_q, vis_sites, ls_margin, p_tank = rec
     while True:
@@ -566,8 +594,8 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
             if k % n_ctrl == 0 and counters[2] >= noise.shape[0]:
                 return k, _CODE_NOISE
             step1(mp, dp)
-            code = hydraulic_step(dt, ten_len, ten_vel, volts, p, vol, void, xv, xvd, uplay, mech, cyl, vlv, sup, fl,
-                                  e, o, work, jac, force)
+            code = hydraulic_step(dt, ten_len, ten_vel, volts, p, vol, void, xv, xvd, uplay, spool, mech, cyl, vlv,
+                                  blk, sup, fl, e, o, work, jac, force)
             if code == STATUS_DIVERGED:
                 _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
                 counters[0] += 1
@@ -653,6 +681,7 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
         "scenario": s.name,
         "kind": s.kind,
         "controller": getattr(controller, "name", type(controller).__name__),
+        "valve_block": plant.valve_block,
         "payload_kg": s.arm.payload if s.arm else 0.0,
         "status": status,
         "sim_time_s": sim_time,

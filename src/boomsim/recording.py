@@ -12,8 +12,8 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
                                  command and measured force,
                                  parameter estimates (known telemetry names; any other under /controller)
     /<joint>/pressure            P1 head, P2 rod [Pa] (and the off-side reference)
-    /<joint>/valve_opening       x_v1..x_v5 [fraction]
-    /<joint>/valve_command       u_v1..u_v5 [V]
+    /<joint>/valve_opening       x_v1..x_v5 [fraction] (a four-way spool: its four edges)
+    /<joint>/valve_command       u_v1..u_v5 [V] (a four-way spool: its signed command)
     /<joint>/flow                Q1, Q2 [m^3/s]
     /supply/pressure, /supply/flow, /power, /energy
     /controller/<name>           controller telemetry (mode, estimates)
@@ -38,6 +38,12 @@ _GROUPS = (
     ("valve_command", tuple(f"u_v{c}_V" for c in range(1, 6)), tuple(f"valve {c}" for c in range(1, 6))),
     ("flow", ("q_head_m3_s", "q_rod_m3_s"), ("Q1 into head", "Q2 out of rod")),
 )
+#: behind a four-way spool (src/boomsim/hydraulics/spool.py) the openings are its edges, in the cartridges'
+#: places, and the command is the spool's one signed voltage
+_SPOOL_GROUPS = tuple(
+    (g, ("x_v1", "x_v2", "x_v4", "x_v5"), ("edge A->T", "edge P->A", "edge P->B", "edge B->T")) if g == "valve_opening"
+    else (g, ("u_v1_V",), ("spool command",)) if g == "valve_command" else (g, cols, names)
+    for g, cols, names in _GROUPS)
 _SUPPLY = (
     ("supply/pressure", ("supply.p_Pa", "supply.p_ls_Pa"), ("supply", "load-sensing signal")),
     ("supply/flow", ("supply.q_pump_m3_s", "supply.q_valves_m3_s", "supply.q_relief_m3_s"),
@@ -156,8 +162,9 @@ class RecordingWriter:
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         # every time series: its entity path and column indices, and the series names logged once
         self.series = []
+        groups = _SPOOL_GROUPS if getattr(plant, "valve_block", "programmable") == "four_way_spool" else _GROUPS
         for c in plant.names:
-            for group, cols, names in _GROUPS:
+            for group, cols, names in groups:
                 self._series(f"{c}/{group}", tuple(f"{c}.{x}" for x in cols), names)
         for path_, cols, names in _SUPPLY:
             self._series(path_, cols, names)

@@ -22,6 +22,7 @@ from typing import Any
 from boomsim.errors import InputError
 from boomsim.hydraulics.cylinder import Cylinder
 from boomsim.hydraulics.fluid import Fluid
+from boomsim.hydraulics.spool import VALVE_BLOCKS, FourWaySpool
 from boomsim.hydraulics.supply import Supply
 from boomsim.hydraulics.valve import CartridgeValve, Scatter
 from boomsim.model import ARM_JOINTS, assets_dir
@@ -41,6 +42,10 @@ class HydraulicParams:
     cylinders: dict[str, Cylinder]
     valves: dict[str, tuple[CartridgeValve, ...]]   # five cartridges per cylinder, valve 1..5
     scatter: Scatter = field(default_factory=lambda: Scatter())   # per-cartridge scatter drawn from run.seed
+    spool: FourWaySpool | None = None           # the four-way spool a conventional valve block would have
+    #: "auto": the block the controller drives (its `valve_blocks`, first choice; the cartridges if the model
+    #: has no [spool]); or "programmable" / "four_way_spool", which the controller must be able to drive
+    valve_block: str = "auto"
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -195,8 +200,9 @@ def _reject_unknown(raw: dict, allowed: set[str], where: str) -> None:
 
 def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
                           require_all: bool = False, with_valves: bool = True) -> HydraulicParams:
-    """Validate a hydraulics table: [fluid], [supply], [valves] (+ [valves.v1]..[valves.v5]), [cylinders.<name>]."""
-    _reject_unknown(table, {"fluid", "supply", "valves", "cylinders", "scatter"}, f"{where}.")
+    """Validate a hydraulics table: [fluid], [supply], [valves] (+ [valves.v1]..[valves.v5]), [cylinders.<name>],
+    [scatter], [spool] and valve_block."""
+    _reject_unknown(table, {"fluid", "supply", "valves", "cylinders", "scatter", "spool", "valve_block"}, f"{where}.")
     fluid_t = _table(table, "fluid", f"{where}.")
     if require_all:
         _require_all(Fluid, fluid_t, f"{where}.fluid", optional=("air_fraction", "air_polytropic_index"))
@@ -230,8 +236,14 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
                 raise InputError(f"{where}.cylinders.{n}.moving_mass", "not on the bench: set bench.mass")
         cylinders[n] = build(Cylinder, cyl_t[n], f"{where}.cylinders.{n}")
     scatter = build(Scatter, _table(table, "scatter", f"{where}."), f"{where}.scatter")
+    spool = build(FourWaySpool, _table(table, "spool", f"{where}."), f"{where}.spool") if "spool" in table else None
+    block = check_value(table.get("valve_block", "auto"), {"choices": ("auto", *VALVE_BLOCKS)},
+                        f"{where}.valve_block", str)
+    if block == "four_way_spool" and spool is None:
+        raise InputError(f"{where}.valve_block", "'four_way_spool' needs the spool's [hydraulics.spool] table; "
+                         "this model's hydraulics file has none")
     return HydraulicParams(fluid=fluid, supply=supply, cylinders=cylinders, valves={n: valves for n in names},
-                           scatter=scatter)
+                           scatter=scatter, spool=spool, valve_block=block)
 
 
 def _check_limits(hyd: HydraulicParams, where: str) -> None:

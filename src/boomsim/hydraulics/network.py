@@ -47,6 +47,7 @@ from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CHOSE1, CP_CI
                                          friction_force, port_valve_flow)
 from boomsim.layout import Layout, document
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK, compliance
+from boomsim.hydraulics.spool import BLOCK_SPOOL, SPOOL_COMMAND, SS_SIZE, SV_KIND, SV_SIZE, programmable_row, spool_step
 from boomsim.hydraulics.supply import KIND_IDEAL, SP_KIND, SP_LSMARGIN, SP_VOL, pump_flow, relief_flow
 from boomsim.hydraulics.valve import (V2, V4, VP_PFF, cartridge_flow, command_opening, command_play,
                                      flow_force_factor, poppet_step)
@@ -54,7 +55,7 @@ from boomsim.hydraulics.valve import (V2, V4, VP_PFF, cartridge_flow, command_op
 # The kernel's accumulators and outputs, declared (boomsim.layout): <prefix><NAME> offsets and <prefix>SIZE.
 #: per-cylinder energy accumulators, e[i, :] (J unless noted)
 ENERGY = Layout("E_", [
-    *((f"throttle{k}", 1, "J", f"throttling loss in cartridge {k}") for k in range(1, 6)),
+    *((f"throttle{k}", 1, "J", f"throttling loss in cartridge {k} (a spool: its edge there)") for k in range(1, 6)),
     ("leak", 1, "J", "leakage loss (internal and external)"), ("friction", 1, "J", "seal friction loss"),
     ("work", 1, "J", "work on the arm (piston force on the mechanism)"),
     ("cavitation", 1, "J", "energy of the vapour/void volume (eq. 2's guard)"),
@@ -86,7 +87,7 @@ OUTPUT = Layout("O_", [
     ("force", 1, "N", "cylinder force on the mechanism"), ("x", 1, "m", "piston position"),
     ("v", 1, "m/s", "piston velocity"),
     ("p1", 1, "Pa", "head pressure"), ("p2", 1, "Pa", "rod pressure"),
-    *((f"q{k}", 1, "m^3/s", f"flow through cartridge {k}, its port direction positive") for k in range(1, 6)),
+    *((f"q{k}", 1, "m^3/s", f"flow through cartridge {k} (a spool: its edge there), its port direction positive") for k in range(1, 6)),
     ("qhead", 1, "m^3/s", "flow into the head (eq. 3)"), ("qrod", 1, "m^3/s", "flow out of the rod end"),
     ("friction", 1, "N", "seal friction force"), ("void1", 1, "m^3", "head void volume"),
     ("void2", 1, "m^3", "rod void volume"),
@@ -214,18 +215,21 @@ def _solve_star(jac, rhs, n_cyl, d):
 
 
 @njit(cache=True)
-def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay, mech, cyl, vlv, sup, fl, e, o, work,
-                   jac, force_out):
+def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay, spool, mech, cyl, vlv, blk, sup, fl, e,
+                   o, work, jac, force_out):
     """Advance the network by one plant step dt [s] (module doc). Returns a STATUS_* code.
 
     lengths, velocities: (N,) cylinder pin-to-pin length [m] and its rate [m/s], from MuJoCo's tendons.
-    volts: (N, 5) cartridge commands [V], held over the step.
+    volts: (N, 5) cartridge commands [V], held over the step (a four-way spool block: its signed command in
+    column SPOOL_COMMAND, `spool` module doc).
     State, updated in place: p (2N+1,) node pressures [Pa], vol (2N+1,) node volumes at the last step [m^3],
     void (2N+1,) vapour void volume of each node [m^3] (module doc),
-    xv, xvd (N, 5) poppet openings [1] and rates [1/s], uplay (N, 5) the command after each cartridge's play [V],
+    xv, xvd (N, 5) poppet openings [1] and rates [1/s] (a spool block: its edges' openings in the cartridges'
+    places), uplay (N, 5) the command after each cartridge's play [V], spool (N, SS_SIZE) a spool block's state,
     mech (N, 3) = last stroke [m], last net force [N],
     last friction force [N].
-    Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), sup (SP_SIZE,), fl (FL_SIZE,).
+    Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), blk (N, SV_SIZE) the valve block, sup (SP_SIZE,),
+    fl (FL_SIZE,).
     Outputs: e (N+1, E_SIZE) accumulated energies, o (N+1, O_SIZE) this step's signals, force_out (N,) [N].
     Scratch (no allocation per step): work (9, 2N+1), jac (2N+1, 2N+1).
     """
@@ -244,6 +248,9 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
             p_ls = max(p_ls, p[2 * i + 1])
 
     for i in range(n_cyl):
+        if blk[i, SV_KIND] == BLOCK_SPOOL:
+            spool_step(blk[i], volts[i, SPOOL_COMMAND], spool[i], xv[i])
+            continue
         for c in range(5):
             row = vlv[i, c]
             u = command_play(row, volts[i, c], uplay[i, c])
@@ -425,18 +432,24 @@ class HydraulicNetwork:
 
     Inputs per step: cylinder lengths and rates (from MuJoCo tendons) and the (N, 5) cartridge commands [V].
     Outputs: rod forces (N,) [N] and the signals in `outputs` (rows per cylinder, O_* columns; supply row N).
-    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `void`, `x_valve`, `xdot_valve`, `u_play`, `mech`; accumulated
+    State (all numpy arrays, inspectable, copyable): `p`, `vol`, `void`, `x_valve`, `xdot_valve`, `u_play`, `spool`,
+    `mech`; accumulated
     energies in `energy` (E_* columns).
     """
 
-    def __init__(self, cylinders, valves, supply, fluid, dt: float):
+    def __init__(self, cylinders, valves, supply, fluid, dt: float, spools=None):
         """cylinders: list of N `Cylinder`; valves: list of N lists of five `CartridgeValve`; supply: `Supply`;
-        fluid: `Fluid`; dt: plant step [s]."""
+        fluid: `Fluid`; dt: plant step [s]; spools: None, or a list of N entries, each a `FourWaySpool` that
+        replaces that cylinder's cartridges or None (its programmable valve)."""
         self.n = len(cylinders)
         self.cylinders, self.valves, self.supply, self.fluid, self.dt = cylinders, valves, supply, fluid, dt
+        self.spools = list(spools) if spools is not None else [None] * self.n
         self.cyl = np.array([c.kernel_row() for c in cylinders])
         self.vlv = np.array([[v.kernel_row(dt, fluid.density, fluid.kinematic_viscosity, fluid.critical_reynolds)
-                              for v in row] for row in valves])
+                              for v in row] if sp is None else
+                             sp.edge_rows(fluid.density, fluid.kinematic_viscosity, fluid.critical_reynolds)
+                             for row, sp in zip(valves, self.spools)])
+        self.blk = np.array([programmable_row() if sp is None else sp.kernel_row(dt) for sp in self.spools])
         self.sup = supply.kernel_row()
         self.fl = fluid.kernel_row()
         n_nodes = 2 * self.n + 1
@@ -446,6 +459,7 @@ class HydraulicNetwork:
         self.x_valve = np.zeros((self.n, 5))
         self.xdot_valve = np.zeros((self.n, 5))
         self.u_play = np.zeros((self.n, 5))
+        self.spool = np.zeros((self.n, SS_SIZE))
         self.mech = np.zeros((self.n, 3))
         self.energy = np.zeros((self.n + 1, E_SIZE))
         self.outputs = np.zeros((self.n + 1, O_SIZE))
@@ -467,6 +481,7 @@ class HydraulicNetwork:
         self.x_valve[:] = 0.0
         self.xdot_valve[:] = 0.0
         self.u_play[:] = 0.0
+        self.spool[:] = 0.0
         self.energy[:] = 0.0
         self.energy[self.n, ES_P_MAX] = -np.inf
         self.energy[self.n, ES_P_MIN] = np.inf
@@ -480,8 +495,8 @@ class HydraulicNetwork:
     def kernel_args(self):
         """(state..., parameters..., outputs) in `hydraulic_step`'s order after the inputs: the lean fast
         path for a loop that calls the compiled step directly."""
-        return (self.p, self.vol, self.void, self.x_valve, self.xdot_valve, self.u_play, self.mech, self.cyl, self.vlv,
-                self.sup, self.fl, self.energy, self.outputs, self._work, self._jac)
+        return (self.p, self.vol, self.void, self.x_valve, self.xdot_valve, self.u_play, self.spool, self.mech,
+                self.cyl, self.vlv, self.blk, self.sup, self.fl, self.energy, self.outputs, self._work, self._jac)
 
     def stored_energy(self) -> float:
         return stored_energy(self.p, self.vol, self.fluid.bulk_modulus, self.fluid.tank_pressure)
@@ -492,14 +507,17 @@ def layout_doc() -> str:
     from boomsim.hydraulics.cylinder import CYLINDER_ROW
     from boomsim.hydraulics.fluid import FLUID_ROW
     from boomsim.hydraulics.supply import SUPPLY_ROW
+    from boomsim.hydraulics.spool import SPOOL_ROW, SPOOL_STATE
     from boomsim.hydraulics.valve import VALVE_ROW
     return document("The hydraulic kernel's arrays", [
         "Generated from the declarations in `src/boomsim/hydraulics/` (boomsim.layout); a test checks it is",
         "current. To rewrite it: `python -c \"from boomsim.hydraulics.network import layout_doc; "
         "open('src/boomsim/hydraulics/KERNEL_LAYOUT.md', 'w').write(layout_doc())\"`.",
-        "Parameter rows: one per cartridge (5 per cylinder), per cylinder, one fluid and one supply row. The",
+        "Parameter rows: one per cartridge (5 per cylinder: a spool's edges in their places), per valve block",
+        "and per cylinder, one fluid and one supply row. The",
         "energy and output arrays have one row per cylinder and the supply's in row N, with its own layout."], (
-        ("Cartridge row (VP_, valve.py)", VALVE_ROW), ("Cylinder row (CP_, cylinder.py)", CYLINDER_ROW),
+        ("Cartridge row (VP_, valve.py)", VALVE_ROW), ("Valve-block row (SV_, spool.py)", SPOOL_ROW),
+        ("Spool state (SS_, spool.py)", SPOOL_STATE), ("Cylinder row (CP_, cylinder.py)", CYLINDER_ROW),
         ("Fluid row (FL_, fluid.py)", FLUID_ROW), ("Supply row (SP_, supply.py)", SUPPLY_ROW),
         ("Energy accumulators per cylinder (E_)", ENERGY), ("Energy accumulators of the supply (ES_)", SUPPLY_ENERGY),
         ("Step outputs per cylinder (O_)", OUTPUT), ("Step outputs of the supply (OS_)", SUPPLY_OUTPUT)))
