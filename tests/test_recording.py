@@ -120,3 +120,19 @@ def test_open_loop_and_bench_recordings(tmp_path):
     assert active == "boom"                                     # the scripted valves move the boom
     comps, frames, _ = _data(_record(tmp_path, "bench_orifice_flow"))
     assert "/bench/mass" in comps and "/cylinders/bench" in comps and not frames   # implicit frames, one root
+
+
+def _series_names(path: Path, entity: str) -> list[str]:
+    for chunk in rerun.chunk.RrdReader(path).stream():
+        rb = chunk.to_record_batch()
+        if chunk.entity_path == entity and "SeriesLines:names" in rb.schema.names:
+            return rb.column("SeriesLines:names").to_pylist()[-1]
+    raise AssertionError(f"no series names logged for {entity}")
+
+
+def test_a_four_way_spool_run_labels_its_edges_and_its_one_command(tmp_path):
+    spool = _record(tmp_path, "paper_boom_50lb", 'control.controller="pid"')
+    assert _series_names(spool, "/boom/valve_opening") == ["edge A->T", "edge P->A", "edge P->B", "edge B->T"]
+    assert _series_names(spool, "/boom/valve_command") == ["spool command"]
+    cartridges = _record(tmp_path / "pv", "paper_boom_50lb")
+    assert _series_names(cartridges, "/boom/valve_opening") == [f"valve {c}" for c in range(1, 6)]
