@@ -69,8 +69,9 @@ GAINS = {
     # 0.01 rad: with the gains left low, a stick whose pump had sagged fell 0.33 rad at rest (measured)
     "detune_band": (J_OSCBAND, "rad", 0.01, 0.0, 10.0, "farther than this from its reference a joint has full gains"),
     # 1 (no detuning in motion). 0.7 trades accuracy for energy, measured on the sweeps (README): base set pv/PID
-    # energy at the 95th percentile 0.77 -> 0.68 (LS 0.55 -> 0.495), error p95 0.0042 -> 0.0052 rad; extended
-    # 0.80 -> 0.71 (LS 0.57 -> 0.498), error 0.0174 -> 0.0222; three joints' median errors up by 15-100 %
+    # energy at the 95th percentile 0.77 -> 0.69 (LS 0.545 -> 0.479; the PID on its spool), error p95 0.0042 ->
+    # 0.0052 rad; extended 0.81 -> 0.71 (LS 0.60 -> 0.485), error 0.0174 -> 0.0222; three joints' median errors
+    # up by 15-100 %
     "detune_motion_min": (J_OSCMOVE, "1", 1.0, 0.0, 1.0, "least loop-gain scale while the reference moves"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
@@ -113,7 +114,8 @@ GAINS = {
     "ki": (J_KI, "1/(rad s)", 30.0, 0.0, 1e5, "PID: integral gain"),
     "kd": (J_KD, "s/rad", 0.0, 0.0, 1e3, "PID: derivative gain"),
     "kv": (J_KV, "s/rad", 0.9, 0.0, 1e3, "PID: velocity feed-forward"),
-    "spool_deadband": (J_UDB, "1", 0.0, 0.0, 0.5, "four-way spool command deadband"),
+    "spool_deadband": (J_UDB, "1", 0.0, 0.0, 0.5,
+                       "four-way command |u| (fraction of the opening) below which the valve is left shut"),
 }
 #: mode selector and off-side settings: name: (header index, unit, default, lo, hi, meaning)
 MODES = {
