@@ -132,7 +132,11 @@ MODES = {
     "force_margin": (H_FMARGIN, "N", 1000.0, 0.0, 1e5,
                      "feedback force the off-side set-point leaves room for, beyond the model's load force"),
     "regen_on": (H_DPON, "Pa", 3.0e5, 0.0, 1e7, "pressure difference that enables regeneration"),
-    "regen_off": (H_DPOFF, "Pa", 1.0e5, 0.0, 1e7, "pressure difference below which regeneration ends"),
+    # 0 (was 1 bar): on plants whose cartridges lose opening to flow forces the cross-port drop dipped below
+    # 1 bar mid-lowering, and the selector left regeneration and came back 0.15 s later (3 switches a move on
+    # 15 of the extended sweep's 200 plants, 2 with 0; energy and error unchanged, measured). Regeneration
+    # still ends at once when the drop reverses (the forced exit)
+    "regen_off": (H_DPOFF, "Pa", 0.0, 0.0, 1e7, "pressure difference below which regeneration ends while moving"),
     "reverse_flow_threshold": (H_VSET, "m^3/s", 0.0, 0.0, 1.0,
                                "a chamber flow against the mode's direction opens the other two metering "
                                "cartridges only above this (sec. 3.1 closes them: large; 0: by flow sign)"),
