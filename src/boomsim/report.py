@@ -130,6 +130,7 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
         rows.append({
             "run": str(d), "scenario": summary["scenario"], "controller": summary.get("controller", ""),
             "payload_kg": summary["payload_kg"], "status": summary["status"],
+            "valve_block": summary.get("valve_block", "programmable"),
             "sim_time_s": summary.get("sim_time_s"),
             "supply_cp_J": summary["energy"]["supply_cp_J"], "supply_ls_J": summary["energy"]["supply_ls_J"],
             "max_abs_error_rad": {j: summary["joints"][j].get("max_abs_error_rad") for j in joints},
@@ -156,7 +157,11 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
             summary["energy"]["saving_percent"] = r["saving_percent"]
             write_json(path, summary)
     fig, (ax_e, ax_err) = plt.subplots(1, 2, figsize=(13, 4.5))
-    labels = [f"{r['controller']}\n{r['payload_kg']:.0f} kg" for r in rows]
+    # the accuracy each energy was bought at, and on which valve, under its bar
+    valve = {"programmable": "programmable valve", "four_way_spool": "four-way spool"}
+    labels = [f"{r['controller']}, {r['payload_kg']:.0f} kg\n{valve.get(r['valve_block'], r['valve_block'])}\n"
+              + ", ".join(f"{j} {e:.4f} rad" for j, e in r["max_abs_error_rad"].items() if e is not None)
+              for r in rows]
     x = np.arange(len(rows))
     ax_e.bar(x - 0.2, [r["supply_cp_J"] / 1e3 for r in rows], 0.4, label="constant pressure")
     ax_e.bar(x + 0.2, [r["supply_ls_J"] / 1e3 for r in rows], 0.4, label="load sensing")
