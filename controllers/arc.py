@@ -35,7 +35,7 @@ import numpy as np
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
-                                    H_FHOLD, H_HOLD, H_HOLDV, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    H_FHOLD, H_HOLD, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
@@ -144,6 +144,13 @@ MODES = {
                   "reference at rest: valves shut while the low-passed error is within half of this, control "
                   "resumes past it (0: never hold)"),
     "hold_speed": (H_HOLDV, "rad/s", 0.02, 0.0, 10.0, "a joint enters the hold only slower than this"),
+    # 0: the head's whole outflow through valve 3, the excess over the rod's fill out through the vented rod (valve
+    # 5). The paper's split (1: the excess through valve 1) runs both cartridges at small openings near their
+    # deadbands: on the extended sweep the lowering's error was 0.0072 / 0.0174 / 0.0275 rad (median / 95th /
+    # worst) against 0.0028 / 0.0072 / 0.0233 with 0, energy unchanged (measured)
+    "regeneration_excess_valve1": (H_RORV1, "1", 0.0, 0.0, 1.0,
+                                   "retract overrunning regeneration: 1 drains the head's excess over the rod's "
+                                   "fill through valve 1 (the paper), 0 through valve 3 and the vented rod"),
 }
 
 

@@ -72,7 +72,7 @@ HEADER = Layout("H_", [
     ("dpoff", 1, "Pa", "modes.regen_off"), ("gwmin", 1, "Pa", "modes.working_pressure_min"),
     ("qdz", 1, "m^3/s", "modes.flow_deadzone"), ("fmargin", 1, "N", "modes.force_margin"),
     ("vset", 1, "m^3/s", "modes.reverse_flow_threshold"), ("hold", 1, "rad", "modes.hold_band"),
-    ("holdv", 1, "rad/s", "modes.hold_speed"),
+    ("holdv", 1, "rad/s", "modes.hold_speed"), ("rorv1", 1, "1", "modes.regeneration_excess_valve1"),
     ("fhold", 6, "-", "the hold's error filter (HOLD_FILTER_FREQUENCY), exact discretisation as J_FIL"),
     ("rb", RB_SIZE, "-", "the nominal rigid body (controllers.nominal, RB_*)"),
 ])
@@ -509,7 +509,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -rest, p1 - pt, qdz)
         elif mode == M_ROR:
             q_out = max(-q_head, 0.0)
-            q3 = min(q_out, 1.2 * a2 * abs(xdot))
+            # the paper drains the head's excess over the rod's fill through valve 1 (rorv1); by default it goes
+            # through valve 3 and out of the vented rod: one cartridge at a larger opening, farther from its
+            # deadband than two small ones (controllers.arc.MODES: measured on the sweeps)
+            q3 = min(q_out, 1.2 * a2 * abs(xdot)) if hp[H_RORV1] != 0.0 else q_out
             volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q3, p1 - p2, qdz)
             volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), q_out - q3, p1 - pt, qdz)
             volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz)

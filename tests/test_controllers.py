@@ -484,18 +484,21 @@ def test_a_joint_pushed_out_of_position_at_rest_gets_its_full_gains_back():
 
 @pytest.mark.parametrize("regen_off, switches", [(None, 1), (1e5, 3)])
 def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, switches):
-    """Sample 14 of sweeps/plant_uncertainty_extended.toml (cartridges losing opening to flow forces, soft oil):
-    mid-lowering the cross port's drop dips below 1 bar. With `regen_off` at 1 bar (the old default) the
-    selector left regeneration and came back (3 switches in the move, +57 J); with the default (0) it stays:
-    one switch per cycle, the error unchanged (both measured)."""
+    """Sample 14 of sweeps/plant_uncertainty_extended.toml (cartridges losing opening to flow forces, soft oil),
+    lowered with the paper's split of the head's outflow over valves 3 and 1: mid-lowering the cross port's
+    drop dips below 1 bar. With `regen_off` at 1 bar (the old default) the selector left regeneration and came
+    back (3 switches in the move, +57 J); with the default (0) it stays: one switch per cycle, the error
+    unchanged (both measured)."""
     import copy
     from boomsim.scenario import scenario_from_table
     from boomsim.sweep import expand, load_sweep
     path = ROOT / "sweeps" / "plant_uncertainty_extended.toml"
     run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 14 and r.controller == "pv-arc")
     raw = copy.deepcopy(run.raw)
+    modes = raw.setdefault("control", {}).setdefault("pv-arc", {}).setdefault("modes", {})
+    modes["regeneration_excess_valve1"] = 1.0
     if regen_off is not None:
-        raw.setdefault("control", {}).setdefault("pv-arc", {}).setdefault("modes", {})["regen_off"] = regen_off
+        modes["regen_off"] = regen_off
     s = Simulation(scenario_from_table(raw, path)).run().summary
     boom = s["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches

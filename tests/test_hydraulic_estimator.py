@@ -72,7 +72,9 @@ def test_closed_loop_estimates_move_to_the_truth_inside_their_bounds():
     t, beta = r.column("time_s"), r.column("ctrl.boom.beta_hat_Pa")
     assert np.all((beta >= 3e8) & (beta <= 2e9))
     assert abs(np.mean(beta[t > 5.0]) - BETA) < 0.35 * (1e9 - BETA)
-    for k in (1, 2, 5):                     # 1 (retract, meter-out), 2 (raise, meter-in), 5 (rod -> tank)
+    # 2 (raise, meter-in), 3 (the lowering's whole head outflow, regeneration), 5 (rod -> tank); valve 1 is
+    # shut on this cycle (measured: 1.077, 0.831, 0.930 for 1.10, 0.848, 0.95)
+    for k in (2, 3, 5):
         g = r.column(f"ctrl.boom.flow_gain_v{k}")
         assert np.all((g >= hest.G_MIN) & (g <= hest.G_MAX))
         assert g[-1] == pytest.approx(RATED[k - 1] / 3.3e-4, rel=0.05), f"valve {k}"
