@@ -60,6 +60,9 @@ RIPPLE_AVERAGE_TIME = 0.03                  # s: mean-square window of the rippl
 #: rad/s: the hold decides on the position error through a critically damped low-pass at this corner, so that
 #: a joint vibrating about its reference (a 13-17 Hz cycle attenuated ~90 times) can still enter it
 HOLD_FILTER_FREQUENCY = 10.0
+#: retract overrunning regeneration: the share of valve 3's modelled full-open flow it is given before valve 1
+#: takes the rest (a light load lowers at a small cross-port drop, where valve 3 alone saturated)
+ROR_VALVE3_SHARE = 0.9
 
 # The kernel's arrays, declared (boomsim.layout): each line generates the constant <prefix><NAME> (its offset),
 # and <prefix>SIZE. The units and meanings of the gains are those of controllers.arc.GAINS and MODES.
@@ -512,7 +515,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             # the paper drains the head's excess over the rod's fill through valve 1 (rorv1); by default it goes
             # through valve 3 and out of the vented rod: one cartridge at a larger opening, farther from its
             # deadband than two small ones (controllers.arc.MODES: measured on the sweeps)
-            q3 = min(q_out, 1.2 * a2 * abs(xdot)) if hp[H_RORV1] != 0.0 else q_out
+            if hp[H_RORV1] != 0.0:
+                q3 = min(q_out, 1.2 * a2 * abs(xdot))
+            else:       # valve 1 takes only what valve 3 cannot pass (its model's full-open flow, with headroom)
+                q3 = min(q_out, ROR_VALVE3_SHARE * _orifice_gain(inverse_row(vp, CV3), p1 - p2))
             volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q3, p1 - p2, qdz)
             volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), q_out - q3, p1 - pt, qdz)
             volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz)
