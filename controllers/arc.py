@@ -71,7 +71,7 @@ GAINS = {
     # 1 (no detuning in motion). 0.7 trades the worst case for energy, measured on the sweeps (README): pv/PID
     # energy at the 95th percentile 0.77 -> 0.69 base, 0.81 -> 0.70 extended (LS 0.55 -> 0.48, 0.60 -> 0.485; the
     # PID on its spool), error p95 unchanged (0.0039-0.0040, 0.0072 -> 0.0064 rad), worst 0.0095 -> 0.0102 and
-    # 0.0233 -> 0.0315 rad; three joints' median errors up by 15-100 % (before the valve-3 lowering)
+    # 0.0190 -> 0.0356 rad; three joints' median errors up by 15-100 % (before the valve-3 lowering)
     "detune_motion_min": (J_OSCMOVE, "1", 1.0, 0.0, 1.0, "least loop-gain scale while the reference moves"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
@@ -144,13 +144,14 @@ MODES = {
                   "reference at rest: valves shut while the low-passed error is within half of this, control "
                   "resumes past it (0: never hold)"),
     "hold_speed": (H_HOLDV, "rad/s", 0.02, 0.0, 10.0, "a joint enters the hold only slower than this"),
-    # 0: the head's whole outflow through valve 3, the excess over the rod's fill out through the vented rod (valve
-    # 5). The paper's split (1: the excess through valve 1) runs both cartridges at small openings near their
-    # deadbands: on the extended sweep the lowering's error was 0.0072 / 0.0174 / 0.0275 rad (median / 95th /
-    # worst) against 0.0028 / 0.0072 / 0.0233 with 0, energy unchanged (measured)
+    # 0: the head's whole outflow through valve 3 (valve 1 only past its capacity), the excess over the rod's fill
+    # out through the vented rod (valve 5). The paper's split (1: the excess through valve 1) runs both cartridges
+    # at small openings near their deadbands: on the extended sweep the lowering's error was 0.0072 / 0.0174 /
+    # 0.0275 rad (median / 95th / worst) against 0.0028 / 0.0072 / 0.0190 with 0, energy unchanged (measured)
     "regeneration_excess_valve1": (H_RORV1, "1", 0.0, 0.0, 1.0,
                                    "retract overrunning regeneration: 1 drains the head's excess over the rod's "
-                                   "fill through valve 1 (the paper), 0 through valve 3 and the vented rod"),
+                                   "fill through valve 1 (the paper), 0 through valve 3 and the vented rod "
+                                   "(valve 1 only past valve 3's capacity)"),
 }
 
 
