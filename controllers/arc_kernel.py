@@ -365,7 +365,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
         te[T_Q_REF_RAD] = qd
         filter2(hp[H_FHOLD:H_FHOLD + 6], st, S_ZF, q[i] - qd)
-        holding = _hold(hp, st, q[i] - qd, qd_dot) and not first   # first: the mode is chosen
+        holding = _hold(hp, jp, st, q[i] - qd, qd_dot) and not first   # first: the mode is chosen
         te[T_HOLDING] = 1.0 if holding else 0.0
         if kind == KIND_PID:
             if holding:                      # in position: valves shut, the integrator kept
@@ -562,14 +562,21 @@ def _report(te, jp, vp, st, beta, f_d, force, lam):
 
 
 @njit(cache=True)
-def _hold(hp, st, z1, qd_dot):
+def _hold(hp, jp, st, z1, qd_dot):
     """In-position hold (load holding, as a mobile machine's valves do with the lever at neutral): with the
     reference at rest, a joint whose low-passed error (HOLD_FILTER_FREQUENCY) is within half of `hold_band`
     and changes slower than `hold_speed` has all its cartridges shut, and leaves the hold when that error
     passes `hold_band` (the error itself five times that: a push) or the reference moves. A shut valve holds
     the load with no supply flow; tracking at rest instead keeps every cartridge at the edge of its deadband,
-    where any loop with too little margin for the real poppets cycles (measured: 800 W)."""
+    where any loop with too little margin for the real poppets cycles (measured: 800 W).
+
+    On a joint whose loop gains the ripple detector has taken to their floor (`_detune`: poppets too slow for
+    even those), the band widens to `detune_band`: such a joint hunts about its reference (2 Hz, +-9 mrad,
+    35-170 W on the slowest poppets of the uncertainty sweep, measured) and would never come within half of
+    `hold_band`; it holds a few mrad off instead."""
     band = hp[H_HOLD]
+    if band > 0.0 and jp[J_OSCP] > 0.0 and st[S_LAM] <= jp[J_OSCMIN]:
+        band = max(band, jp[J_OSCBAND])
     if band <= 0.0 or qd_dot != 0.0:
         st[S_HOLD] = 0.0
     elif st[S_HOLD] != 0.0:

@@ -503,3 +503,18 @@ def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, switches
     boom = s["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
     assert boom["max_abs_error_rad"] < 0.02                           # measured 0.0147 both ways
+
+
+def test_a_joint_whose_gains_reached_their_floor_holds_a_few_mrad_off_instead_of_hunting():
+    """Sample 128 of sweeps/plant_uncertainty.toml (10.4 Hz poppets at zeta 0.40: 2 zeta w_n = 52 1/s, below
+    even the floored loop's gain): the joint hunted about its reference at rest (170 W, measured) and never
+    came within half of `hold_band`. With the ripple detector at its floor the hold band widens to
+    `detune_band`: measured 4.4 W at rest, error 0.0070 rad."""
+    import copy
+    from boomsim.scenario import scenario_from_table
+    from boomsim.sweep import expand, load_sweep
+    path = ROOT / "sweeps" / "plant_uncertainty.toml"
+    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 128 and r.controller == "pv-arc")
+    s = Simulation(scenario_from_table(copy.deepcopy(run.raw), path)).run().summary
+    assert s["hold"]["supply_cp_W"] < 15.0
+    assert s["joints"]["boom"]["max_abs_error_rad"] < 0.01
