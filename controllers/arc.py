@@ -142,7 +142,7 @@ MODES = {
                                "cartridges only above this (sec. 3.1 closes them: large; 0: by flow sign)"),
     "hold_band": (H_HOLD, "rad", 2.0e-3, 0.0, 1.0,
                   "reference at rest: valves shut while the low-passed error is within half of this, control "
-                  "resumes past it (0: never hold)"),
+                  "resumes past it (0: never hold; a joint whose loop gains reached detune_min: detune_band)"),
     "hold_speed": (H_HOLDV, "rad/s", 0.02, 0.0, 10.0, "a joint enters the hold only slower than this"),
     # 0: the head's whole outflow through valve 3 (valve 1 only past its capacity), the excess over the rod's fill
     # out through the vented rod (valve 5). The paper's split (1: the excess through valve 1) runs both cartridges
