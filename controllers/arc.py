@@ -68,11 +68,13 @@ GAINS = {
     "detune_min": (J_OSCMIN, "1", 0.25, 0.01, 1.0, "least loop-gain scale"),
     # 0.01 rad: with the gains left low, a stick whose pump had sagged fell 0.33 rad at rest (measured)
     "detune_band": (J_OSCBAND, "rad", 0.01, 0.0, 10.0, "farther than this from its reference a joint has full gains"),
-    # 1 (no detuning in motion). 0.7 trades the worst case for energy, measured on the sweeps (README): pv/PID
-    # energy at the 95th percentile 0.77 -> 0.69 base, 0.81 -> 0.70 extended (LS 0.55 -> 0.48, 0.60 -> 0.485; the
-    # PID on its spool), error p95 unchanged (0.0039-0.0040, 0.0072 -> 0.0064 rad), worst 0.0095 -> 0.0102 and
-    # 0.0190 -> 0.0356 rad; three joints' median errors up by 15-100 % (before the valve-3 lowering)
-    "detune_motion_min": (J_OSCMOVE, "1", 1.0, 0.0, 1.0, "least loop-gain scale while the reference moves"),
+    # 0.7 (was 1): the detuned gains carry into motion, except while lowering by regeneration (no pump flow to
+    # save there; the kernel keeps full gains). Measured on the sweeps (README), pv/PID energy at the 95th
+    # percentile 0.77 -> 0.71 base, 0.80 -> 0.70 extended (LS 0.55 -> 0.48, 0.60 -> 0.49), error p95 0.0039 ->
+    # 0.0036 and 0.0069 -> 0.0052 rad, worst 0.0074 -> 0.0068 and 0.0190 -> 0.0190; the three-joint set's median
+    # errors up by 0-17 %. Without the regeneration exception the extended worst was 0.0356 rad
+    "detune_motion_min": (J_OSCMOVE, "1", 0.7, 0.0, 1.0, "least loop-gain scale while the reference moves "
+                                                           "(lowering by regeneration: 1)"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
     "gamma_torque": (J_GD, "N m/rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),

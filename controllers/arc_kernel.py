@@ -416,7 +416,9 @@ def controller_step(t, sensors, state, params, volts, tele):
         if abs(q[i] - qd) > jp[J_OSCBAND]:
             lam = 1.0                        # pushed out of position: full gains
         elif qd_dot != 0.0:
-            lam = max(lam, jp[J_OSCMOVE])    # moving: no lower than detune_motion_min (tracking needs gain)
+            # moving: no lower than detune_motion_min (tracking needs gain); lowering by regeneration full gains,
+            # since the pump delivers nothing there whatever the loop does
+            lam = max(lam, jp[J_OSCMOVE]) if (kind != KIND_PV or st[S_MODE] != M_ROR) else 1.0
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
         qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
         h = 1e-4
