@@ -309,10 +309,9 @@ class Simulation:
         else:
             self.n_rec = self.n_ctrl * auto_decimation(int(round(s.run.duration / dt)) // self.n_ctrl)
         self.n_vis = max(1, int(round(1.0 / (s.run.visual_rate * dt))))
-        if controller is None and s.kind == "arm":
-            self.plant = Plant(s, valve_block_for(s, controllers.controller_class(s.controller)))
-        else:
-            self.plant = Plant(s, valve_block_for(s, controller) if controller is not None else "programmable")
+        # the plant gets the valve block its controller drives (a bench has fixed orifices whatever drives it)
+        driver = controller if controller is not None or s.kind != "arm" else controllers.controller_class(s.controller)
+        self.plant = Plant(s, valve_block_for(s, driver))
         info = self.plant.info(self.n_ctrl * dt, nominal_hydraulics(s))
         if controller is None:
             if s.kind == "bench":

@@ -32,7 +32,7 @@ from numba import njit
 from boomsim.errors import InputError
 from boomsim.hydraulics.orifice import transition_pressure
 from boomsim.hydraulics.valve import (N_CARTRIDGES, V1, V2, V3, V4, V5, VP_K, VP_LAMX, VP_PTR, VP_SIZE,
-                                     CartridgeValve)
+                                     CartridgeValve, lag_step, play)
 from boomsim.layout import Layout
 from boomsim.params import param
 
@@ -53,6 +53,7 @@ SPOOL_ROW = Layout("SV_", [
     ("g0", 1, "1", "spool step input vector"), ("g1", 1, "1/s", ""),
 ])
 globals().update(SPOOL_ROW.constants())
+assert (SV_PHI01, SV_PHI10, SV_PHI11, SV_G0, SV_G1) == tuple(SV_PHI00 + k for k in range(1, 6))   # lag_step
 #: the spool's state per cylinder, spool[i, :]
 SPOOL_STATE = Layout("SS_", [
     ("x", 1, "1", "spool position, fraction of the stroke (+: P->A, B->T)"), ("xdot", 1, "1/s", "its rate"),
@@ -140,13 +141,11 @@ def edge_opening(s: float, overlap: float) -> float:
 def spool_step(row, volts: float, st, xv) -> None:
     """Advance the spool of one cylinder by one plant step under a held command [V] (module doc): its state
     `st` (SS_*) in place, and the edge openings into xv (5,) in the cartridges' places."""
-    h = 0.5 * row[SV_HYST]
-    u = min(max(st[SS_U], volts - h), volts + h)
+    u = play(volts, st[SS_U], row[SV_HYST])
     st[SS_U] = u
     m = (abs(u) - row[SV_VDB]) / (row[SV_VMAX] - row[SV_VDB])
     s_cmd = math.copysign(min(max(m, 0.0), 1.0), u)
-    x_new = row[SV_PHI00] * st[SS_X] + row[SV_PHI01] * st[SS_XDOT] + row[SV_G0] * s_cmd
-    xd_new = row[SV_PHI10] * st[SS_X] + row[SV_PHI11] * st[SS_XDOT] + row[SV_G1] * s_cmd
+    x_new, xd_new = lag_step(row, SV_PHI00, st[SS_X], st[SS_XDOT], s_cmd)
     if x_new >= 1.0 or x_new <= -1.0:            # the spool's end of travel
         x_new, xd_new = math.copysign(1.0, x_new), 0.0
     st[SS_X], st[SS_XDOT] = x_new, xd_new

@@ -59,6 +59,7 @@ VALVE_ROW = Layout("VP_", [
     ("char", N_CHAR, "1", "steady opening at commands 0, 0.2, ..., 1 of the range"),
 ])
 globals().update(VALVE_ROW.constants())
+assert (VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1) == tuple(VP_PHI00 + k for k in range(1, 6))   # lag_step
 LINEAR = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 #: below this opening the laminar transition pressure stops growing (the flow there is ~0 anyway)
 X_LAMINAR_MIN = 1.0e-4
@@ -168,11 +169,26 @@ def command_opening(row, volts: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def command_play(row, volts: float, u_prev: float) -> float:
-    """The command the poppet follows [V]: `volts` through a play (backlash) of width VP_HYST around the
-    last value, so a reversal moves the opening only after h."""
-    h = 0.5 * row[VP_HYST]
+def play(volts: float, u_prev: float, width: float) -> float:
+    """`volts` through a play (backlash) of `width` [V] around the last value `u_prev`: a reversal moves what
+    follows it only after the width (a cartridge's or a spool's hysteresis)."""
+    h = 0.5 * width
     return min(max(u_prev, volts - h), volts + h)
+
+
+@njit(cache=True, inline="always")
+def command_play(row, volts: float, u_prev: float) -> float:
+    """The command the poppet follows [V]: `volts` through the cartridge's play of width VP_HYST."""
+    return play(volts, u_prev, row[VP_HYST])
+
+
+@njit(cache=True, inline="always")
+def lag_step(row, at: int, x: float, xdot: float, u: float) -> tuple[float, float]:
+    """One exact zero-order-hold step of a lag of order 0-2 (`CartridgeValve.discretise`) whose matrix and
+    input vector sit in `row` from offset `at` as phi00, phi01, phi10, phi11, g0, g1: (x, xdot) after it,
+    unlimited (the caller applies its travel limits)."""
+    return (row[at] * x + row[at + 1] * xdot + row[at + 4] * u,
+            row[at + 2] * x + row[at + 3] * xdot + row[at + 5] * u)
 
 
 @njit(cache=True, inline="always")
@@ -186,8 +202,7 @@ def flow_force_factor(row, dp: float) -> float:
 @njit(cache=True, inline="always")
 def poppet_step(row, x_cmd: float, x: float, xdot: float) -> tuple[float, float]:
     """Advance one poppet toward the opening x_cmd by one plant step: (opening, opening rate) (module doc)."""
-    x_new = row[VP_PHI00] * x + row[VP_PHI01] * xdot + row[VP_G0] * x_cmd
-    xd_new = row[VP_PHI10] * x + row[VP_PHI11] * xdot + row[VP_G1] * x_cmd
+    x_new, xd_new = lag_step(row, VP_PHI00, x, xdot, x_cmd)
     if x_new <= 0.0:
         return 0.0, 0.0
     if x_new >= 1.0:
