@@ -77,7 +77,11 @@ GAINS = {
                                                            "(lowering by regeneration: 1)"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
-    "gamma_torque": (J_GD, "N m/rad", 1.0e4, 0.0, 1e8, "adaptation rate of the lumped torque T_n"),
+    # per unit inertia (was 1e4 N m/rad: ~80 1/s^2 on the boom, 1450 on an empty stick). Measured on the design
+    # sweeps (pv-arc, median / 95th / worst boom error): 60 base 0.0020/0.0046/0.0074, extended 0.0031/0.0065/
+    # 0.0150; 100 0.0018/0.0041/0.0067, 0.0026/0.0053/0.0141; 150 0.0015/0.0035/0.0067, 0.0022/0.0047/0.0156;
+    # 250 0.0013/0.0031/0.0073, 0.0017/0.0054/0.0289 (a light boom's lowering rings)
+    "gamma_torque": (J_GD, "1/s^2", 150.0, 0.0, 1e6, "adaptation rate of the lumped torque T_n, per unit inertia"),
     # tracking law only, off by default: against the nominal flows (+-15 % off) psi z3 drives beta_hat to a
     # projection bound with either sign (measured); the prediction law identifies beta with the flow gains
     "gamma_beta": (J_GB, "1/m^4", 0.0, 0.0, 1e14, "tracking law: adaptation rate of beta_e (theta_3)"),

@@ -84,7 +84,7 @@ JOINT = Layout("J_", [
     ("index", 1, "1", "the joint: 0 swing, 1 boom, 2 stick"), ("active", 1, "1", "0: passive (valves shut)"),
     ("k1", 1, "1/s", "gains.k1"), ("k2", 1, "1/s", "gains.k2"), ("ks2", 1, "1/s", "gains.ks2"),
     ("k3", 1, "1/s", "gains.k3"), ("ks3", 1, "1/s", "gains.ks3"), ("w23", 1, "kg^2 m^2/s^2", "gains.w23"),
-    ("gm", 1, "kg s^2/m^2", "gains.gamma_payload"), ("gd", 1, "N m/rad", "gains.gamma_torque"),
+    ("gm", 1, "kg s^2/m^2", "gains.gamma_payload"), ("gd", 1, "1/s^2", "gains.gamma_torque"),
     ("gb", 1, "1/m^4", "gains.gamma_beta"), ("gq", 1, "m^6/(s^2 Pa)", "gains.gamma_q"),
     ("mmin", 1, "kg", "gains.payload_min"), ("mmax", 1, "kg", "gains.payload_max"),
     ("dmin", 1, "N m", "gains.torque_min"), ("dmax", 1, "N m", "gains.torque_max"),
@@ -410,7 +410,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             if jp[J_EST] == EST_PREDICTION:
                 _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
             continue
-        st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * z2, jp[J_DMIN]), jp[J_DMAX])
+        # T_n's rate per unit inertia, as k2's (ARC_DERIVATION.md sec. 2): with a fixed N m/rad rate the loop
+        # z2 -> T_n had its corner at sqrt(gamma / M), 38 rad/s at damping 0.33 on an empty stick (M 6.9 kg m^2)
+        # against 13 rad/s on the boom, and the light stick oscillated at 5 Hz until the shared pump ran dry
+        st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * m_tot * z2, jp[J_DMIN]), jp[J_DMAX])
         z3 = force - f_d
         lam = _detune(jp, st, z3 / a1, first, dt)
         if abs(q[i] - qd) > jp[J_OSCBAND]:

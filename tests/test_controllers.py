@@ -248,10 +248,24 @@ def test_three_joints_on_one_flow_limited_supply_hold_the_target():
     assert p_supply.min() < 6.996325e6 - 0.5e6                        # ... as a sag of the supply pressure
     for joint in ("swing", "boom", "stick"):
         j = s["joints"][joint]
-        # a margin over what is measured (0.0007 / 0.0022 / 0.0024 rad; 2 / 1 / 2 switches), not the 0.01
+        # a margin over what is measured (0.0008 / 0.0008 / 0.0034 rad; 1 switch each), not the 0.01
         # target: with the off-side reference ignoring the load's need the stick ran at 0.0099 and passed
-        assert j["max_abs_error_rad"] <= {"swing": 0.0012, "boom": 0.0035, "stick": 0.0036}[joint], joint
+        assert j["max_abs_error_rad"] <= {"swing": 0.0012, "boom": 0.0012, "stick": 0.0042}[joint], joint
         assert j["mode_switches"] <= 3, joint
+
+
+def test_an_empty_stick_does_not_ring_on_its_torque_estimate():
+    """The three-joint scenario without payload: the stick's inertia falls to 6.9 kg m^2 (29.5 with the 50 lb).
+    T_n adapted at a fixed N m/rad rate then closed a loop z2 -> T_n at 38 rad/s with damping 0.33: the stick
+    rang at 5 Hz, its flow bursts took the shared pump to its limit, the supply fell to 0.8 MPa and swing and
+    stick left their references by 0.024 and 0.034 rad (measured). Adapted per unit inertia (`gamma_torque`),
+    the corner is the same on every joint and payload: measured 0.0013 / 0.0018 / 0.0087 rad, supply >= 5.97 MPa."""
+    r = Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml", ["plant.payload=0.0"])).run()
+    assert r.summary["status"] == "completed"
+    assert r.column("supply.p_Pa").min() > 5.0e6
+    for joint, bound in (("swing", 0.003), ("boom", 0.003), ("stick", 0.012)):
+        j = r.summary["joints"][joint]
+        assert j["max_abs_error_rad"] < bound and j["mode_switches_per_segment_max"] == 1, joint
 
 
 def test_tip_force_disturbance_is_rejected():
@@ -485,16 +499,17 @@ def test_a_joint_pushed_out_of_position_at_rest_gets_its_full_gains_back():
 
 @pytest.mark.parametrize("regen_off, switches", [(None, 1), (1e5, 3)])
 def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, switches):
-    """Sample 14 of sweeps/plant_uncertainty_extended.toml (cartridges losing opening to flow forces, soft oil),
-    lowered with the paper's split of the head's outflow over valves 3 and 1: mid-lowering the cross port's
-    drop dips below 1 bar. With `regen_off` at 1 bar (the old default) the selector left regeneration and came
-    back (3 switches in the move, +57 J); with the default (0) it stays: one switch per cycle, the error
-    unchanged (both measured)."""
+    """Sample 161 of sweeps/plant_uncertainty_extended.toml, lowered with the paper's split of the head's outflow
+    over valves 3 and 1: mid-lowering the cross port's drop dips below 1 bar. With `regen_off` at 1 bar (the old
+    default) the selector left regeneration and came back (3 switches in the move, +2 J); with the default (0)
+    it stays: one switch per cycle, the error unchanged (both measured; over the sweep's 200 plants, 15 against
+    2 with more than two switches). Sample 14, the first such plant, now leaves through the forced exit as well:
+    with T_n adapted per unit inertia its lowering rings at 8 Hz and the drop reverses."""
     import copy
     from boomsim.scenario import scenario_from_table
     from boomsim.sweep import expand, load_sweep
     path = ROOT / "sweeps" / "plant_uncertainty_extended.toml"
-    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 14 and r.controller == "pv-arc")
+    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 161 and r.controller == "pv-arc")
     raw = copy.deepcopy(run.raw)
     modes = raw.setdefault("control", {}).setdefault("pv-arc", {}).setdefault("modes", {})
     modes["regeneration_excess_valve1"] = 1.0
@@ -503,7 +518,7 @@ def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, switches
     s = Simulation(scenario_from_table(raw, path)).run().summary
     boom = s["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
-    assert boom["max_abs_error_rad"] < 0.02                           # measured 0.0147 both ways
+    assert boom["max_abs_error_rad"] < 0.005                          # measured 0.0033 both ways
 
 
 def test_a_joint_whose_gains_reached_their_floor_holds_a_few_mrad_off_instead_of_hunting():

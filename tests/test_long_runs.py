@@ -59,20 +59,20 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     i30 = np.searchsorted(t, 30.0)
     for j in ("swing", "boom", "stick"):
         js = summary["joints"][j]
-        assert js["max_abs_error_rad"] < 0.005                          # measured 0.0018 / 0.0011 / 0.0036
-        # two per cycle (out, back); the swing, whose load is its own inertia, leaves regeneration and
-        # re-enters it in a few of its 240 moves (measured: 250 switches, at most 3 in one move)
+        assert js["max_abs_error_rad"] < 0.006                          # measured 0.0015 / 0.0010 / 0.0044
+        # two per cycle (out, back); the swing, whose load is its own inertia, may leave regeneration and
+        # re-enter it in a few of its 240 moves (measured: 240 / 239 / 240 switches, one per move)
         assert js["mode_switches"] <= 2 * 120 + 15
         assert js["mode_switches_per_segment_max"] <= 3
         e = np.abs(s[f"{j}.q_rad"] - s[f"ctrl.{j}.q_ref_rad"])
         first, last = e[hold & (cycle < 10)].max(), e[hold & (cycle >= 110)].max()
-        assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.63-0.97 mrad, no growth
+        assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.55-1.2 mrad, no growth
         beta = s[f"ctrl.{j}.beta_hat_Pa"]
-        # it settles over the first ten minutes (the boom's 656 -> 614 MPa, learning only while moving), then
-        # stays: the last 50 minutes move it by at most 1.3 % (measured)
+        # it settles over the first ten minutes (learning only while moving), then stays: the last 50 minutes
+        # move it by at most 1.5 % (measured)
         i600 = np.searchsorted(t, 600.0)
         assert abs(beta[-1] / beta[i600] - 1.0) < 0.03, (j, beta[i600], beta[-1])
-        assert 5.7e8 < beta[-1] < 8.5e8                                 # true 7.5e8: measured 606-732 MPa
+        assert 5.7e8 < beta[-1] < 8.5e8                                 # true 7.5e8: measured 603-731 MPa
         m = s[f"ctrl.{j}.payload_hat_kg"]
         # no drift; the estimate carries what the controllers' URDF lacks: the cylinders' 11.7 kg of piston and
         # rod (assets README) appear as payload (measured 28.2 -> 28.3 kg for a true 22.7)
@@ -89,7 +89,8 @@ def test_a_600_s_hold_does_not_move_the_estimates():
     t, beta = r.column("time_s"), r.column("ctrl.boom.beta_hat_Pa")
     i10 = np.searchsorted(t, 10.0)
     assert abs(beta[-1] / beta[i10] - 1.0) < 0.01, (beta[i10], beta[-1])
-    assert 6.5e8 < beta[-1] < 8.0e8                                     # measured 707 MPa
+    # measured 649 MPa (707 when T_n adapted at a fixed N m/rad rate: the first cycle's excitation differs)
+    assert 6.0e8 < beta[-1] < 8.0e8
     for k in range(1, 6):
         g = r.column(f"ctrl.boom.flow_gain_v{k}")
         assert abs(g[-1] - g[i10]) < 0.01, k
