@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from boomsim.errors import InputError
-from controllers.arc_kernel import (ARC_KERNEL, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
+from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
                                     H_FHOLD, H_HOLD, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
@@ -158,6 +158,14 @@ MODES = {
                                    "retract overrunning regeneration: 1 drains the head's excess over the rod's "
                                    "fill through valve 1 (the paper), 0 through valve 3 and the vented rod "
                                    "(valve 1 only past valve 3's capacity)"),
+    # 0.5: on the three-joint sweep (pv-arc) the stick's error 0.0117 / 0.049 / 0.106 rad (median / 95th / worst)
+    # -> 0.0089 / 0.031 / 0.058, the swing's 95th 0.020 -> 0.020, CP energy median 6513 -> 5554 J, LS 2204 -> 2354
+    # J (the head sits higher), plants above 30 W at rest 12 -> 8; 0.3: stick worst 0.141; 0.7: swing worst 0.064.
+    # The boom sweeps never use it (the boom's raise needs more), same numbers (measured)
+    "regeneration_resistive_fraction": (H_RRES, "1", 0.5, 0.0, 1.0,
+                                        "beyond the paper: a resistive extension regenerates while the head "
+                                        "pressure it needs, F / (A1 - A2), is below this fraction of the supply "
+                                        "(0: never, the paper's six modes)"),
 }
 
 

@@ -49,9 +49,11 @@ from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, 
                                  RB_IT, RB_MT, RB_MTURRET, RB_SIZE, RB_XB0)
 
 KIND_PV, KIND_FOUR_WAY, KIND_PID = 0, 1, 2
+#: the paper's six (sec. 3.1), the baselines' one, and one beyond the paper: a light resistive extension by
+#: regeneration (extend overrunning regeneration's valves under a resistive load; modes.regeneration_resistive_fraction)
 MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_regeneration", "retract_resistive",
-              "retract_overrunning", "retract_overrunning_regeneration", "four_way")
-(M_ER, M_EO, M_EOR, M_RR, M_RO, M_ROR, M_FOURWAY) = range(7)
+              "retract_overrunning", "retract_overrunning_regeneration", "four_way", "extend_resistive_regeneration")
+(M_ER, M_EO, M_EOR, M_RR, M_RO, M_ROR, M_FOURWAY, M_ERR) = range(8)
 
 MAX_SEG = 16
 EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
@@ -76,6 +78,7 @@ HEADER = Layout("H_", [
     ("qdz", 1, "m^3/s", "modes.flow_deadzone"), ("fmargin", 1, "N", "modes.force_margin"),
     ("vset", 1, "m^3/s", "modes.reverse_flow_threshold"), ("hold", 1, "rad", "modes.hold_band"),
     ("holdv", 1, "rad/s", "modes.hold_speed"), ("rorv1", 1, "1", "modes.regeneration_excess_valve1"),
+    ("rres", 1, "1", "modes.regeneration_resistive_fraction"),
     ("fhold", 6, "-", "the hold's error filter (HOLD_FILTER_FREQUENCY), exact discretisation as J_FIL"),
     ("rb", RB_SIZE, "-", "the nominal rigid body (controllers.nominal, RB_*)"),
 ])
@@ -252,8 +255,9 @@ def _orifice_gain(vp, dp):
 
 
 @njit(cache=True)
-def _select_mode(hp, st, t, v_des, f_des, p1, p2, first):
-    """Task level (module doc, 3a). Returns the mode and whether it changed."""
+def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
+    """Task level (module doc, 3a). Returns the mode and whether it changed. `light`: a resistive extension
+    regeneration can carry (head pressure it needs within modes.regeneration_resistive_fraction of the supply)."""
     dir_ = st[S_DIR]
     cls = st[S_CLS]                         # +1 resistive, -1 overrunning
     moving = abs(v_des) > hp[H_VON]
@@ -277,14 +281,25 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first):
         elif regen > 0.0 and dp <= 0.0:
             regen = 0.0
             cls = 1.0 if f_des * dir_ > 0.0 else -1.0
+    elif light and dir_ > 0.0:
+        # beyond the paper: a light resistive extension regenerates as well (valve 3 carries the rod's outflow
+        # into the head, the pump only the area difference); the head then sits at F / (A1 - A2). Entering on
+        # the drop's sign alone (the set-point makes the drop) saved the soak's swing a second switch in 25 of
+        # its 120 extensions, but on the three-joint sweep 84 sticks instead of 34 made more than two a move
+        if moving or first:
+            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp > hp[H_DPOFF])) else 0.0
+        elif regen > 0.0 and dp <= 0.0:
+            regen = 0.0
     else:
         regen = 0.0
     if dir_ > 0.0:
-        mode = M_ER if cls > 0.0 else (M_EOR if regen > 0.0 else M_EO)
+        mode = (M_ERR if cls > 0.0 else M_EOR) if regen > 0.0 else (M_ER if cls > 0.0 else M_EO)
     else:
         mode = M_RR if cls > 0.0 else (M_ROR if regen > 0.0 else M_RO)
     current = int(st[S_MODE])
-    forced = (current == M_EOR or current == M_ROR) and dp <= 0.0     # regeneration impossible: leave now
+    if (mode == M_ERR and current == M_EOR) or (mode == M_EOR and current == M_ERR):
+        mode = current                      # the same valves: a load crossing zero while regenerating is no switch
+    forced = (current == M_EOR or current == M_ERR or current == M_ROR) and dp <= 0.0   # regeneration impossible
     if first or (mode != current and (t - st[S_TSW] >= hp[H_DWELL] or forced)):
         st[S_DIR], st[S_CLS], st[S_REGEN] = dir_, cls, regen
         if mode != current or first:
@@ -472,7 +487,10 @@ def controller_step(t, sensors, state, params, volts, tele):
         q_on_ref = q.copy()
         q_on_ref[i] = qd
         f_load = force_command(jp, rb, joint, q_on_ref, qd_dot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)[0]
-        mode, switched = _select_mode(hp, st, t, r_d * qd_dot, f_load, p1, p2, first)
+        # the head pressure an extension by regeneration needs for this load: P2 >= P1 + g_wmin, P1 A1 - P2 A2 = F
+        p_regen = pt + (f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]) / (a1 - a2)
+        light = p_regen < pt + hp[H_RRES] * (ps - pt) * (1.0 if st[S_REGEN] > 0.0 else 0.8)
+        mode, switched = _select_mode(hp, st, t, r_d * qd_dot, f_load, p1, p2, first, light)
         head_works = mode == M_ER or mode == M_RO or mode == M_ROR
         if switched:
             st[S_PREF] = p2 if head_works else p1                    # bumpless: start from the measured pressure
@@ -482,6 +500,8 @@ def controller_step(t, sensors, state, params, volts, tele):
             p_need = pt + (a1 * hp[H_GWMIN] - f_load + hp[H_FMARGIN]) / a2
         else:
             p_need = pt + (f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]) / a1
+            if mode == M_EOR or mode == M_ERR:
+                p_need = max(p_need, p_regen)      # the rod above the head: the cross flow keeps its direction
         pref_dot = (max(hp[H_POFF], p_need) - st[S_PREF]) / hp[H_TAUREF]
         st[S_PREF] += dt * pref_dot
         te[T_MODE], te[T_P_OFFSIDE_REF_PA] = mode, st[S_PREF]
@@ -506,7 +526,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_QH] = min(max(st[S_QH] + dt * jp[J_GQ] * e_p / v1, jp[J_QMIN]), jp[J_QMAX])
         # 3e. chamber flows -> cartridges of the mode -> volts (valve c's flow is positive in its port direction)
         qdz = hp[H_QDZ]
-        if mode == M_EOR:
+        if mode == M_EOR or mode == M_ERR:
             q_rh = max(-q_rod, 0.0)                                   # rod -> head through valve 3
             # rod -> head (an opening is direction-free)
             volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q_rh, p2 - p1, qdz)

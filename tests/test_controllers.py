@@ -11,7 +11,7 @@ from boomsim.hydraulics.orifice import orifice_flow
 from boomsim.model import ARM_JOINTS, tendon_jacobian
 from boomsim.scenario import load_scenario
 from controllers.arc import MODES
-from controllers.arc_kernel import (H_SIZE, M_EO, M_EOR, M_ER, M_ROR,
+from controllers.arc_kernel import (H_SIZE, M_EO, M_EOR, M_ER, M_ERR, M_ROR,
                                     M_RR, MODE_NAMES, S_MODE, S_SIZE, S_SWITCHES, _select_mode, coupling_inertia,
                                     cylinder_length, flow_to_volts, rigid_body)
 from controllers.nominal import cylinder_rows, rigid_body_row
@@ -97,6 +97,53 @@ def test_mode_selector_picks_the_papers_six_modes():
         st[S_MODE] = -1.0
         mode, _ = _select_mode(hp, st, 0.0, v, f, p1, p2, True)
         assert MODE_NAMES[mode] == MODE_NAMES[expected], (v, f, p1, p2)
+
+
+def test_a_light_resistive_extension_regenerates_and_a_heavy_one_does_not():
+    """Beyond the paper: `light` (the head pressure regeneration needs is within the set fraction of the supply)
+    turns a resistive extension into extend_resistive_regeneration when the rod is above the head by regen_on;
+    retraction cannot regenerate a resistive load (A1 > A2), and a load that grows past the limit leaves for
+    extend resistive after the dwell."""
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    assert _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)[0] == M_ERR
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    assert _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 1.2e6, True, True)[0] == M_ER       # drop below regen_on
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    assert _select_mode(hp, st, 0.0, -0.05, -3000.0, 1e6, 3e6, True, True)[0] == M_RR        # retract: no
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)
+    assert _select_mode(hp, st, 0.1, 0.05, 9000.0, 1e6, 2e6, False, False)[0] == M_ERR      # within the dwell
+    mode, switched = _select_mode(hp, st, 0.2, 0.05, 9000.0, 1e6, 2e6, False, False)
+    assert switched and mode == M_ER
+    hp, st = _selector()                 # a load crossing zero while regenerating relabels nothing
+    st[S_MODE] = -1.0
+    _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)
+    assert _select_mode(hp, st, 1.0, 0.05, -3000.0, 1e6, 2e6, False, True) == (M_ERR, False)
+
+
+def test_the_three_joint_swing_extends_by_regeneration_for_less_pump_energy():
+    """The swing's load is its inertia and seal friction: resistive, and light. With
+    `regeneration_resistive_fraction` at 0 (the paper's six modes) it extends in extend resistive; at the default
+    0.5 by regeneration: measured 6560 -> 5554 J of constant-pressure energy over the scenario, the swing's error
+    0.0008 -> 0.0012 rad, LS energy 2311 -> 2093 J (on the three-joint sweep's plants the LS median rises, 2204
+    -> 2354 J: the head sits at F / (A1 - A2) and sets the pump's pressure for all three)."""
+    runs = {}
+    for fraction in (0.0, 0.5):
+        r = Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml",
+                                     [f"control.pv-arc.modes.regeneration_resistive_fraction={fraction}"])).run()
+        runs[fraction] = r
+    mode = runs[0.5].column("ctrl.swing.mode")
+    t = runs[0.5].column("time_s")
+    moving = (t > 5.3) & (t < 7.8)
+    assert np.all(mode[moving] == M_ERR) and not np.any(runs[0.0].column("ctrl.swing.mode") == M_ERR)
+    e0, e5 = (runs[f].summary["energy"]["supply_cp_J"] for f in (0.0, 0.5))
+    assert e5 < 0.88 * e0
+    for joint in ("swing", "boom", "stick"):
+        assert runs[0.5].summary["joints"][joint]["max_abs_error_rad"] < 0.0045, joint
 
 
 def test_a_new_direction_classifies_the_load_afresh():

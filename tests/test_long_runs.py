@@ -51,7 +51,7 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["sim_time_s"] == pytest.approx(3600.0)
     assert abs(summary["energy"]["balance_residual"]) < 1e-8          # measured 5e-11
-    assert summary["energy"]["loss_integration_J"] < 2e-4 * summary["energy"]["supply_cp_J"]   # 22 J of 673 kJ
+    assert summary["energy"]["loss_integration_J"] < 2e-4 * summary["energy"]["supply_cp_J"]   # 66 J of 679 kJ
     s = read_signals(out / "signals.parquet")
     t = s["time_s"]
     cycle = (t // 30.0).astype(int)
@@ -59,10 +59,11 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     i30 = np.searchsorted(t, 30.0)
     for j in ("swing", "boom", "stick"):
         js = summary["joints"][j]
-        assert js["max_abs_error_rad"] < 0.006                          # measured 0.0015 / 0.0010 / 0.0044
-        # two per cycle (out, back); the swing, whose load is its own inertia, may leave regeneration and
-        # re-enter it in a few of its 240 moves (measured: 240 / 239 / 240 switches, one per move)
-        assert js["mode_switches"] <= 2 * 120 + 15
+        assert js["max_abs_error_rad"] < 0.006                          # measured 0.0017 / 0.0011 / 0.0042
+        # two per cycle (out, back); the swing, whose load is its own inertia and friction, enters extension
+        # resistive and regenerates from 0.15 s on in some of its 120 extensions (measured: 265 / 239 / 240
+        # switches, at most 2 in one move)
+        assert js["mode_switches"] <= 2 * 120 + 40
         assert js["mode_switches_per_segment_max"] <= 3
         e = np.abs(s[f"{j}.q_rad"] - s[f"ctrl.{j}.q_ref_rad"])
         first, last = e[hold & (cycle < 10)].max(), e[hold & (cycle >= 110)].max()
