@@ -67,7 +67,7 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
         assert js["mode_switches_per_segment_max"] <= 3
         e = np.abs(s[f"{j}.q_rad"] - s[f"ctrl.{j}.q_ref_rad"])
         first, last = e[hold & (cycle < 10)].max(), e[hold & (cycle >= 110)].max()
-        assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.55-1.2 mrad, no growth
+        assert last <= 1.5 * first + 2e-4, (j, first, last)            # measured 0.5-2.2 mrad, no growth
         beta = s[f"ctrl.{j}.beta_hat_Pa"]
         # it settles over the first ten minutes (learning only while moving), then stays: the last 50 minutes
         # move it by at most 1.5 % (measured)
