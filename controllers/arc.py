@@ -33,7 +33,7 @@ from __future__ import annotations
 import numpy as np
 
 from boomsim.errors import InputError
-from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
+from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_TDP, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
                                     H_FHOLD, H_HOLD, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
@@ -143,6 +143,9 @@ MODES = {
     # 15 of the extended sweep's 200 plants, 2 with 0; energy and error unchanged, measured). Regeneration
     # still ends at once when the drop reverses (the forced exit)
     "regen_off": (H_DPOFF, "Pa", 0.0, 0.0, 1e7, "pressure difference below which regeneration ends while moving"),
+    "regen_exit_time": (H_TDP, "s", 0.02, 0.0, 1.0, "retracting, regeneration ends on the pressure difference "
+                                                    "low-passed over this (entry, and extending: on the difference "
+                                                    "itself; 0: unfiltered)"),
     "reverse_flow_threshold": (H_VSET, "m^3/s", 0.0, 0.0, 1.0,
                                "a chamber flow against the mode's direction opens the other two metering "
                                "cartridges only above this (sec. 3.1 closes them: large; 0: by flow sign)"),

@@ -78,7 +78,7 @@ HEADER = Layout("H_", [
     ("qdz", 1, "m^3/s", "modes.flow_deadzone"), ("fmargin", 1, "N", "modes.force_margin"),
     ("vset", 1, "m^3/s", "modes.reverse_flow_threshold"), ("hold", 1, "rad", "modes.hold_band"),
     ("holdv", 1, "rad/s", "modes.hold_speed"), ("rorv1", 1, "1", "modes.regeneration_excess_valve1"),
-    ("rres", 1, "1", "modes.regeneration_resistive_fraction"),
+    ("rres", 1, "1", "modes.regeneration_resistive_fraction"), ("tdp", 1, "s", "modes.regen_exit_time"),
     ("fhold", 6, "-", "the hold's error filter (HOLD_FILTER_FREQUENCY), exact discretisation as J_FIL"),
     ("rb", RB_SIZE, "-", "the nominal rigid body (controllers.nominal, RB_*)"),
 ])
@@ -135,6 +135,7 @@ STATE = Layout("S_", [
     ("rlp", 2, "Pa, Pa/s", "ripple detector low-pass (S_RLPD = S_RLP + 1)"),
     ("rms", 1, "Pa^2", "ripple mean square"), ("hold", 1, "1", "1: in the in-position hold"),
     ("zf", 2, "rad, rad/s", "the hold's low-passed position error (S_ZFD = S_ZF + 1)"),
+    ("dpf", 1, "Pa", "P1 - P2 low-passed over modes.regen_exit_time (regeneration's exits)"),
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
 ])
 globals().update(STATE.constants())
@@ -274,11 +275,20 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
         elif power < -band:
             cls = -1.0
     dp = (p2 - p1) if dir_ > 0.0 else (p1 - p2)
+    # retracting, regeneration is left on the drop low-passed over regen_exit_time (entered on the drop itself):
+    # on poppets near 10 Hz the lowering starts with a 20 Hz ring whose dips touched zero for a few ms, and the
+    # joint left regeneration and came back 0.15 s later (3 of the base sweep's 200 plants, 3-6 switches a
+    # move, measured). The rod is vented there, so a dip only lets valve 3 feed the head from it. Extending,
+    # a reversed drop runs head oil into the working rod: left at once (filtered, the three-joint sweep's
+    # swing error rose from 0.020 to 0.033 rad at the 95th percentile, measured)
+    a = 1.0 - math.exp(-hp[H_DT] / hp[H_TDP]) if (hp[H_TDP] > 0.0 and hp[H_DT] > 0.0) else 1.0
+    st[S_DPF] = (p1 - p2) if first else st[S_DPF] + a * ((p1 - p2) - st[S_DPF])
+    dp_exit = dp if dir_ > 0.0 else st[S_DPF]
     regen = st[S_REGEN]
     if cls < 0.0:
         if moving or first:
-            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp > hp[H_DPOFF])) else 0.0
-        elif regen > 0.0 and dp <= 0.0:
+            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
+        elif regen > 0.0 and dp_exit <= 0.0:
             regen = 0.0
             cls = 1.0 if f_des * dir_ > 0.0 else -1.0
     elif light and dir_ > 0.0:
@@ -287,8 +297,8 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
         # the drop's sign alone (the set-point makes the drop) saved the soak's swing a second switch in 25 of
         # its 120 extensions, but on the three-joint sweep 84 sticks instead of 34 made more than two a move
         if moving or first:
-            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp > hp[H_DPOFF])) else 0.0
-        elif regen > 0.0 and dp <= 0.0:
+            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
+        elif regen > 0.0 and dp_exit <= 0.0:
             regen = 0.0
     else:
         regen = 0.0
@@ -299,12 +309,14 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
     current = int(st[S_MODE])
     if (mode == M_ERR and current == M_EOR) or (mode == M_EOR and current == M_ERR):
         mode = current                      # the same valves: a load crossing zero while regenerating is no switch
-    forced = (current == M_EOR or current == M_ERR or current == M_ROR) and dp <= 0.0   # regeneration impossible
+    forced = (current == M_EOR or current == M_ERR or current == M_ROR) and dp_exit <= 0.0   # regeneration impossible
     if first or (mode != current and (t - st[S_TSW] >= hp[H_DWELL] or forced)):
         st[S_DIR], st[S_CLS], st[S_REGEN] = dir_, cls, regen
         if mode != current or first:
             st[S_MODE] = mode
             st[S_TSW] = t
+            if regen > 0.0:
+                st[S_DPF] = p1 - p2          # regeneration entered on the drop itself: the exit filter starts there
             if not first:
                 st[S_SWITCHES] += 1.0
             return mode, True

@@ -544,14 +544,15 @@ def test_a_joint_pushed_out_of_position_at_rest_gets_its_full_gains_back():
     assert s["joints"]["stick"]["max_abs_error_rad"] < 0.1
 
 
-@pytest.mark.parametrize("regen_off, switches", [(None, 1), (1e5, 3)])
-def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, switches):
+@pytest.mark.parametrize("regen_off, exit_time, switches", [(None, None, 1), (1e5, 0.0, 3), (1e5, None, 1)])
+def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, exit_time, switches):
     """Sample 161 of sweeps/plant_uncertainty_extended.toml, lowered with the paper's split of the head's outflow
     over valves 3 and 1: mid-lowering the cross port's drop dips below 1 bar. With `regen_off` at 1 bar (the old
     default) the selector left regeneration and came back (3 switches in the move, +2 J); with the default (0)
     it stays: one switch per cycle, the error unchanged (both measured; over the sweep's 200 plants, 15 against
     2 with more than two switches). Sample 14, the first such plant, now leaves through the forced exit as well:
-    with T_n adapted per unit inertia its lowering rings at 8 Hz and the drop reverses."""
+    with T_n adapted per unit inertia its lowering rings at 8 Hz and the drop reverses. The drop the exit sees
+    is now low-passed over `regen_exit_time` (20 ms): with it, regen_off at 1 bar rides the dip out as well."""
     import copy
     from boomsim.scenario import scenario_from_table
     from boomsim.sweep import expand, load_sweep
@@ -562,10 +563,31 @@ def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, switches
     modes["regeneration_excess_valve1"] = 1.0
     if regen_off is not None:
         modes["regen_off"] = regen_off
+    if exit_time is not None:
+        modes["regen_exit_time"] = exit_time
     s = Simulation(scenario_from_table(raw, path)).run().summary
     boom = s["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
     assert boom["max_abs_error_rad"] < 0.005                          # measured 0.0033 both ways
+
+
+@pytest.mark.parametrize("exit_time, switches", [(None, 1), (0.0, 6)])
+def test_a_lowering_that_starts_with_a_ring_stays_in_regeneration(exit_time, switches):
+    """Sample 128 of sweeps/plant_uncertainty.toml (10.4 Hz poppets at zeta 0.40): each lowering starts with a
+    20 Hz ring of the head pressure whose dips touch the vented rod's for a few ms. On the drop itself the
+    selector left regeneration there and came back 0.15 s later, twice (6 switches in the move); on the drop
+    low-passed over `regen_exit_time` (20 ms) it stays: 1, the error unchanged (0.0050 rad both, measured)."""
+    import copy
+    from boomsim.scenario import scenario_from_table
+    from boomsim.sweep import expand, load_sweep
+    path = ROOT / "sweeps" / "plant_uncertainty.toml"
+    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 128 and r.controller == "pv-arc")
+    raw = copy.deepcopy(run.raw)
+    if exit_time is not None:
+        raw.setdefault("control", {}).setdefault("pv-arc", {}).setdefault("modes", {})["regen_exit_time"] = exit_time
+    boom = Simulation(scenario_from_table(raw, path)).run().summary["joints"]["boom"]
+    assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
+    assert boom["max_abs_error_rad"] < 0.007
 
 
 def test_a_joint_whose_gains_reached_their_floor_holds_a_few_mrad_off_instead_of_hunting():

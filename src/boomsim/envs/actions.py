@@ -32,6 +32,8 @@ import math
 import numpy as np
 from numba import carray, cfunc, njit
 
+from boomsim.layout import Layout
+
 from controllers.arc_kernel import J_ACTIVE, J_SIZE, reference
 from controllers.valve_model import IM_SIZE, flow_to_volts, inverse_row
 from controllers.base import KERNEL_SIGNATURE, Kernel, PlantInfo, SensorReadings
@@ -41,13 +43,21 @@ from controllers.task import task_blocks
 ACTION_KINDS = ("valves", "valves01", "volts", "flows")
 A_VALVES, A_VALVES01, A_VOLTS, A_FLOWS = range(4)
 
-# parameter layout: header, then per joint a block B_*, then per joint the task's J_SIZE block
-P_N, P_KIND, P_DEADZONE, P_PTANK, P_SIZE = range(5)
-B_SLOT = 0                     # index of the joint's action row (-1: passive)
-B_CMAX = 1                     # command_max of cartridges 1..5 [V]
-B_QMAX = 6                     # flow scale of the "flows" action [m^3/s]
-B_VP = 7                       # nominal inverse-map rows (5 x IM_SIZE: K, DP_REG, deadband, command_max)
-B_SIZE = B_VP + 5 * IM_SIZE
+# parameter layout (declared, boomsim.layout): the header P_*, then per joint a block B_*, then per joint the
+# task's J_SIZE block
+HEADER = Layout("P_", [
+    ("n", 1, "1", "number of joints"), ("kind", 1, "1", "the action kind (A_*)"),
+    ("deadzone", 1, "m^3/s", "flows action: demands below this close the cartridge"),
+    ("ptank", 1, "Pa", "tank pressure (nominal)"),
+])
+globals().update(HEADER.constants())
+JOINT = Layout("B_", [
+    ("slot", 1, "1", "index of the joint's action row (-1: passive)"),
+    ("cmax", 5, "V", "command_max of cartridges 1..5"),
+    ("qmax", 1, "m^3/s", "flow scale of the flows action"),
+    ("vp", 5 * IM_SIZE, "-", "nominal inverse-map rows (5 x valve_model.IM_SIZE)"),
+])
+globals().update(JOINT.constants())
 # state layout: started flag, the reference's start angle per joint (the first encoder reading), the action
 S_STARTED = 0
 S_Q0 = 1
