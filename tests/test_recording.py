@@ -136,3 +136,23 @@ def test_a_four_way_spool_run_labels_its_edges_and_its_one_command(tmp_path):
     assert _series_names(spool, "/boom/valve_command") == ["spool command"]
     cartridges = _record(tmp_path / "pv", "paper_boom_50lb")
     assert _series_names(cartridges, "/boom/valve_opening") == [f"valve {c}" for c in range(1, 6)]
+
+
+def test_each_mode_entered_is_named_in_a_text_log_beside_its_index(tmp_path):
+    """`<joint>/mode/index` is a number; `<joint>/mode/log` names each mode as it is entered (the three-joint
+    cycle: the swing retracts resistive, then extends by regeneration from 5.1 s on)."""
+    out = tmp_path / "three"
+    assert main(["run", str(SCENARIOS / "three_joints_shared_supply.toml"), "--out", str(out), "--quiet"]) == 0
+    logs = {}
+    for chunk in rerun.chunk.RrdReader(out / "recording.rrd").stream():
+        if chunk.entity_path.endswith("/mode/log"):
+            rb = chunk.to_record_batch()
+            times = [t.total_seconds() for t in rb.column("sim_time").to_pylist()]
+            logs.setdefault(chunk.entity_path, []).extend(zip(times, (x[0] for x in rb.column("TextLog:text").to_pylist())))
+    swing = sorted(logs["/swing/mode/log"])
+    assert [text for _, text in swing][1:] == ["swing: retract_resistive", "swing: extend_resistive_regeneration"]
+    assert 5.0 < swing[-1][0] < 5.3
+    assert set(logs) == {"/swing/mode/log", "/boom/mode/log", "/stick/mode/log"}
+    bp = _blueprint(out / "recording.rrd")
+    assert any(v.get("class_identifier") == ["TextLog"] and v.get("space_origin") == ["/swing/mode/log"]
+               for v in bp.values())

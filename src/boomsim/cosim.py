@@ -292,6 +292,7 @@ class RunResult:
     scenario: Scenario
     plant: Plant = field(repr=False, default=None)
     telemetry_shown: tuple | None = None         # the controller's telemetry worth a panel (None: all)
+    mode_names: tuple | None = None              # what `ctrl.<joint>.mode` indexes (None: no modes)
 
     def column(self, name: str) -> np.ndarray:
         return self.signals[:, self.columns.index(name)]
@@ -540,7 +541,7 @@ class Episode:
                                                           [np.zeros((0, m.nq))], [np.zeros((0, m.nsite, 3))]]
         sim = self.sim
         result = RunResult(self.columns, *(np.concatenate(p) for p in parts), {}, sim.scenario, sim.plant,
-                           getattr(sim.controller, "telemetry_shown", None))
+                           getattr(sim.controller, "telemetry_shown", None), getattr(sim.controller, "mode_names", None))
         result.summary = summarize(result, self.status, self.message, wall, sim.controller, self.stats)
         return result
 

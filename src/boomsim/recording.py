@@ -8,7 +8,8 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
     /<robot>/...                 the arm from its URDF (static), moved by joint transforms in /transforms/<joint>
     /cylinders/<name>            each cylinder drawn as a line between its two pins
     /<joint>/angle               q [rad] (and the controller's reference when it has one)
-    /<joint>/mode/*, /force, /estimates/*   the controller's working mode, hold and loop-gain scale, force
+    /<joint>/mode/*, /force, /estimates/*   the controller's working mode (its index, and mode/log: a line
+                                 naming each mode as it is entered), hold and loop-gain scale, force
                                  command and measured force,
                                  parameter estimates (known telemetry names; any other under /controller)
     /<joint>/pressure            P1 head, P2 rod [Pa] (and the off-side reference)
@@ -106,7 +107,13 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
         mine = {t.partition(".")[2] for t in telemetry if t.startswith(f"{c}.")}
         views = [rrb.TimeSeriesView(origin=f"/{c}/angle", name=f"{c}: angle [rad]")]
         if "mode" in mine or "holding" in mine:
-            views.append(rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: working mode, hold, loop gain"))
+            mode_view = rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: working mode, hold, loop gain")
+            # the index alone says little: the modes entered, by name, beside it
+            # (time and text only: entity and level say nothing here)
+            log = rrb.TextLogView(origin=f"/{c}/mode/log", name=f"{c}: modes entered", columns=rrb.archetypes.TextLogColumns(
+                text_log_columns=[rrb.components.TextLogColumn(kind, visible=kind == "Body")
+                                  for kind in ("EntityPath", "LogLevel", "Body")]))
+            views.append(rrb.Horizontal(mode_view, log, column_shares=[2, 1]) if "mode" in mine else mode_view)
         if "force_cmd_N" in mine:
             views.append(rrb.TimeSeriesView(origin=f"/{c}/force", name=f"{c}: cylinder force [N]"))
         views += [rrb.TimeSeriesView(origin=f"/{c}/pressure", name=f"{c}: pressures [Pa]"),
@@ -150,7 +157,7 @@ class RecordingWriter:
     BATCH_ROWS = 4096
 
     def __init__(self, path: Path, scenario, plant, columns: list[str], telemetry_shown=None,
-                 application_id: str = "boomsim"):
+                 application_id: str = "boomsim", mode_names=None):
         self.scenario, self.plant, self.columns = scenario, plant, list(columns)
         recorded = [c[len("ctrl."):] for c in columns if c.startswith("ctrl.")]
         # only what the controller produces gets a series and a panel (a PID has no estimates to show)
@@ -176,6 +183,10 @@ class RecordingWriter:
             else:
                 path_, label = (f"controller/{head}/{tail}" if tail else f"controller/{head}"), (tail or head)
             self._series(path_, (f"ctrl.{tel}",), (label,))
+        # each joint's mode column, for a text line per mode entered (the index is in the series above)
+        self.mode_names = tuple(mode_names) if mode_names else ()
+        self.mode_logs = [[c, self.columns.index(f"ctrl.{c}.mode"), None] for c in plant.names
+                          if self.mode_names and f"{c}.mode" in self.telemetry and f"ctrl.{c}.mode" in self.columns]
         self.joints = []
         root_frame = None
         if scenario.urdf is not None:
@@ -222,6 +233,8 @@ class RecordingWriter:
             index = [rr.TimeColumn(TIMELINE, duration=rows[:, 0])]
             for path, idx in self.series:
                 rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=rows[:, idx]))
+            for entry in self.mode_logs:
+                self._send_modes(entry, rows)
         if len(vis_t):
             index = [rr.TimeColumn(TIMELINE, duration=vis_t)]
             for joint, adr in self.joints:
@@ -242,6 +255,21 @@ class RecordingWriter:
             rec.flush()
             self._flushed = time.perf_counter()
 
+    def _send_modes(self, entry, rows: np.ndarray) -> None:
+        """A text line at each row whose mode differs from the row before (the first row of the run too)."""
+        c, col, last = entry
+        mode = rows[:, col]
+        prev = np.concatenate([[np.nan if last is None else last], mode[:-1]])
+        at = np.flatnonzero(np.isfinite(mode) & ~(mode == prev))
+        entry[2] = mode[-1]
+        if not len(at):
+            return
+        names = [self.mode_names[int(m)] if 0 <= int(m) < len(self.mode_names) else f"mode {int(m)}"
+                 for m in mode[at]]
+        self.rec.send_columns(f"{c}/mode/log", indexes=[rr.TimeColumn(TIMELINE, duration=rows[at, 0])],
+                              columns=rr.TextLog.columns(text=[f"{c}: {n}" for n in names],
+                                                         level=["INFO"] * len(at)))
+
     def close(self) -> None:
         self._send()
         self.rec.flush()
@@ -251,6 +279,6 @@ class RecordingWriter:
 def write_recording(path: Path, result, application_id: str = "boomsim") -> None:
     """Write `result` (a cosim.RunResult held in memory) to `path` as a .rrd file."""
     writer = RecordingWriter(path, result.scenario, result.plant, result.columns, result.telemetry_shown,
-                             application_id)
+                             application_id, mode_names=getattr(result, "mode_names", None))
     writer.write(result.signals, result.vis_time, result.vis_qpos, result.vis_sites)
     writer.close()
