@@ -9,10 +9,11 @@ Per joint and per sample (dt = the control period), in this order; the derivatio
    a. task level (sec. 3.1): the working mode from the desired cylinder velocity, the sign of the model's
       load force along the reference (resistive / overrunning) and, for regeneration, the chamber pressure
       difference; hysteresis on all three and a minimum dwell; bumpless: the new off-side pressure reference
-      starts from the measured pressure;
+      starts from the measured pressure. Beyond the paper's six modes, a light resistive extension regenerates
+      (M_ERR, modes.regeneration_resistive_fraction);
    b. ARC motion, step 1 (eqs. 21-28): force command F_d = P_Lda + P_Lds (eq. 24) with adaptation of the
       payload m_L (one estimate shared by the joints) and a lumped torque T_n per joint (theta_1, theta_2 of
-      eq. 19, as mass and torque), projection;
+      eq. 19, as mass and torque; T_n's rate per unit inertia), projection;
    c. ARC motion, step 2 (eqs. 29-36): flow into the working chamber so that F tracks F_d, with beta_e
       (theta_3) and the cartridges' flow gains identified from the pressures (controllers.hydraulic_estimator)
       or, with adaptation = "tracking", the paper's gradient law, by projection; the feedback terms on the
