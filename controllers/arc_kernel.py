@@ -286,21 +286,18 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
     st[S_DPF] = (p1 - p2) if first else st[S_DPF] + a * ((p1 - p2) - st[S_DPF])
     dp_exit = dp if dir_ > 0.0 else st[S_DPF]
     regen = st[S_REGEN]
-    if cls < 0.0:
+    # an overrunning load regenerates; beyond the paper, so does a light resistive extension (valve 3 carries
+    # the rod's outflow into the head, the pump only the area difference; the head then sits at F / (A1 - A2)),
+    # on the same drop rules. Entering that one on the drop's sign alone (the set-point makes the drop) saved the
+    # soak's swing a second switch in 25 of its 120 extensions, but on the three-joint sweep 84 sticks instead
+    # of 34 made more than two a move
+    if cls < 0.0 or (light and dir_ > 0.0):
         if moving or first:
             regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
         elif regen > 0.0 and dp_exit <= 0.0:
             regen = 0.0
-            cls = 1.0 if f_des * dir_ > 0.0 else -1.0
-    elif light and dir_ > 0.0:
-        # beyond the paper: a light resistive extension regenerates as well (valve 3 carries the rod's outflow
-        # into the head, the pump only the area difference); the head then sits at F / (A1 - A2). Entering on
-        # the drop's sign alone (the set-point makes the drop) saved the soak's swing a second switch in 25 of
-        # its 120 extensions, but on the three-joint sweep 84 sticks instead of 34 made more than two a move
-        if moving or first:
-            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
-        elif regen > 0.0 and dp_exit <= 0.0:
-            regen = 0.0
+            if cls < 0.0:
+                cls = 1.0 if f_des * dir_ > 0.0 else -1.0
     else:
         regen = 0.0
     if dir_ > 0.0:
@@ -500,8 +497,10 @@ def controller_step(t, sensors, state, params, volts, tele):
         q_on_ref = q.copy()
         q_on_ref[i] = qd
         f_load = force_command(jp, rb, joint, q_on_ref, qd_dot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)[0]
-        # the head pressure an extension by regeneration needs for this load: P2 >= P1 + g_wmin, P1 A1 - P2 A2 = F
-        p_regen = pt + (f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]) / (a1 - a2)
+        # the rod working: the force the head must carry with the rod g_wmin above tank (p_need, below), or, in
+        # an extension by regeneration, g_wmin above the head (P1 A1 - P2 A2 = F): P_regen
+        f_rod = f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]
+        p_regen = pt + f_rod / (a1 - a2)
         light = p_regen < pt + hp[H_RRES] * (ps - pt) * (1.0 if st[S_REGEN] > 0.0 else 0.8)
         mode, switched = _select_mode(hp, st, t, r_d * qd_dot, f_load, p1, p2, first, light)
         head_works = mode == M_ER or mode == M_RO or mode == M_ROR
@@ -512,7 +511,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         if head_works:
             p_need = pt + (a1 * hp[H_GWMIN] - f_load + hp[H_FMARGIN]) / a2
         else:
-            p_need = pt + (f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]) / a1
+            p_need = pt + f_rod / a1
             if mode == M_EOR or mode == M_ERR:
                 p_need = max(p_need, p_regen)      # the rod above the head: the cross flow keeps its direction
         pref_dot = (max(hp[H_POFF], p_need) - st[S_PREF]) / hp[H_TAUREF]

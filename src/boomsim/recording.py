@@ -279,6 +279,6 @@ class RecordingWriter:
 def write_recording(path: Path, result, application_id: str = "boomsim") -> None:
     """Write `result` (a cosim.RunResult held in memory) to `path` as a .rrd file."""
     writer = RecordingWriter(path, result.scenario, result.plant, result.columns, result.telemetry_shown,
-                             application_id, mode_names=getattr(result, "mode_names", None))
+                             application_id, mode_names=result.mode_names)
     writer.write(result.signals, result.vis_time, result.vis_qpos, result.vis_sites)
     writer.close()
