@@ -10,7 +10,8 @@ Per joint and per sample (dt = the control period), in this order; the derivatio
       load force along the reference (resistive / overrunning) and, for regeneration, the chamber pressure
       difference; hysteresis on all three and a minimum dwell; bumpless: the new off-side pressure reference
       starts from the measured pressure. Beyond the paper's six modes, a light resistive extension regenerates
-      (M_ERR, modes.regeneration_resistive_fraction);
+      (M_ERR, modes.regeneration_resistive_fraction); a retraction regenerates only a load above
+      modes.force_margin, and a regeneration that ended forced is not retried until the reference rests;
    b. ARC motion, step 1 (eqs. 21-28): force command F_d = P_Lda + P_Lds (eq. 24) with adaptation of the
       payload m_L (one estimate shared by the joints) and a lumped torque T_n per joint (theta_1, theta_2 of
       eq. 19, as mass and torque; T_n's rate per unit inertia), projection;
@@ -137,6 +138,7 @@ STATE = Layout("S_", [
     ("rms", 1, "Pa^2", "ripple mean square"), ("hold", 1, "1", "1: in the in-position hold"),
     ("zf", 2, "rad, rad/s", "the hold's low-passed position error (S_ZFD = S_ZF + 1)"),
     ("dpf", 1, "Pa", "P1 - P2 low-passed over modes.regen_exit_time (regeneration's exits)"),
+    ("noregen", 1, "1", "1: a regeneration of this motion ended forced; not retried until the reference rests"),
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
 ])
 globals().update(STATE.constants())
@@ -291,9 +293,16 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
     # on the same drop rules. Entering that one on the drop's sign alone (the set-point makes the drop) saved the
     # soak's swing a second switch in 25 of its 120 extensions, but on the three-joint sweep 84 sticks instead
     # of 34 made more than two a move
-    if cls < 0.0 or (light and dir_ > 0.0):
-        if moving or first:
-            regen = 1.0 if (dp > hp[H_DPON] or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
+    if not moving:
+        st[S_NOREGEN] = 0.0
+    if st[S_NOREGEN] > 0.0 and st[S_REGEN] == 0.0:
+        regen = 0.0
+    elif cls < 0.0 or (light and dir_ > 0.0):
+        if moving:                          # at rest, first: no regeneration (the next motion's direction is unknown)
+            # retracting, the vented rod pushes nothing: regeneration is entered only on a load the head can
+            # carry with room for the feedback force (force_margin)
+            can = dir_ > 0.0 or f_des > hp[H_FMARGIN]
+            regen = 1.0 if ((dp > hp[H_DPON] and can) or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
         elif regen > 0.0 and dp_exit <= 0.0:
             regen = 0.0
             if cls < 0.0:
@@ -309,6 +318,8 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
         mode = current                      # the same valves: a load crossing zero while regenerating is no switch
     forced = (current == M_EOR or current == M_ERR or current == M_ROR) and dp_exit <= 0.0   # regeneration impossible
     if first or (mode != current and (t - st[S_TSW] >= hp[H_DWELL] or forced)):
+        if forced and regen == 0.0:
+            st[S_NOREGEN] = 1.0
         st[S_DIR], st[S_CLS], st[S_REGEN] = dir_, cls, regen
         if mode != current or first:
             st[S_MODE] = mode

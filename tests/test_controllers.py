@@ -11,8 +11,8 @@ from boomsim.hydraulics.orifice import orifice_flow
 from boomsim.model import ARM_JOINTS, tendon_jacobian
 from boomsim.scenario import load_scenario
 from controllers.arc import MODES
-from controllers.arc_kernel import (H_SIZE, M_EO, M_EOR, M_ER, M_ERR, M_ROR,
-                                    M_RR, MODE_NAMES, S_MODE, S_SIZE, S_SWITCHES, _select_mode, coupling_inertia,
+from controllers.arc_kernel import (H_SIZE, M_EO, M_EOR, M_ER, M_ERR, M_RO, M_ROR,
+                                    M_RR, MODE_NAMES, S_DIR, S_MODE, S_SIZE, S_SWITCHES, _select_mode, coupling_inertia,
                                     cylinder_length, flow_to_volts, rigid_body)
 from controllers.nominal import cylinder_rows, rigid_body_row
 
@@ -123,6 +123,36 @@ def test_a_light_resistive_extension_regenerates_and_a_heavy_one_does_not():
     st[S_MODE] = -1.0
     _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)
     assert _select_mode(hp, st, 1.0, 0.05, -3000.0, 1e6, 2e6, False, True) == (M_ERR, False)
+
+
+def test_a_retraction_regenerates_only_a_load_the_head_can_carry():
+    """Retract overrunning regeneration vents the rod, so the head alone carries the force: it is entered only on
+    a modelled load above force_margin (1000 N), whatever the measured drop says. A load inside the force band
+    keeps the overrunning class (hysteresis) but not regeneration: on the three-joint sweep a light stick entered
+    it on a 25 Hz ring of the drop, and both chambers emptied to tank (0.1 MPa) while it fell behind."""
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    assert _select_mode(hp, st, 0.0, -0.05, 3000.0, 1e6, 1.1e6, True) == (M_RO, True)    # no drop: no regeneration
+    assert _select_mode(hp, st, 0.5, -0.05, 500.0, 3e6, 1e6, False) == (M_RO, False)      # drop, light load: none
+    assert _select_mode(hp, st, 1.0, -0.05, 3000.0, 3e6, 1e6, False) == (M_ROR, True)     # drop and load: regenerate
+
+
+def test_a_regeneration_that_ended_forced_is_not_retried_within_the_motion():
+    """A regeneration whose drop reverses ends at once (forced, inside the dwell); it is not entered again until
+    the reference has rested: on the three-joint sweep a heavy swing on slow poppets otherwise re-entered every
+    dwell, and each entry emptied its chambers (59 swings with more than 2 switches a move before, 36 after, the
+    most 25 -> 11). At rest and at the first sample no regeneration is chosen: the next motion's direction is not
+    known yet (a swing that started in extend resistive regeneration made two switches to start retracting)."""
+    hp, st = _selector()
+    st[S_MODE] = -1.0
+    assert _select_mode(hp, st, 0.0, 0.05, -3000.0, 1e6, 2e6, True)[0] == M_EOR
+    assert _select_mode(hp, st, 0.05, 0.05, -3000.0, 2e6, 1e6, False) == (M_EO, True)     # drop reversed: forced
+    assert _select_mode(hp, st, 1.0, 0.05, -3000.0, 1e6, 2e6, False) == (M_EO, False)    # not retried
+    _select_mode(hp, st, 2.0, 0.0, -3000.0, 1e6, 2e6, False)                             # the reference rests
+    assert _select_mode(hp, st, 3.0, 0.05, -3000.0, 1e6, 2e6, False) == (M_EOR, True)    # a new motion may
+    hp, st = _selector()
+    st[S_MODE], st[S_DIR] = -1.0, 1.0           # as the kernel starts a joint: extending, until it moves
+    assert _select_mode(hp, st, 0.0, 0.0, -3000.0, 1e6, 2e6, True)[0] == M_EO            # first, at rest
 
 
 def test_the_three_joint_swing_extends_by_regeneration_for_less_pump_energy():
@@ -571,12 +601,14 @@ def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, exit_tim
     assert boom["max_abs_error_rad"] < 0.005                          # measured 0.0033 both ways
 
 
-@pytest.mark.parametrize("exit_time, switches", [(None, 1), (0.0, 6)])
+@pytest.mark.parametrize("exit_time, switches", [(None, 1), (0.0, 2)])
 def test_a_lowering_that_starts_with_a_ring_stays_in_regeneration(exit_time, switches):
     """Sample 128 of sweeps/plant_uncertainty.toml (10.4 Hz poppets at zeta 0.40): each lowering starts with a
     20 Hz ring of the head pressure whose dips touch the vented rod's for a few ms. On the drop itself the
-    selector left regeneration there and came back 0.15 s later, twice (6 switches in the move); on the drop
-    low-passed over `regen_exit_time` (20 ms) it stays: 1, the error unchanged (0.0050 rad both, measured)."""
+    selector leaves regeneration there (it came back 0.15 s later, twice, 6 switches in the move, until a forced
+    exit was made final for the motion: now 2, and the rest of the lowering is pumped, 4129 J against 3165);
+    on the drop low-passed over `regen_exit_time` (20 ms) it stays: 1, the error unchanged (0.0050 rad both,
+    measured)."""
     import copy
     from boomsim.scenario import scenario_from_table
     from boomsim.sweep import expand, load_sweep
