@@ -91,6 +91,17 @@ GAINS = {
                              "prediction law: RLS measurement variance (scaled units, module doc)"),
     "identification_covariance": (J_HE + hest.HP_P0, "1", 1.0, 0.0, 1e6,
                                   "prediction law: prior variance of beta / beta_nom (gains: sd 0.2 about 1)"),
+    # off by default. At 0.1, measured (pv-arc, 200 plants each, median / 95th / worst): three-joint sweep
+    # swing 0.0029 / 0.0113 / 0.034 -> 0.0027 / 0.0128 / 0.020 rad, boom 0.0035 / 0.024 / 0.044 -> 0.0023 /
+    # 0.019 / 0.044, stick 0.0079 / 0.026 / 0.044 -> 0.0061 / 0.030 / 0.056 (plants within 0.01: 186 / 147 /
+    # 112 -> 183 / 171 / 140), plants above 30 W at rest 7 -> 9; extended set 0.0022 / 0.0047 / 0.0156 ->
+    # 0.0020 / 0.0055 / 0.0142, energy unchanged; on linear cartridges c stays 0. Used whenever the reference
+    # moved, not only while no ripple had been seen, it cost the extended set's slow poppets energy: LS over the PID's 0.49 -> 0.53 at the 95th percentile (the curve's slope near zero, 1 / (1 - c),
+    # raises the small-signal loop gain that those poppets already only just carry)
+    "identification_shape_rate": (J_HE + hest.HP_SHAPE_RATE, "1", 0.0, 0.0, 10.0,
+                                  "prediction law, pv-arc: normalised-gradient rate of the cartridges' opening-curve "
+                                  "shape c, x = s + c (s^2 - s); the inverse maps use it while the reference "
+                                  "moves and no ripple has lowered the gains (0: the datasheet's linear map)"),
     "use_flow_gains": (J_UFG, "1", 1.0, 0.0, 1.0,
                        "prediction law: 1 = inverse valve maps use the identified flow gains, 0 = nominal"),
     "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
@@ -250,6 +261,8 @@ class ArcController:
             # the hydraulic estimator's block
             jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = filter_coefficients(jp[J_WH], 1.0, info.control_dt)
             jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
+            if self.kind != KIND_PV:        # the linked pairs and the spool keep the datasheet's linear map
+                jp[J_HE + hest.HP_SHAPE_RATE] = 0.0
             jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
             rows = valve_rows(nominal, joint, info.control_dt, block)

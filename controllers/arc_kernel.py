@@ -549,15 +549,19 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_QH] = min(max(st[S_QH] + dt * jp[J_GQ] * e_p / v1, jp[J_QMIN]), jp[J_QMAX])
         # 3e. chamber flows -> cartridges of the mode -> volts (valve c's flow is positive in its port direction)
         qdz = hp[H_QDZ]
+        # the identified opening curve (gains.identification_shape_rate) only in motion and while no ripple has
+        # lowered the gains: its slope near zero, 1 / (1 - c), raises the loop gain slow poppets only just carry
+        shaped = jp[J_EST] == EST_PREDICTION and qd_dot != 0.0 and st[S_LAM] >= 1.0
+        shape = hest.shape_hat(st[S_HE:S_HE + hest.HS_SIZE]) if shaped else 0.0
         if mode == M_EOR or mode == M_ERR:
             q_rh = max(-q_rod, 0.0)                                   # rod -> head through valve 3
             # rod -> head (an opening is direction-free)
-            volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q_rh, p2 - p1, qdz)
+            volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q_rh, p2 - p1, qdz, shape)
             if q_rod > 0.0:
-                volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_rod, ps - p2, qdz)
+                volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_rod, ps - p2, qdz, shape)
             rest = q_head - q_rh
-            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), rest, ps - p1, qdz)
-            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -rest, p1 - pt, qdz)
+            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), rest, ps - p1, qdz, shape)
+            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -rest, p1 - pt, qdz, shape)
         elif mode == M_ROR:
             q_out = max(-q_head, 0.0)
             # the paper drains the head's excess over the rod's fill through valve 1 (rorv1); by default it goes
@@ -567,9 +571,9 @@ def controller_step(t, sensors, state, params, volts, tele):
                 q3 = min(q_out, 1.2 * a2 * abs(xdot))
             else:       # valve 1 takes only what valve 3 cannot pass (its model's full-open flow, with headroom)
                 q3 = min(q_out, ROR_VALVE3_SHARE * _orifice_gain(inverse_row(vp, CV3), p1 - p2))
-            volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q3, p1 - p2, qdz)
-            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), q_out - q3, p1 - pt, qdz)
-            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz)
+            volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), q3, p1 - p2, qdz, shape)
+            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), q_out - q3, p1 - pt, qdz, shape)
+            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz, shape)
             volts[i, CV5] = inverse_row(vp, CV5)[VM_UMAX]                    # valve 5 fully open (anti-cavitation)
         else:
             # sec. 3.1: extending, valve 2 feeds the head and valve 5 drains the rod; retracting, valve 4 feeds
@@ -578,10 +582,10 @@ def controller_step(t, sensors, state, params, volts, tele):
             extend = mode == M_ER or mode == M_EO
             qdz_ext = qdz if extend else max(qdz, hp[H_VSET])      # the mode's own two cartridges: qdz
             qdz_ret = qdz if not extend else max(qdz, hp[H_VSET])  # the other two: only past the threshold
-            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz_ext)
-            volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -q_rod, p2 - pt, qdz_ext)
-            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -q_head, p1 - pt, qdz_ret)
-            volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_rod, ps - p2, qdz_ret)
+            volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), q_head, ps - p1, qdz_ext, shape)
+            volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -q_rod, p2 - pt, qdz_ext, shape)
+            volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -q_head, p1 - pt, qdz_ret, shape)
+            volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_rod, ps - p2, qdz_ret, shape)
         if jp[J_EST] == EST_PREDICTION:
             _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
         else:

@@ -17,6 +17,15 @@ the compression flow V P' / beta, the small difference, so the gains must be est
 beta alone against the nominal flows fails for that reason: the flow error (2.4e-5 m^3/s rms on the paper
 cycle) is 14 times the compression flow (1.7e-6), and the estimate ran to its bound (measured).
 
+Optionally (HP_SHAPE_RATE > 0, `gains.identification_shape_rate`), the shape of the opening curve as well:
+one c per cylinder, the same for its five cartridges (one model of valve), in x = s + c (s^2 - s), s the
+command past the deadband as a fraction of the stroke (c = 0: the datasheet's linear map; a progressive curve
+near the deadband has c > 0). A gain alone cannot describe that curve: it is chased by the operating opening
+(on the progressive cartridges of the sweeps the gains ran to both projection bounds). c enters the flows
+nonlinearly beside the gains, so it is adapted by a normalised gradient on each equation's a-priori error
+with the filtered sensitivities dQ_c/dc (the model flow at "opening" s^2 - s, through H), projected into
+[0, SHAPE_MAX].
+
 A chamber below P_VALID (it may hold vapour, eq. 2 fails) contributes nothing, and so does a chamber whose
 regressor carries no flow above EXCITATION (1.5 % of a cartridge's rated flow; 3 % already cost valve 4's
 gain on the paper cycle, 1.09 -> 1.03 for a true 1.15): holding, the flows are leakage and cartridges just past their deadband, which the datasheet model does
@@ -39,19 +48,23 @@ G_MIN, G_MAX = 0.5, 1.5          # projection of the flow-gain ratios
 G_PRIOR = 0.04                   # prior variance of each gain ratio (sd 0.2: cartridge tolerances ~10 %)
 EXCITATION = 0.05                # scaled flow (5e-6 m^3/s) below which a chamber's sample is not used
 
+SHAPE_MAX = 0.8                  # projection of the opening curve's shape c (0: the datasheet's linear map)
+
 # ---- parameter block (per joint)
-(HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0) = range(5)
-HP_FIL = 5                       # H: controllers.filters.coefficients
+(HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0, HP_SHAPE_RATE) = range(6)
+HP_FIL = 6                       # H: controllers.filters.coefficients
 HP_VROWS = HP_FIL + 6            # five nominal cartridge rows (controllers.valve_model, VM_* layout)
 HP_SIZE = HP_VROWS + 5 * VM_SIZE
 # ---- state block (per joint)
 HS_P1, HS_P2 = 0, 2              # filtered pressures (value, rate)
 HS_F = 4                         # filtered modelled flows of cartridges 1..5 (value, rate) x 5
 HS_V = HS_F + 10                 # filtered piston velocity (value, rate)
-HS_X = HS_V + 2                  # poppet observer (opening, unused) x 5
+HS_X = HS_V + 2                  # poppet observer (command fraction s, unused) x 5
 HS_TH = HS_X + 10                # theta / beta_nom: [beta g_1..g_5, beta]
 HS_P = HS_TH + N_THETA           # covariance, row-major
-HS_SIZE = HS_P + N_THETA * N_THETA
+HS_C = HS_P + N_THETA * N_THETA  # the opening curve's shape c: x = s + c (s^2 - s)
+HS_FC = HS_C + 1                 # filtered flow sensitivities dQ_c/dc of cartridges 1..5 (value, rate) x 5
+HS_SIZE = HS_FC + 10
 
 
 @njit(cache=True)
@@ -67,6 +80,19 @@ def reset(hp, st, p1, p2):
     for j in range(N_THETA):
         for k in range(N_THETA):
             st[HS_P + j * N_THETA + k] = hp[HP_P0] + (G_PRIOR if (j == k and j < 5) else 0.0)
+
+
+@njit(cache=True)
+def shape_hat(st):
+    """Estimated shape c of the cartridges' opening curve, x = s + c (s^2 - s) (s: the command past the
+    deadband as a fraction of the stroke; 0: linear, the datasheet's)."""
+    return st[HS_C]
+
+
+@njit(cache=True, inline="always")
+def opening(s, c):
+    """The modelled opening at command fraction s (0-1) for shape c."""
+    return s + c * (s * s - s)
 
 
 @njit(cache=True)
@@ -128,20 +154,37 @@ def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn=True):
     vr = hp[HP_VROWS:HP_VROWS + 5 * VM_SIZE]
     fa = hp[HP_FIL:HP_FIL + 6]
     drops = (p1 - pt, ps - p1, p1 - p2, ps - p2, p2 - pt)          # Fig. 1: each cartridge's port drop
+    shape = st[HS_C]
     for c in range(5):
         row = vr[c * VM_SIZE:(c + 1) * VM_SIZE]
-        q = model_flow(row, st[HS_X + 2 * c], drops[c])
+        sc = st[HS_X + 2 * c]
+        q = model_flow(row, opening(sc, shape), drops[c])
         filter2(fa, st, HS_F + 2 * c, q / FLOW_SCALE)
+        filter2(fa, st, HS_FC + 2 * c, model_flow(row, sc * sc - sc, drops[c]) / FLOW_SCALE)
     filter2(fa, st, HS_P1, p1)
     filter2(fa, st, HS_P2, p2)
     filter2(fa, st, HS_V, xdot / FLOW_SCALE)
     f0, f1, f2, f3, f4 = st[HS_F], st[HS_F + 2], st[HS_F + 4], st[HS_F + 6], st[HS_F + 8]
     fv = st[HS_V]
     scale = 1.0 / (hp[HP_BNOM] * FLOW_SCALE)
+    s0, s1, s2, s3, s4 = st[HS_FC], st[HS_FC + 2], st[HS_FC + 4], st[HS_FC + 6], st[HS_FC + 8]
+    th = st[HS_TH:HS_TH + N_THETA]
+    rate = hp[HP_SHAPE_RATE]
     if learn and p1 > P_VALID and max(abs(f0), abs(f1), abs(f2), abs(a1 * fv)) > EXCITATION:
-        _rls(hp, st, (-f0, f1, -f2, 0.0, 0.0, -a1 * fv), v1 * st[HS_P1 + 1] * scale)
+        y = v1 * st[HS_P1 + 1] * scale
+        if rate > 0.0:          # the shape by normalised gradient on the a-priori error (the gains by RLS)
+            e = y - (-th[0] * f0 + th[1] * f1 - th[2] * f2 - th[5] * a1 * fv)
+            psi = -th[0] * s0 + th[1] * s1 - th[2] * s2
+            st[HS_C] += rate * e * psi / (1.0 + psi * psi)
+        _rls(hp, st, (-f0, f1, -f2, 0.0, 0.0, -a1 * fv), y)
     if learn and p2 > P_VALID and max(abs(f2), abs(f3), abs(f4), abs(a2 * fv)) > EXCITATION:
-        _rls(hp, st, (0.0, 0.0, f2, f3, -f4, a2 * fv), v2 * st[HS_P2 + 1] * scale)
+        y = v2 * st[HS_P2 + 1] * scale
+        if rate > 0.0:
+            e = y - (th[2] * f2 + th[3] * f3 - th[4] * f4 + th[5] * a2 * fv)
+            psi = th[2] * s2 + th[3] * s3 - th[4] * s4
+            st[HS_C] += rate * e * psi / (1.0 + psi * psi)
+        _rls(hp, st, (0.0, 0.0, f2, f3, -f4, a2 * fv), y)
+    st[HS_C] = min(max(st[HS_C], 0.0), SHAPE_MAX)
     _project(hp, st)
     for c in range(5):
         row = vr[c * VM_SIZE:(c + 1) * VM_SIZE]

@@ -9,7 +9,8 @@ response (bandwidth and damping). So the controllers model each cartridge as
     tau x' = x_cmd - x                                      first-order opening lag, exact for the sample
     Q = K x dp / (dp^2 + DP_REG^2)^(1/4),  K = Q_rated / sqrt(dp_rated)                          (eq. 4)
 
-with tau the lag of the datasheet's response (`equivalent_time_constant`), and the square-root orifice made
+with tau the lag of the datasheet's response (`equivalent_time_constant`) (the inverse map may bend x_cmd into
+x = s + c (s^2 - s) with an identified shape c: `flow_to_volts`), and the square-root orifice made
 linear below DP_REG = 0.1 bar so that its inverse stays finite at a vanishing drop (a conditioning choice
 of the controller, not a claim about laminar flow).
 
@@ -105,9 +106,11 @@ def inverse_row(rows, c):
 
 
 @njit(cache=True)
-def flow_to_volts(row, flow, dp, flow_deadzone):
+def flow_to_volts(row, flow, dp, flow_deadzone, shape=0.0):
     """Pressure-compensated inverse of the model: flow [m^3/s] at drop dp [Pa] -> command [V].
 
+    `shape` c bends the command map into x = s + c (s^2 - s) (s the command fraction past the deadband; 0:
+    the datasheet's linear map; the identified curve, controllers.hydraulic_estimator), inverted exactly.
     Flows below `flow_deadzone` give 0 V: lifting them over the valve deadband would turn sensor noise into
     alternating openings of opposite cartridges (a limit cycle that costs pump energy while holding)."""
     if flow <= flow_deadzone or dp <= 0.0:
@@ -115,4 +118,7 @@ def flow_to_volts(row, flow, dp, flow_deadzone):
     x = flow * math.sqrt(math.sqrt(dp * dp + row[VM_DPREG] * row[VM_DPREG])) / (row[VM_K] * dp)
     if x >= 1.0:
         return row[VM_UMAX]
+    if shape > 0.0:             # root of c s^2 + (1 - c) s - x = 0 in [0, 1]
+        b = 1.0 - shape
+        x = 2.0 * x / (b + math.sqrt(b * b + 4.0 * shape * x))
     return row[VM_UDB] + x * (row[VM_UMAX] - row[VM_UDB])

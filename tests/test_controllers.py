@@ -80,6 +80,41 @@ def test_inverse_valve_map_closes_for_wrong_sign_or_dead_zone():
     assert flow_to_volts(vp, 5e-6, 1e6, 1e-5) == 0.0      # inside the dead zone
 
 
+def test_the_inverse_map_inverts_the_identified_opening_curve():
+    """flow_to_volts with a shape c returns the command whose opening x = s + c (s^2 - s) passes the flow:
+    the model's flow at that command is the flow asked for, for a linear and two progressive curves."""
+    from controllers.hydraulic_estimator import opening
+    from controllers.valve_model import model_flow
+    row = np.array([3.3e-7, 1e4, 0.5, 10.0])
+    for c in (0.0, 0.3, 0.7):
+        for s_cmd in (0.02, 0.1, 0.5, 0.9):
+            flow = model_flow(row, opening(s_cmd, c), 2e6)
+            volts = flow_to_volts(row, flow, 2e6, 0.0, c)
+            assert (volts - 0.5) / 9.5 == pytest.approx(s_cmd, rel=1e-9), (c, s_cmd)
+
+
+def test_the_opening_curve_is_identified_on_progressive_cartridges_and_stays_linear_on_linear_ones():
+    """gains.identification_shape_rate (off by default): on the paper cycle with the imperfect cartridges (a
+    progressive curve, x(0.2) = 0.1) the boom's shape c rises to 0.29 (measured; a quadratic fit of that table
+    has c = 0.62) and the error falls from 0.0018 to 0.0014 rad; on the datasheet's linear cartridges it stays
+    at 0 (the projection holds it there)."""
+    import controllers.arc_kernel as ak
+    import controllers.hydraulic_estimator as he
+    rate = "control.pv-arc.gains.identification_shape_rate=0.1"
+    found = {}
+    for name, extra in (("imperfect", []), ("imperfect_shaped", [rate]), ("linear_shaped", [rate])):
+        path = SCENARIOS / ("paper_boom_50lb.toml" if name == "linear_shaped" else
+                            "paper_boom_50lb_imperfect_valves.toml")
+        sim = Simulation(load_scenario(path, extra))
+        error = sim.run().summary["joints"]["boom"]["max_abs_error_rad"]
+        boom = [name.split(".")[0] for name in sim.controller.telemetry_names[::ak.T_SIZE]].index("boom")
+        found[name] = (sim.controller.kernel_state[boom * ak.S_SIZE + ak.S_HE + he.HS_C], error)
+    assert found["imperfect"][0] == 0.0
+    assert 0.2 < found["imperfect_shaped"][0] < 0.4
+    assert found["imperfect_shaped"][1] < found["imperfect"][1] - 2e-4          # measured 0.0014 against 0.0018
+    assert found["linear_shaped"][0] < 0.02
+
+
 def _selector():
     hp = np.zeros(H_SIZE)
     for idx, _, default, *_ in MODES.values():       # the shipped thresholds (force band 1000 N, dwell 0.15 s)
@@ -548,7 +583,7 @@ def test_the_kernels_arrays_are_declared_and_their_doc_is_current():
     for table, layout, section in ((GAINS, k.JOINT, "gains"), (MODES, k.HEADER, "modes")):
         fields = {f.offset: f for f in layout.fields}
         for name, (index, unit, *_rest) in table.items():
-            if name.startswith("identification_noise") or name.startswith("identification_covariance"):
+            if name.startswith(("identification_noise", "identification_covariance", "identification_shape")):
                 assert k.J_HE <= index < k.J_HE + k.J_HE_SIZE        # inside the hydraulic estimator's block
                 continue
             assert fields[index].meaning == f"{section}.{name}" and fields[index].unit == unit, name
