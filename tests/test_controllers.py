@@ -193,8 +193,8 @@ def test_a_regeneration_that_ended_forced_is_not_retried_within_the_motion():
 def test_the_three_joint_swing_extends_by_regeneration_for_less_pump_energy():
     """The swing's load is its inertia and seal friction: resistive, and light. With
     `regeneration_resistive_fraction` at 0 (the paper's six modes) it extends in extend resistive; at the default
-    0.5 by regeneration: measured 6560 -> 5554 J of constant-pressure energy over the scenario, the swing's error
-    0.0008 -> 0.0012 rad, LS energy 2311 -> 2093 J (on the three-joint sweep's plants the LS median rises, 2204
+    0.5 by regeneration: measured 6560 -> 5541 J of constant-pressure energy over the scenario, the swing's error
+    0.0008 -> 0.0009 rad, LS energy 2311 -> 2087 J (on the three-joint sweep's plants the LS median rises, 2204
     -> 2354 J: the head sits at F / (A1 - A2) and sets the pump's pressure for all three)."""
     runs = {}
     for fraction in (0.0, 0.5):
