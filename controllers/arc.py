@@ -95,9 +95,15 @@ GAINS = {
     # swing 0.0029 / 0.0113 / 0.034 -> 0.0027 / 0.0128 / 0.020 rad, boom 0.0035 / 0.024 / 0.044 -> 0.0023 /
     # 0.019 / 0.044, stick 0.0079 / 0.026 / 0.044 -> 0.0061 / 0.030 / 0.056 (plants within 0.01: 186 / 147 /
     # 112 -> 183 / 171 / 140), plants above 30 W at rest 7 -> 9; extended set 0.0022 / 0.0047 / 0.0156 ->
-    # 0.0020 / 0.0055 / 0.0142, energy unchanged; on linear cartridges c stays 0. Used whenever the reference
-    # moved, not only while no ripple had been seen, it cost the extended set's slow poppets energy: LS over the PID's 0.49 -> 0.53 at the 95th percentile (the curve's slope near zero, 1 / (1 - c),
-    # raises the small-signal loop gain that those poppets already only just carry)
+    # 0.0020 / 0.0055 / 0.0142, energy unchanged. Used whenever the reference moved, not only while no ripple
+    # had been seen, it cost the extended set's slow poppets energy: LS over the PID's 0.49 -> 0.53 at the 95th
+    # percentile (the curve's slope near zero, 1 / (1 - c), raises the small-signal loop gain that those
+    # poppets already only just carry). At 1.0: three-joint sweep 0.0025 / 0.012 / 0.022, 0.0024 / 0.016 /
+    # 0.026, 0.0057 / 0.027 / 0.056 rad, 5 plants above 30 W (85 W at most); extended 0.0021 / 0.0050 /
+    # 0.0112, pv / PID at the 95th percentile CP 0.67, LS 0.48; base (linear cartridges, where c still moves:
+    # a deadband above the datasheet's reads as a bent curve) 0.0017 / 0.0049 / 0.0074. But on the nominal
+    # three-joint scenario the swing left extend resistive regeneration (5541 -> 6579 J) and the modes tour's
+    # boom error rose 0.0015 -> 0.0038 rad: not yet the default
     "identification_shape_rate": (J_HE + hest.HP_SHAPE_RATE, "1", 0.0, 0.0, 10.0,
                                   "prediction law, pv-arc: normalised-gradient rate of the cartridges' opening-curve "
                                   "shape c, x = s + c (s^2 - s); the inverse maps use it while the reference "
