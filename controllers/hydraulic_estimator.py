@@ -38,7 +38,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from controllers.valve_model import VM_SIZE, model_flow, opening_lag
+from controllers.valve_model import VM_SIZE, model_flow, opening_lag, shaped_opening
 from controllers.filters import filter2
 
 N_THETA = 6
@@ -89,12 +89,6 @@ def shape_hat(st):
     return st[HS_C]
 
 
-@njit(cache=True, inline="always")
-def opening(s, c):
-    """The modelled opening at command fraction s (0-1) for shape c."""
-    return s + c * (s * s - s)
-
-
 @njit(cache=True)
 def beta_hat(hp, st):
     """Estimated bulk modulus [Pa]."""
@@ -139,6 +133,17 @@ def _rls(hp, st, phi, y):
 
 
 @njit(cache=True)
+def _shape_step(hp, st, phi, sens, y):
+    """One normalised-gradient step of the shape c on the a-priori error of the equation (phi, y), whose
+    sensitivity to c is theta . sens (sens: the regressor with each cartridge's flow replaced by dQ_c/dc)."""
+    err, psi = y, 0.0
+    for j in range(N_THETA):
+        err -= phi[j] * st[HS_TH + j]
+        psi += sens[j] * st[HS_TH + j]
+    st[HS_C] += hp[HP_SHAPE_RATE] * err * psi / (1.0 + psi * psi)
+
+
+@njit(cache=True)
 def _project(hp, st):
     b = min(max(st[HS_TH + 5], hp[HP_BMIN] / hp[HP_BNOM]), hp[HP_BMAX] / hp[HP_BNOM])
     for c in range(5):
@@ -154,13 +159,14 @@ def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn=True):
     vr = hp[HP_VROWS:HP_VROWS + 5 * VM_SIZE]
     fa = hp[HP_FIL:HP_FIL + 6]
     drops = (p1 - pt, ps - p1, p1 - p2, ps - p2, p2 - pt)          # Fig. 1: each cartridge's port drop
-    shape = st[HS_C]
+    shaped = hp[HP_SHAPE_RATE] > 0.0                                # else c stays 0 and needs no sensitivities
     for c in range(5):
         row = vr[c * VM_SIZE:(c + 1) * VM_SIZE]
         sc = st[HS_X + 2 * c]
-        q = model_flow(row, opening(sc, shape), drops[c])
+        q = model_flow(row, shaped_opening(sc, st[HS_C]), drops[c])
         filter2(fa, st, HS_F + 2 * c, q / FLOW_SCALE)
-        filter2(fa, st, HS_FC + 2 * c, model_flow(row, sc * sc - sc, drops[c]) / FLOW_SCALE)
+        if shaped:
+            filter2(fa, st, HS_FC + 2 * c, model_flow(row, sc * sc - sc, drops[c]) / FLOW_SCALE)
     filter2(fa, st, HS_P1, p1)
     filter2(fa, st, HS_P2, p2)
     filter2(fa, st, HS_V, xdot / FLOW_SCALE)
@@ -168,22 +174,17 @@ def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn=True):
     fv = st[HS_V]
     scale = 1.0 / (hp[HP_BNOM] * FLOW_SCALE)
     s0, s1, s2, s3, s4 = st[HS_FC], st[HS_FC + 2], st[HS_FC + 4], st[HS_FC + 6], st[HS_FC + 8]
-    th = st[HS_TH:HS_TH + N_THETA]
-    rate = hp[HP_SHAPE_RATE]
+    # each chamber: the shape by normalised gradient on the a-priori error (if learnt), then the gains by RLS
     if learn and p1 > P_VALID and max(abs(f0), abs(f1), abs(f2), abs(a1 * fv)) > EXCITATION:
-        y = v1 * st[HS_P1 + 1] * scale
-        if rate > 0.0:          # the shape by normalised gradient on the a-priori error (the gains by RLS)
-            e = y - (-th[0] * f0 + th[1] * f1 - th[2] * f2 - th[5] * a1 * fv)
-            psi = -th[0] * s0 + th[1] * s1 - th[2] * s2
-            st[HS_C] += rate * e * psi / (1.0 + psi * psi)
-        _rls(hp, st, (-f0, f1, -f2, 0.0, 0.0, -a1 * fv), y)
+        phi, y = (-f0, f1, -f2, 0.0, 0.0, -a1 * fv), v1 * st[HS_P1 + 1] * scale
+        if shaped:
+            _shape_step(hp, st, phi, (-s0, s1, -s2, 0.0, 0.0, 0.0), y)
+        _rls(hp, st, phi, y)
     if learn and p2 > P_VALID and max(abs(f2), abs(f3), abs(f4), abs(a2 * fv)) > EXCITATION:
-        y = v2 * st[HS_P2 + 1] * scale
-        if rate > 0.0:
-            e = y - (th[2] * f2 + th[3] * f3 - th[4] * f4 + th[5] * a2 * fv)
-            psi = th[2] * s2 + th[3] * s3 - th[4] * s4
-            st[HS_C] += rate * e * psi / (1.0 + psi * psi)
-        _rls(hp, st, (0.0, 0.0, f2, f3, -f4, a2 * fv), y)
+        phi, y = (0.0, 0.0, f2, f3, -f4, a2 * fv), v2 * st[HS_P2 + 1] * scale
+        if shaped:
+            _shape_step(hp, st, phi, (0.0, 0.0, s2, s3, -s4, 0.0), y)
+        _rls(hp, st, phi, y)
     st[HS_C] = min(max(st[HS_C], 0.0), SHAPE_MAX)
     _project(hp, st)
     for c in range(5):

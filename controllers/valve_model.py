@@ -85,6 +85,13 @@ def model_flow(row, opening, dp):
     return kx * dp / math.sqrt(math.sqrt(dp * dp + row[VM_DPREG] * row[VM_DPREG]))
 
 
+@njit(cache=True, inline="always")
+def shaped_opening(s, shape):
+    """The opening at command fraction s (0-1) on the curve x = s + c (s^2 - s) of shape c (0: linear);
+    `flow_to_volts` inverts it."""
+    return s + shape * (s * s - s)
+
+
 @njit(cache=True)
 def opening_command(row, volts):
     """Static map x_cmd(u) with deadband and saturation."""

@@ -83,12 +83,11 @@ def test_inverse_valve_map_closes_for_wrong_sign_or_dead_zone():
 def test_the_inverse_map_inverts_the_identified_opening_curve():
     """flow_to_volts with a shape c returns the command whose opening x = s + c (s^2 - s) passes the flow:
     the model's flow at that command is the flow asked for, for a linear and two progressive curves."""
-    from controllers.hydraulic_estimator import opening
-    from controllers.valve_model import model_flow
+    from controllers.valve_model import model_flow, shaped_opening
     row = np.array([3.3e-7, 1e4, 0.5, 10.0])
     for c in (0.0, 0.3, 0.7):
         for s_cmd in (0.02, 0.1, 0.5, 0.9):
-            flow = model_flow(row, opening(s_cmd, c), 2e6)
+            flow = model_flow(row, shaped_opening(s_cmd, c), 2e6)
             volts = flow_to_volts(row, flow, 2e6, 0.0, c)
             assert (volts - 0.5) / 9.5 == pytest.approx(s_cmd, rel=1e-9), (c, s_cmd)
 
