@@ -38,7 +38,7 @@ from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_TDP, H_DPOFF, H_DPON, 
                                     H_FHOLD, H_HOLD, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
-                                    J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients as filter_coefficients
@@ -75,6 +75,20 @@ GAINS = {
     # errors up by 0-17 %. Without the regeneration exception the extended worst was 0.0356 rad
     "detune_motion_min": (J_OSCMOVE, "1", 0.7, 0.0, 1.0, "least loop-gain scale while the reference moves "
                                                            "(lowering by regeneration: 1)"),
+    # the velocity in the working chamber's flow A xdot (ARC_DERIVATION.md sec. 3), pv-arc. Measured (pv-arc,
+    # 200 plants each, 95th percentile / worst error): three-joint sweep 1 (the paper's) 0.011 / 0.034 swing,
+    # 0.024 / 0.044 boom, 0.026 / 0.044 stick rad, 7 plants above 30 W at rest; 0.7 0.0079 / 0.023, 0.0083 /
+    # 0.045, 0.012 / 0.032, 2 plants; 0.5 0.013 / 0.034, 0.0057 / 0.049, 0.014 / 0.032; 0.3 0.010 / 0.042,
+    # 0.0078 / 0.038, 0.015 / 0.033. Extended set 1: 0.0047 / 0.0156, pv / PID 0.70 (CP), 0.49 (LS); 0.7:
+    # 0.0042 / 0.0126, 0.70, 0.49. Blended on every joint whatever its ripple (ratio 0), 0.7 took the extended
+    # set's LS ratio to 0.52 (a 42 kg boom on 12.6 Hz poppets rang at 5 Hz, LS 0.61 -> 0.77 of the PID's)
+    "flow_velocity_blend": (J_FVB, "1", 0.7, 0.0, 1.0,
+                            "pv-arc: share of the measured velocity in the working chamber's flow A xdot; the rest "
+                            "is the reference velocity qr_dot (eq. 22). 1: the paper's"),
+    # rho ~4-8 on the stick, 0.6-1.3 on swing and boom (the paper cycles, the three-joint scenario)
+    "flow_velocity_ratio": (J_FVR, "1", 1.0, 0.0, 1e6,
+                            "pv-arc: a joint whose rho = omega_h^2 / ((k3 + ks3)(k2 + ks2)) exceeds this blends even "
+                            "after a ripple lowered its gains (others then keep the measured velocity); 0: always"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
     # per unit inertia (was 1e4 N m/rad: ~80 1/s^2 on the boom, 1450 on an empty stick). Measured on the design

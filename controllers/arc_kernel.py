@@ -106,6 +106,7 @@ JOINT = Layout("J_", [
     ("oscp", 1, "Pa", "gains.oscillation_pressure"), ("oscw", 1, "rad/s", "gains.oscillation_frequency"),
     ("osct", 1, "s", "gains.detune_time"), ("oscmin", 1, "1", "gains.detune_min"),
     ("oscband", 1, "rad", "gains.detune_band"), ("oscmove", 1, "1", "gains.detune_motion_min"),
+    ("fvb", 1, "1", "gains.flow_velocity_blend"), ("fvr", 1, "1", "gains.flow_velocity_ratio"),
     ("fil", 6, "-", "encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)"),
     ("fest", 6, "-", "the payload estimator's regressor filter, same form"),
     ("fosc", 6, "-", "the ripple detector's filter, same form"),
@@ -534,8 +535,18 @@ def controller_step(t, sensors, state, params, volts, tele):
         st[S_PREF] += dt * pref_dot
         te[T_MODE], te[T_P_OFFSIDE_REF_PA] = mode, st[S_PREF]
         # working chamber flow (step 2) and off-side flow (pressure ARC, eqs. 10-12)
+        # the velocity in the working flow A xdot (ARC_DERIVATION.md sec. 3, beyond the paper): a share
+        # flow_velocity_blend of the measured, the rest the reference velocity qr_dot of eq. 22. With the
+        # measured velocity alone a relative flow error eps of the cartridges becomes an acceleration error
+        # eps rho (k2 + ks2) xdot, rho = omega_h^2 / ((k3 + ks3)(k2 + ks2)), ~4-8 on the stick: a light stick
+        # on progressive cartridges went stop-and-go at 3 Hz and its lurches drained the shared pump. The
+        # unmatched share acts as a hydraulic spring on the tracking error; on a heavy joint (rho ~0.7) with
+        # poppets slow enough to have lowered its gains it rang at 5 Hz, so there the measured velocity is kept
+        rho = beta * (a1 * a1 / v1 + a2 * a2 / v2) * r * r / (m_tot * (jp[J_K3] + jp[J_KS3]) * (jp[J_K2] + jp[J_KS2]))
+        share = jp[J_FVB] if (st[S_LAM] >= 1.0 or rho > jp[J_FVR]) else 1.0
+        xdot_flow = share * xdot + (1.0 - share) * r * (qd_dot - jp[J_K1] * (q[i] - qd))
         if head_works:
-            q_head = a1 * xdot + v1 * (fdot_target + a2 * pref_dot) / (a1 * beta)
+            q_head = a1 * xdot_flow + v1 * (fdot_target + a2 * pref_dot) / (a1 * beta)
             psi = a1 * (q_head - a1 * xdot) / v1
             e_p = p2 - st[S_PREF]
             kp = lam * v2 * jp[J_WP] / jp[J_B0]
@@ -546,7 +557,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             if mode != M_ROR:
                 st[S_QR] = min(max(st[S_QR] + dt * jp[J_GQ] * e_p / v2, jp[J_QMIN]), jp[J_QMAX])
         else:
-            q_rod = -a2 * xdot + v2 * (a1 * pref_dot - fdot_target) / (a2 * beta)
+            q_rod = -a2 * xdot_flow + v2 * (a1 * pref_dot - fdot_target) / (a2 * beta)
             psi = -a2 * (q_rod + a2 * xdot) / v2
             e_p = p1 - st[S_PREF]
             kp = lam * v1 * jp[J_WP] / jp[J_B0]

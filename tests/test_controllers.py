@@ -379,6 +379,27 @@ def test_an_empty_stick_does_not_ring_on_its_torque_estimate():
         assert j["max_abs_error_rad"] < bound and j["mode_switches_per_segment_max"] == 1, joint
 
 
+def test_a_light_stick_on_progressive_cartridges_moves_smoothly_and_leaves_the_pump_to_the_boom():
+    """The three-joint scenario with a 0.4 kg payload on the sweeps' progressive cartridges. With the paper's
+    measured velocity in the working flow A xdot (`flow_velocity_blend = 1`) the cartridges' flow error became
+    an acceleration error rho ~5 times the velocity loop's (ARC_DERIVATION.md sec. 3): the stick went
+    stop-and-go at 3 Hz, its lurches drained the 21 L/min pump (supply down to 1.32 MPa) and the boom fell
+    behind (measured 0.0051 / 0.0199 / 0.0312 rad). With the default blend: 0.0022 / 0.0016 / 0.0052 rad,
+    supply >= 6.18 MPa."""
+    light = ["plant.payload=0.4", "hydraulics.valves.characteristic=[0.0, 0.1, 0.26, 0.46, 0.71, 1.0]"]
+    runs = {kappa: Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml",
+                                            light + [f"control.pv-arc.gains.flow_velocity_blend={kappa}"])).run()
+            for kappa in (1.0, 0.7)}
+    paper, blended = runs[1.0], runs[0.7]
+    assert paper.summary["status"] == blended.summary["status"] == "completed"
+    assert paper.column("supply.p_Pa").min() < 2.0e6
+    assert paper.summary["joints"]["stick"]["max_abs_error_rad"] > 0.02
+    assert paper.summary["joints"]["boom"]["max_abs_error_rad"] > 0.012
+    assert blended.column("supply.p_Pa").min() > 5.5e6
+    for joint, bound in (("swing", 0.003), ("boom", 0.0025), ("stick", 0.0075)):
+        assert blended.summary["joints"][joint]["max_abs_error_rad"] < bound, joint
+
+
 def test_tip_force_disturbance_is_rejected():
     """A scripted +-150 N at the tip (unknown to the controller) while holding and moving: boom within 0.01 rad."""
     s = Simulation(load_scenario(SCENARIOS / "disturbance_tip_push.toml")).run().summary
@@ -632,7 +653,9 @@ def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, exit_tim
     s = Simulation(scenario_from_table(raw, path)).run().summary
     boom = s["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
-    assert boom["max_abs_error_rad"] < 0.005                          # measured 0.0033 both ways
+    # measured 0.0033 both ways with the paper's flow term (flow_velocity_blend = 1); 0.0052 with the default,
+    # at the end of the raise on these 12.7 Hz poppets
+    assert boom["max_abs_error_rad"] < 0.006
 
 
 @pytest.mark.parametrize("exit_time, switches", [(None, 1), (0.0, 2)])
