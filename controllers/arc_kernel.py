@@ -561,7 +561,12 @@ def controller_step(t, sensors, state, params, volts, tele):
             psi = -a2 * (q_rod + a2 * xdot) / v2
             e_p = p1 - st[S_PREF]
             kp = lam * v1 * jp[J_WP] / jp[J_B0]
-            q_head = a1 * xdot + v1 * pref_dot / beta - st[S_QH] - kp * e_p
+            # extending by regeneration the rod's outflow feeds the head through valve 3: one cross flow, so the
+            # head's term takes the rod's velocity. With the measured one here the mismatch (1 - share) A1 (r qr_dot
+            # - xdot) fell to valves 2 and 1, and the modes tour's stick rang at 12 Hz while it let itself down,
+            # shaking the held boom to 0.0047 rad (0.0012 with one velocity, measured)
+            xdot_head = xdot_flow if (mode == M_EOR or mode == M_ERR) else xdot
+            q_head = a1 * xdot_head + v1 * pref_dot / beta - st[S_QH] - kp * e_p
             st[S_QH] = min(max(st[S_QH] + dt * jp[J_GQ] * e_p / v1, jp[J_QMIN]), jp[J_QMAX])
         # 3e. chamber flows -> cartridges of the mode -> volts (valve c's flow is positive in its port direction)
         qdz = hp[H_QDZ]

@@ -260,7 +260,9 @@ def test_each_of_the_six_modes_is_exercised():
         for j in ("boom", "stick"):
             for mode, seconds in s["joints"][j]["time_in_mode_s"].items():
                 seen[mode] = seen.get(mode, 0.0) + seconds
-            assert s["joints"][j]["max_abs_error_rad"] < 0.006         # measured 0.0036 / 0.0028 (paper: 0.04)
+            # measured 0.0012 / 0.0027 both ways (paper: 0.04); the boom, held while the stick lets itself down,
+            # was shaken to 0.0047 by a 12 Hz ring of the stick when EOR's head and rod flows took two velocities
+            assert s["joints"][j]["max_abs_error_rad"] < {"boom": 0.002, "stick": 0.0035}[j], j
         # switches at what is measured, one per change of direction or load sign: the boom's load never
         # changes sign (1), the stick goes out and back (2); the dwell would allow 44
         assert s["joints"]["boom"]["mode_switches"] == 1
