@@ -75,20 +75,22 @@ GAINS = {
     # errors up by 0-17 %. Without the regeneration exception the extended worst was 0.0356 rad
     "detune_motion_min": (J_OSCMOVE, "1", 0.7, 0.0, 1.0, "least loop-gain scale while the reference moves "
                                                            "(lowering by regeneration: 1)"),
-    # the velocity in the working chamber's flow A xdot (ARC_DERIVATION.md sec. 3), pv-arc. Measured (pv-arc,
-    # 200 plants each, 95th percentile / worst error): three-joint sweep 1 (the paper's) 0.011 / 0.034 swing,
-    # 0.024 / 0.044 boom, 0.026 / 0.044 stick rad, 7 plants above 30 W at rest; 0.7 0.0079 / 0.023, 0.0083 /
-    # 0.045, 0.012 / 0.032, 2 plants; 0.5 0.013 / 0.034, 0.0057 / 0.049, 0.014 / 0.032; 0.3 0.010 / 0.042,
-    # 0.0078 / 0.038, 0.015 / 0.033. Extended set 1: 0.0047 / 0.0156, pv / PID 0.70 (CP), 0.49 (LS); 0.7:
-    # 0.0042 / 0.0126, 0.70, 0.49. Blended on every joint whatever its ripple (ratio 0), 0.7 took the extended
-    # set's LS ratio to 0.52 (a 42 kg boom on 12.6 Hz poppets rang at 5 Hz, LS 0.61 -> 0.77 of the PID's)
+    # the velocity in the working chamber's flow A xdot (ARC_DERIVATION.md sec. 3; the four-way ARC's (A1^2/V1 +
+    # A2^2/V2) xdot alike: on its spool base set 0.0081 / 0.037 -> 0.0083 / 0.017 rad). Measured (pv-arc,
+    # 200 plants each, 95th percentile / worst error): three-joint sweep 1 (the paper's) 0.014 / 0.030 swing,
+    # 0.024 / 0.044 boom, 0.026 / 0.044 stick rad, 8 plants above 30 W at rest; 0.7 0.011 / 0.030, 0.0083 /
+    # 0.045, 0.013 / 0.019, 2 plants; 0.5 0.012 / 0.035, 0.0057 / 0.049, 0.012 / 0.024, 2 plants. Extended set
+    # 1: 0.0047 / 0.0156, pv / PID 0.70 (CP), 0.49 (LS); 0.7: 0.0042 / 0.0126, 0.70, 0.49. Blended on every
+    # joint whatever its ripple (ratio 0), 0.7 took the extended set's LS ratio to 0.52 (a 42 kg boom on 12.6 Hz
+    # poppets rang at 5 Hz, LS 0.61 -> 0.77 of the PID's), 0.5 to 0.55
     "flow_velocity_blend": (J_FVB, "1", 0.7, 0.0, 1.0,
-                            "pv-arc: share of the measured velocity in the working chamber's flow A xdot; the rest "
-                            "is the reference velocity qr_dot (eq. 22). 1: the paper's"),
+                            "pv-arc and 4way-arc: share of the measured velocity in the working chamber's flow "
+                            "A xdot; the rest is the reference velocity qr_dot (eq. 22). 1: the paper's"),
     # rho ~4-8 on the stick, 0.6-1.3 on swing and boom (the paper cycles, the three-joint scenario)
     "flow_velocity_ratio": (J_FVR, "1", 1.0, 0.0, 1e6,
-                            "pv-arc: a joint whose rho = omega_h^2 / ((k3 + ks3)(k2 + ks2)) exceeds this blends even "
-                            "after a ripple lowered its gains (others then keep the measured velocity); 0: always"),
+                            "pv-arc and 4way-arc: a joint whose rho = omega_h^2 / ((k3 + ks3)(k2 + ks2)) exceeds "
+                            "this blends even after a ripple lowered its gains (others then keep the measured "
+                            "velocity); 0: always"),
     "w23": (J_W23, "kg^2 m^2/s^2", 0.0, 0.0, 1e9, "backstepping cross-term weight w2/w3 (eq. 33)"),
     "gamma_payload": (J_GM, "kg s^2/m^2", 50.0, 0.0, 1e6, "tracking law: adaptation rate of the payload"),
     # per unit inertia (was 1e4 N m/rad: ~80 1/s^2 on the boom, 1450 on an empty stick). Measured on the design

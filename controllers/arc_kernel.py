@@ -487,10 +487,21 @@ def controller_step(t, sensors, state, params, volts, tele):
         fdot_target = fdot_model + fdot_fb * beta / jp[J_B0]
         _report(te, jp, vp, st, beta, f_d, force, lam)
         te[T_MODE] = 0.0
+        # the velocity in the working flow A xdot (ARC_DERIVATION.md sec. 3, beyond the paper; pv-arc and the
+        # four-way ARC alike): a share flow_velocity_blend of the measured, the rest the reference velocity
+        # qr_dot of eq. 22. With the measured velocity alone a relative flow error eps of the valves becomes an
+        # acceleration error eps rho (k2 + ks2) xdot, rho = omega_h^2 / ((k3 + ks3)(k2 + ks2)), ~4-8 on the
+        # stick: a light stick on progressive cartridges went stop-and-go at 3 Hz and its lurches drained the
+        # shared pump. The unmatched share acts as a hydraulic spring on the tracking error; on a heavy joint
+        # (rho ~0.7) with poppets slow enough to have lowered its gains it rang at 5 Hz, so there the measured
+        # velocity is kept
+        rho = beta * (a1 * a1 / v1 + a2 * a2 / v2) * r * r / (m_tot * (jp[J_K3] + jp[J_KS3]) * (jp[J_K2] + jp[J_KS2]))
+        share = jp[J_FVB] if (st[S_LAM] >= 1.0 or rho > jp[J_FVR]) else 1.0
+        xdot_flow = share * xdot + (1.0 - share) * r * (qd_dot - jp[J_K1] * (q[i] - qd))
         if kind == KIND_FOUR_WAY:
             # F' = beta [u g(sign u) - (A1^2/V1 + A2^2/V2) xdot]; solve for u, adapt beta on psi = F'/beta
             c_x = a1 * a1 / v1 + a2 * a2 / v2
-            need = fdot_target / beta + c_x * xdot
+            need = fdot_target / beta + c_x * xdot_flow
             if need >= 0.0:
                 g = (a1 / v1 * _orifice_gain(inverse_row(vp, CV2), ps - p1)
                      + a2 / v2 * _orifice_gain(inverse_row(vp, CV5), p2 - pt))
@@ -535,16 +546,6 @@ def controller_step(t, sensors, state, params, volts, tele):
         st[S_PREF] += dt * pref_dot
         te[T_MODE], te[T_P_OFFSIDE_REF_PA] = mode, st[S_PREF]
         # working chamber flow (step 2) and off-side flow (pressure ARC, eqs. 10-12)
-        # the velocity in the working flow A xdot (ARC_DERIVATION.md sec. 3, beyond the paper): a share
-        # flow_velocity_blend of the measured, the rest the reference velocity qr_dot of eq. 22. With the
-        # measured velocity alone a relative flow error eps of the cartridges becomes an acceleration error
-        # eps rho (k2 + ks2) xdot, rho = omega_h^2 / ((k3 + ks3)(k2 + ks2)), ~4-8 on the stick: a light stick
-        # on progressive cartridges went stop-and-go at 3 Hz and its lurches drained the shared pump. The
-        # unmatched share acts as a hydraulic spring on the tracking error; on a heavy joint (rho ~0.7) with
-        # poppets slow enough to have lowered its gains it rang at 5 Hz, so there the measured velocity is kept
-        rho = beta * (a1 * a1 / v1 + a2 * a2 / v2) * r * r / (m_tot * (jp[J_K3] + jp[J_KS3]) * (jp[J_K2] + jp[J_KS2]))
-        share = jp[J_FVB] if (st[S_LAM] >= 1.0 or rho > jp[J_FVR]) else 1.0
-        xdot_flow = share * xdot + (1.0 - share) * r * (qd_dot - jp[J_K1] * (q[i] - qd))
         if head_works:
             q_head = a1 * xdot_flow + v1 * (fdot_target + a2 * pref_dot) / (a1 * beta)
             psi = a1 * (q_head - a1 * xdot) / v1
