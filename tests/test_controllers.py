@@ -386,7 +386,7 @@ def test_a_light_stick_on_progressive_cartridges_moves_smoothly_and_leaves_the_p
     measured velocity in the working flow A xdot (`flow_velocity_blend = 1`) the cartridges' flow error became
     an acceleration error rho ~5 times the velocity loop's (ARC_DERIVATION.md sec. 3): the stick went
     stop-and-go at 3 Hz, its lurches drained the 21 L/min pump (supply down to 1.32 MPa) and the boom fell
-    behind (measured 0.0051 / 0.0199 / 0.0312 rad). With the default blend: 0.0022 / 0.0016 / 0.0052 rad,
+    behind (measured 0.0051 / 0.0199 / 0.0312 rad). With the default blend: 0.0021 / 0.0016 / 0.0052 rad,
     supply >= 6.18 MPa."""
     light = ["plant.payload=0.4", "hydraulics.valves.characteristic=[0.0, 0.1, 0.26, 0.46, 0.71, 1.0]"]
     runs = {kappa: Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml",
@@ -400,6 +400,24 @@ def test_a_light_stick_on_progressive_cartridges_moves_smoothly_and_leaves_the_p
     assert blended.column("supply.p_Pa").min() > 5.5e6
     for joint, bound in (("swing", 0.003), ("boom", 0.0025), ("stick", 0.0075)):
         assert blended.summary["joints"][joint]["max_abs_error_rad"] < bound, joint
+
+
+def test_the_four_way_arc_shares_the_blended_flow_term():
+    """Sample 161 of sweeps/plant_uncertainty.toml on the baselines' spool (12.7 Hz): with the paper's measured
+    velocity in its flow term the four-way ARC missed by 0.037 rad and cycled at rest at 169 W; with pv-arc's
+    blend (the same gains) 0.014 rad and 1.2 W (measured)."""
+    import copy
+    from boomsim.scenario import scenario_from_table
+    from boomsim.sweep import expand, load_sweep
+    path = ROOT / "sweeps" / "plant_uncertainty.toml"
+    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 161 and r.controller == "4way-arc")
+    out = {}
+    for kappa in (1.0, 0.7):
+        raw = copy.deepcopy(run.raw)
+        raw.setdefault("control", {}).setdefault("4way-arc", {}).setdefault("gains", {})["flow_velocity_blend"] = kappa
+        out[kappa] = Simulation(scenario_from_table(raw, path)).run().summary
+    assert out[1.0]["joints"]["boom"]["max_abs_error_rad"] > 0.03 and out[1.0]["hold"]["supply_cp_W"] > 100.0
+    assert out[0.7]["joints"]["boom"]["max_abs_error_rad"] < 0.02 and out[0.7]["hold"]["supply_cp_W"] < 5.0
 
 
 def test_tip_force_disturbance_is_rejected():
