@@ -176,9 +176,10 @@ MODES = {
     # 15 of the extended sweep's 200 plants, 2 with 0; energy and error unchanged, measured). Regeneration
     # still ends at once when the drop reverses (the forced exit)
     "regen_off": (H_DPOFF, "Pa", 0.0, 0.0, 1e7, "pressure difference below which regeneration ends while moving"),
-    "regen_exit_time": (H_TDP, "s", 0.02, 0.0, 1.0, "retracting, regeneration ends on the pressure difference "
-                                                    "low-passed over this (entry, and extending: on the difference "
-                                                    "itself; 0: unfiltered)"),
+    "regen_exit_time": (H_TDP, "s", 0.02, 0.0, 1.0, "retracting, in EOR, and in ERR within the dwell after a "
+                                                    "switch, regeneration ends on the pressure difference "
+                                                    "low-passed over this (entry, and ERR after the dwell: on the "
+                                                    "difference itself; 0: unfiltered)"),
     "reverse_flow_threshold": (H_VSET, "m^3/s", 0.0, 0.0, 1.0,
                                "a chamber flow against the mode's direction opens the other two metering "
                                "cartridges only above this (sec. 3.1 closes them: large; 0: by flow sign)"),

@@ -288,10 +288,13 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
     a = 1.0 - math.exp(-hp[H_DT] / hp[H_TDP]) if (hp[H_TDP] > 0.0 and hp[H_DT] > 0.0) else 1.0
     st[S_DPF] = (p1 - p2) if first else st[S_DPF] + a * ((p1 - p2) - st[S_DPF])
     dp_exit = dp if dir_ > 0.0 else st[S_DPF]
-    if dir_ > 0.0 and t - st[S_TSW] < hp[H_DWELL]:
+    if dir_ > 0.0 and (t - st[S_TSW] < hp[H_DWELL] or st[S_MODE] == M_EOR):
         # except within the dwell after a switch: entering regeneration rings the chambers (valve 3 opens
         # between them), and the nominal three-joint swing's drop touched zero 80 ms after entering ERR, which
-        # ended regeneration for the motion (forced, final: 5541 -> 6575 J once the flow term changed, measured)
+        # ended regeneration for the motion (forced, final: 5541 -> 6575 J once the flow term changed, measured).
+        # And in EOR throughout: there the rod carries the overrunning load, so a dip is a ring, as in the
+        # retraction; on 10-15 Hz poppets the stick left EOR 0.15-0.3 s into its lowering and lowered in EO on
+        # the pump, which the swing then lacked (three-joint sweep, swing's 95th percentile 0.011 -> 0.0080 rad)
         dp_exit = -st[S_DPF]
     regen = st[S_REGEN]
     # an overrunning load regenerates; beyond the paper, so does a light resistive extension (valve 3 carries
