@@ -402,20 +402,26 @@ def test_a_light_stick_on_progressive_cartridges_moves_smoothly_and_leaves_the_p
         assert blended.summary["joints"][joint]["max_abs_error_rad"] < bound, joint
 
 
+def _sweep_plant(sweep, sample, controller="pv-arc", overrides=()):
+    """One plant sample of a shipped sweep, as the sweep runs it, with `--set`-style overrides on top."""
+    import copy
+    from boomsim.scenario import apply_override, scenario_from_table
+    from boomsim.sweep import expand, load_sweep
+    path = ROOT / "sweeps" / f"{sweep}.toml"
+    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == sample and r.controller == controller)
+    raw = copy.deepcopy(run.raw)
+    for assignment in overrides:
+        apply_override(raw, assignment)
+    return scenario_from_table(raw, path)
+
+
 def test_the_four_way_arc_shares_the_blended_flow_term():
     """Sample 161 of sweeps/plant_uncertainty.toml on the baselines' spool (12.7 Hz): with the paper's measured
     velocity in its flow term the four-way ARC missed by 0.037 rad and cycled at rest at 169 W; with pv-arc's
     blend (the same gains) 0.014 rad and 1.2 W (measured)."""
-    import copy
-    from boomsim.scenario import scenario_from_table
-    from boomsim.sweep import expand, load_sweep
-    path = ROOT / "sweeps" / "plant_uncertainty.toml"
-    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 161 and r.controller == "4way-arc")
-    out = {}
-    for kappa in (1.0, 0.7):
-        raw = copy.deepcopy(run.raw)
-        raw.setdefault("control", {}).setdefault("4way-arc", {}).setdefault("gains", {})["flow_velocity_blend"] = kappa
-        out[kappa] = Simulation(scenario_from_table(raw, path)).run().summary
+    out = {kappa: Simulation(_sweep_plant("plant_uncertainty", 161, "4way-arc",
+                                          [f"control.4way-arc.gains.flow_velocity_blend={kappa}"])).run().summary
+           for kappa in (1.0, 0.7)}
     assert out[1.0]["joints"]["boom"]["max_abs_error_rad"] > 0.03 and out[1.0]["hold"]["supply_cp_W"] > 100.0
     assert out[0.7]["joints"]["boom"]["max_abs_error_rad"] < 0.02 and out[0.7]["hold"]["supply_cp_W"] < 5.0
 
@@ -639,12 +645,7 @@ def test_a_joint_pushed_out_of_position_at_rest_gets_its_full_gains_back():
     pump sags to 0.5 MPa, and with the gains left low the stick fell 0.33 rad during a common rest
     (measured; now 0.086 rad, its largest error over the cycle, in motion: 0.049 with full gains while moving,
     `detune_motion_min` = 1)."""
-    import copy
-    from boomsim.scenario import scenario_from_table
-    from boomsim.sweep import expand, load_sweep
-    path = ROOT / "sweeps" / "three_joints_uncertainty.toml"
-    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 124 and r.controller == "pv-arc")
-    s = Simulation(scenario_from_table(copy.deepcopy(run.raw), path)).run().summary
+    s = Simulation(_sweep_plant("three_joints_uncertainty", 124)).run().summary
     assert s["status"] == "completed"
     assert s["joints"]["stick"]["max_abs_error_rad"] < 0.1
 
@@ -658,19 +659,9 @@ def test_regeneration_rides_out_a_dip_of_the_cross_port_drop(regen_off, exit_tim
     2 with more than two switches). Sample 14, the first such plant, now leaves through the forced exit as well:
     with T_n adapted per unit inertia its lowering rings at 8 Hz and the drop reverses. The drop the exit sees
     is now low-passed over `regen_exit_time` (20 ms): with it, regen_off at 1 bar rides the dip out as well."""
-    import copy
-    from boomsim.scenario import scenario_from_table
-    from boomsim.sweep import expand, load_sweep
-    path = ROOT / "sweeps" / "plant_uncertainty_extended.toml"
-    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 161 and r.controller == "pv-arc")
-    raw = copy.deepcopy(run.raw)
-    modes = raw.setdefault("control", {}).setdefault("pv-arc", {}).setdefault("modes", {})
-    modes["regeneration_excess_valve1"] = 1.0
-    if regen_off is not None:
-        modes["regen_off"] = regen_off
-    if exit_time is not None:
-        modes["regen_exit_time"] = exit_time
-    s = Simulation(scenario_from_table(raw, path)).run().summary
+    modes = {"regeneration_excess_valve1": 1.0, "regen_off": regen_off, "regen_exit_time": exit_time}
+    s = Simulation(_sweep_plant("plant_uncertainty_extended", 161, overrides=[
+        f"control.pv-arc.modes.{k}={v}" for k, v in modes.items() if v is not None])).run().summary
     boom = s["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
     # measured 0.0033 both ways with the paper's flow term (flow_velocity_blend = 1); 0.0052 with the default,
@@ -686,15 +677,8 @@ def test_a_lowering_that_starts_with_a_ring_stays_in_regeneration(exit_time, swi
     exit was made final for the motion: now 2, and the rest of the lowering is pumped, 4129 J against 3165);
     on the drop low-passed over `regen_exit_time` (20 ms) it stays: 1, the error unchanged (0.0050 rad both,
     measured)."""
-    import copy
-    from boomsim.scenario import scenario_from_table
-    from boomsim.sweep import expand, load_sweep
-    path = ROOT / "sweeps" / "plant_uncertainty.toml"
-    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 128 and r.controller == "pv-arc")
-    raw = copy.deepcopy(run.raw)
-    if exit_time is not None:
-        raw.setdefault("control", {}).setdefault("pv-arc", {}).setdefault("modes", {})["regen_exit_time"] = exit_time
-    boom = Simulation(scenario_from_table(raw, path)).run().summary["joints"]["boom"]
+    overrides = [] if exit_time is None else [f"control.pv-arc.modes.regen_exit_time={exit_time}"]
+    boom = Simulation(_sweep_plant("plant_uncertainty", 128, overrides=overrides)).run().summary["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
     assert boom["max_abs_error_rad"] < 0.007
 
@@ -704,11 +688,6 @@ def test_a_joint_whose_gains_reached_their_floor_holds_a_few_mrad_off_instead_of
     even the floored loop's gain): the joint hunted about its reference at rest (170 W, measured) and never
     came within half of `hold_band`. With the ripple detector at its floor the hold band widens to
     `detune_band`: measured 4.4 W at rest, error 0.0070 rad."""
-    import copy
-    from boomsim.scenario import scenario_from_table
-    from boomsim.sweep import expand, load_sweep
-    path = ROOT / "sweeps" / "plant_uncertainty.toml"
-    run = next(r for r in expand(load_sweep(path), validate=False) if r.sample == 128 and r.controller == "pv-arc")
-    s = Simulation(scenario_from_table(copy.deepcopy(run.raw), path)).run().summary
+    s = Simulation(_sweep_plant("plant_uncertainty", 128)).run().summary
     assert s["hold"]["supply_cp_W"] < 15.0
     assert s["joints"]["boom"]["max_abs_error_rad"] < 0.01
