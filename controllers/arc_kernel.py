@@ -283,19 +283,19 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
     # on poppets near 10 Hz the lowering starts with a 20 Hz ring whose dips touched zero for a few ms, and the
     # joint left regeneration and came back 0.15 s later (3 of the base sweep's 200 plants, 3-6 switches a
     # move, measured). The rod is vented there, so a dip only lets valve 3 feed the head from it. Extending,
-    # a reversed drop runs head oil into the working rod: left at once (filtered, the three-joint sweep's
-    # swing error rose from 0.020 to 0.033 rad at the 95th percentile, measured)
+    # a reversed drop runs head oil into the working rod, so ERR leaves on the raw drop once the dwell since its
+    # last switch has passed (filtered there as well, the three-joint sweep's swing error rose from 0.020 to
+    # 0.033 rad at the 95th percentile, measured before the blended flow term; 0.030 -> 0.044 worst after it).
+    # Within the dwell: entering regeneration rings the chambers (valve 3 opens between them), and the nominal
+    # three-joint swing's drop touched zero 80 ms after entering ERR, which ended regeneration for the motion
+    # (forced, final: 5541 -> 6575 J once the flow term changed, measured). In EOR throughout: the rod carries
+    # the overrunning load, so a dip is a ring, as in a retraction; on 10-15 Hz poppets the stick left EOR
+    # 0.15-0.3 s into its lowering and lowered in EO on the pump, which the swing then lacked (three-joint
+    # sweep, swing's 95th percentile 0.011 -> 0.0080 rad)
     a = 1.0 - math.exp(-hp[H_DT] / hp[H_TDP]) if (hp[H_TDP] > 0.0 and hp[H_DT] > 0.0) else 1.0
     st[S_DPF] = (p1 - p2) if first else st[S_DPF] + a * ((p1 - p2) - st[S_DPF])
-    dp_exit = dp if dir_ > 0.0 else st[S_DPF]
-    if dir_ > 0.0 and (t - st[S_TSW] < hp[H_DWELL] or st[S_MODE] == M_EOR):
-        # except within the dwell after a switch: entering regeneration rings the chambers (valve 3 opens
-        # between them), and the nominal three-joint swing's drop touched zero 80 ms after entering ERR, which
-        # ended regeneration for the motion (forced, final: 5541 -> 6575 J once the flow term changed, measured).
-        # And in EOR throughout: there the rod carries the overrunning load, so a dip is a ring, as in the
-        # retraction; on 10-15 Hz poppets the stick left EOR 0.15-0.3 s into its lowering and lowered in EO on
-        # the pump, which the swing then lacked (three-joint sweep, swing's 95th percentile 0.011 -> 0.0080 rad)
-        dp_exit = -st[S_DPF]
+    raw_exit = dir_ > 0.0 and t - st[S_TSW] >= hp[H_DWELL] and st[S_MODE] != M_EOR
+    dp_exit = dp if raw_exit else (-st[S_DPF] if dir_ > 0.0 else st[S_DPF])
     regen = st[S_REGEN]
     # an overrunning load regenerates; beyond the paper, so does a light resistive extension (valve 3 carries
     # the rod's outflow into the head, the pump only the area difference; the head then sits at F / (A1 - A2)),
@@ -498,12 +498,15 @@ def controller_step(t, sensors, state, params, volts, tele):
         # shared pump. The unmatched share acts as a hydraulic spring on the tracking error; on a heavy joint
         # (rho ~0.7) with poppets slow enough to have lowered its gains it rang at 5 Hz, so there the measured
         # velocity is kept
-        rho = beta * (a1 * a1 / v1 + a2 * a2 / v2) * r * r / (m_tot * (jp[J_K3] + jp[J_KS3]) * (jp[J_K2] + jp[J_KS2]))
-        share = jp[J_FVB] if (st[S_LAM] >= 1.0 or rho > jp[J_FVR]) else 1.0
+        c_x = a1 * a1 / v1 + a2 * a2 / v2                   # K_h / beta: the chambers' stiffness on the piston
+        share = jp[J_FVB]
+        if st[S_LAM] < 1.0:                                 # gains lowered: only a joint with rho above the ratio
+            rho = beta * c_x * r * r / (m_tot * (jp[J_K3] + jp[J_KS3]) * (jp[J_K2] + jp[J_KS2]))
+            if rho <= jp[J_FVR]:
+                share = 1.0
         xdot_flow = share * xdot + (1.0 - share) * r * (qd_dot - jp[J_K1] * (q[i] - qd))
         if kind == KIND_FOUR_WAY:
             # F' = beta [u g(sign u) - (A1^2/V1 + A2^2/V2) xdot]; solve for u, adapt beta on psi = F'/beta
-            c_x = a1 * a1 / v1 + a2 * a2 / v2
             need = fdot_target / beta + c_x * xdot_flow
             if need >= 0.0:
                 g = (a1 / v1 * _orifice_gain(inverse_row(vp, CV2), ps - p1)
