@@ -38,14 +38,14 @@ from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_TDP, H_DPOFF, H_DPON, 
                                     H_FHOLD, H_HOLD, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
-                                    J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_FC, J_FCV, J_SHU, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients as filter_coefficients
 from controllers.base import PlantInfo, SensorReadings
 from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row, valve_rows
 from controllers.task import TASK_FIELDS, number, task_blocks
-from controllers.valve_model import IM_SIZE, VM_SIZE
+from controllers.valve_model import IM_SIZE, VM_SIZE, VM_UDB
 
 ARM_JOINTS = ("swing", "boom", "stick")
 
@@ -107,23 +107,33 @@ GAINS = {
                              "prediction law: RLS measurement variance (scaled units, module doc)"),
     "identification_covariance": (J_HE + hest.HP_P0, "1", 1.0, 0.0, 1e6,
                                   "prediction law: prior variance of beta / beta_nom (gains: sd 0.2 about 1)"),
-    # off by default. At 0.1, measured (pv-arc, 200 plants each, median / 95th / worst): three-joint sweep
-    # swing 0.0029 / 0.0113 / 0.034 -> 0.0027 / 0.0128 / 0.020 rad, boom 0.0035 / 0.024 / 0.044 -> 0.0023 /
-    # 0.019 / 0.044, stick 0.0079 / 0.026 / 0.044 -> 0.0061 / 0.030 / 0.056 (plants within 0.01: 186 / 147 /
-    # 112 -> 183 / 171 / 140), plants above 30 W at rest 7 -> 9; extended set 0.0022 / 0.0047 / 0.0156 ->
-    # 0.0020 / 0.0055 / 0.0142, energy unchanged. Used whenever the reference moved, not only while no ripple
-    # had been seen, it cost the extended set's slow poppets energy: LS over the PID's 0.49 -> 0.53 at the 95th
-    # percentile (the curve's slope near zero, 1 / (1 - c), raises the small-signal loop gain that those
-    # poppets already only just carry). At 1.0: three-joint sweep 0.0025 / 0.012 / 0.022, 0.0024 / 0.016 /
-    # 0.026, 0.0057 / 0.027 / 0.056 rad, 5 plants above 30 W (85 W at most); extended 0.0021 / 0.0050 /
-    # 0.0112, pv / PID at the 95th percentile CP 0.67, LS 0.48; base (linear cartridges, where c still moves:
-    # a deadband above the datasheet's reads as a bent curve) 0.0017 / 0.0049 / 0.0074. But on the nominal
-    # three-joint scenario the swing left extend resistive regeneration (5541 -> 6579 J) and the modes tour's
-    # boom error rose 0.0015 -> 0.0038 rad: not yet the default
-    "identification_shape_rate": (J_HE + hest.HP_SHAPE_RATE, "1", 0.0, 0.0, 10.0,
-                                  "prediction law, pv-arc: normalised-gradient rate of the cartridges' opening-curve "
-                                  "shape c, x = s + c (s^2 - s); the inverse maps use it while the reference "
-                                  "moves and no ripple has lowered the gains (0: the datasheet's linear map)"),
+    # the opening curve, identified (controllers.hydraulic_estimator). Three-joint sweep, pv-arc, 200 plants,
+    # error at the 95th percentile / worst, swing / boom / stick [rad], measured: datasheet curve 0.0080 /
+    # 0.0083 / 0.012, 0.030 / 0.045 / 0.020, 3 plants above 30 W at rest; deadband and shape identified, shape
+    # used in full 0.0053 / 0.0048 / 0.0092, 0.017 / 0.009 / 0.017, but CP energy over the PID's at the 95th
+    # percentile 1.07 -> 1.22 there and 0.70 -> 0.77 on the base set (the compensated slope near closure,
+    # 1 / (1 - c), makes each mode switch ring: the swing left regeneration); at half 0.0056 / 0.0047 / 0.011,
+    # 0.012 / 0.014 / 0.017, CP 1.04, base 0.71. The deadband alone: 0.0092 / 0.0099 / 0.016, 0.020 / 0.037 /
+    # 0.049 (a progressive curve is not a deadband). The curve used only while no ripple had lowered the gains
+    # (the earlier gate; no Coulomb term): 0.011 / 0.010 / 0.017, the switch-off mid-motion a bump
+    "identification_deadband_variance": (J_HE + hest.HP_DB_P0, "V^2", 0.04, 0.0, 100.0,
+                                         "prediction law, pv-arc: prior variance of the cartridges' common deadband "
+                                         "shift from the datasheet's, identified with the flow gains and used by "
+                                         "the inverse maps (0: the datasheet's deadband)"),
+    "identification_shape_variance": (J_HE + hest.HP_C_P0, "1", 0.1, 0.0, 100.0,
+                                      "prediction law, pv-arc: prior variance of the cartridges' opening-curve "
+                                      "shape c, x = s + c (s^2 - s), identified with the flow gains (0: linear)"),
+    "identification_shape_use": (J_SHU, "1", 0.5, 0.0, 1.0,
+                                 "share of the identified shape c the inverse maps compensate while the "
+                                 "reference moves (at rest: none)"),
+    # 150 N: 0.75 bar on the 2 in bore, a cylinder datasheet's order of breakaway pressure (the plant's seals vary
+    # x0.5-3 on the sweeps). Three-joint sweep with the identified curve, 0 -> 150 N: 95th percentile / worst
+    # swing 0.0060 / 0.012 -> 0.0056 / 0.012, boom 0.0045 / 0.016 -> 0.0047 / 0.014, stick 0.011 / 0.021 ->
+    # 0.011 / 0.017 rad (measured). Without the curve the light sticks began their lowering 0.013-0.02 rad
+    # behind (friction removed from the plant: 0.005-0.014)
+    "coulomb_friction": (J_FC, "N", 150.0, 0.0, 1e5, "the cylinder seals' Coulomb friction the force command adds "
+                         "along the reference velocity (0: none, the paper's; the rest is in T_n)"),
+    "coulomb_friction_velocity": (J_FCV, "m/s", 5.0e-3, 1e-5, 1.0, "cylinder speed of the smooth sign's knee"),
     "use_flow_gains": (J_UFG, "1", 1.0, 0.0, 1.0,
                        "prediction law: 1 = inverse valve maps use the identified flow gains, 0 = nominal"),
     "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
@@ -285,12 +295,16 @@ class ArcController:
             jp[J_HE + hest.HP_FIL:J_HE + hest.HP_FIL + 6] = filter_coefficients(jp[J_WH], 1.0, info.control_dt)
             jp[J_HE + hest.HP_BNOM] = nominal.fluid.bulk_modulus
             if self.kind != KIND_PV:        # the linked pairs and the spool keep the datasheet's linear map
-                jp[J_HE + hest.HP_SHAPE_RATE] = 0.0
+                jp[J_HE + hest.HP_DB_P0] = 0.0
+                jp[J_HE + hest.HP_C_P0] = 0.0
             jp[J_HE + hest.HP_BMIN], jp[J_HE + hest.HP_BMAX] = jp[J_BMIN], jp[J_BMAX]
             jp[J_CK:J_CK + CK_SIZE] = ck[i]
             rows = valve_rows(nominal, joint, info.control_dt, block)
             jp[J_VALVES:J_VALVES + J_VALVES_SIZE] = rows[:, :IM_SIZE].ravel()
             jp[J_HE + hest.HP_VROWS:J_HE + hest.HP_VROWS + 5 * VM_SIZE] = rows.ravel()
+            u_db = float(np.min(rows[:, VM_UDB]))
+            jp[J_HE + hest.HP_DB_MIN] = hest.DB_SHIFT_RANGE[0] * u_db
+            jp[J_HE + hest.HP_DB_MAX] = hest.DB_SHIFT_RANGE[1] * u_db
             if block == "four_way_spool":
                 sp = nominal.spool
                 jp[J_SPOOL], jp[J_SPOOLO], jp[J_SPOOLDB], jp[J_SPOOLMAX] = (1.0, sp.overlap, sp.deadband,
@@ -320,7 +334,8 @@ class FourWayArc(ArcController):
     kind = KIND_FOUR_WAY
     # a real four-way spool first; on the cartridges, pairs 2+5 / 4+1 at one opening emulate one
     valve_blocks = ("four_way_spool", "programmable")
-    produces = tuple(t for t in TELEMETRY if t not in ("mode", "p_offside_ref_Pa"))   # one mode, no off-side loop
+    # one mode, no off-side loop, the datasheet's linear spool
+    produces = tuple(t for t in TELEMETRY if t not in ("mode", "p_offside_ref_Pa", "deadband_shift_V", "opening_shape"))
 
 
 class Pid(ArcController):

@@ -107,6 +107,8 @@ JOINT = Layout("J_", [
     ("osct", 1, "s", "gains.detune_time"), ("oscmin", 1, "1", "gains.detune_min"),
     ("oscband", 1, "rad", "gains.detune_band"), ("oscmove", 1, "1", "gains.detune_motion_min"),
     ("fvb", 1, "1", "gains.flow_velocity_blend"), ("fvr", 1, "1", "gains.flow_velocity_ratio"),
+    ("fc", 1, "N", "gains.coulomb_friction"), ("fcv", 1, "m/s", "gains.coulomb_friction_velocity"),
+    ("shu", 1, "1", "gains.identification_shape_use"),
     ("fil", 6, "-", "encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)"),
     ("fest", 6, "-", "the payload estimator's regressor filter, same form"),
     ("fosc", 6, "-", "the ripple detector's filter, same form"),
@@ -151,6 +153,8 @@ TELE = Layout("T_", [
     ("force_N", 1, "N", "measured force P1 A1 - P2 A2"), ("p_offside_ref_Pa", 1, "Pa", "off-side reference"),
     *((f"flow_gain_v{k}", 1, "1", f"valve {k}'s identified flow gain (plant / nominal)") for k in range(1, 6)),
     ("loop_gain_scale", 1, "1", "lambda of _detune"), ("holding", 1, "1", "1: in the in-position hold"),
+    ("deadband_shift_V", 1, "V", "the cartridges' identified deadband shift from the datasheet's"),
+    ("opening_shape", 1, "1", "the cartridges' identified opening-curve shape c"),
 ])
 globals().update(TELE.constants())
 TELEMETRY = TELE.names()                    # the per-joint telemetry names, in the kernel's order
@@ -248,7 +252,11 @@ def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other):
     tau = m_hat_total * (qr_ddot - (jp[J_K2] + jp[J_KS2]) * z2) + g_hat - d_hat
     if joint == 1 or joint == 2:
         tau += coupling_inertia(rb, q, m_hat) * qddot_other
-    return tau / r, z2, le2 * qr_ddot + GRAVITY * lg, m_hat_total
+    # the seals' Coulomb friction along the reference's direction (A_f S_f of Yao, Bu, Reedy and Chiu 2000, the
+    # paper's ARC with friction modelled; S_f = tanh, smooth): at each reversal it flips, which T_n cannot
+    # follow (it integrates; a light stick started its lowering 0.01-0.02 rad behind, measured)
+    f_friction = jp[J_FC] * math.tanh(r * qd_dot / jp[J_FCV]) if jp[J_FC] > 0.0 else 0.0
+    return tau / r + f_friction, z2, le2 * qr_ddot + GRAVITY * lg, m_hat_total
 
 
 @njit(cache=True)
@@ -424,10 +432,13 @@ def controller_step(t, sensors, state, params, volts, tele):
             te[T_MODE] = M_FOURWAY
             continue
         if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
-            # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known)
+            # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known) and
+            # the identified deadband (its shift stays 0 unless gains.identification_deadband_rate > 0)
             vp = vp.copy()
+            he = st[S_HE:S_HE + hest.HS_SIZE]
             for c in range(5):
-                vp[IM_SIZE * c + VM_K] *= hest.gain_hat(st[S_HE:S_HE + hest.HS_SIZE], c)
+                vp[IM_SIZE * c + VM_K] *= hest.gain_hat(he, c)
+                vp[IM_SIZE * c + VM_UDB] += hest.deadband_shift_hat(he)
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
@@ -577,10 +588,12 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_QH] = min(max(st[S_QH] + dt * jp[J_GQ] * e_p / v1, jp[J_QMIN]), jp[J_QMAX])
         # 3e. chamber flows -> cartridges of the mode -> volts (valve c's flow is positive in its port direction)
         qdz = hp[H_QDZ]
-        # the identified opening curve (gains.identification_shape_rate) only in motion and while no ripple has
-        # lowered the gains: its slope near zero, 1 / (1 - c), raises the loop gain slow poppets only just carry
-        shaped = jp[J_EST] == EST_PREDICTION and qd_dot != 0.0 and st[S_LAM] >= 1.0
-        shape = hest.shape_hat(st[S_HE:S_HE + hest.HS_SIZE]) if shaped else 0.0
+        # a share (gains.identification_shape_use) of the identified opening curve, only in motion: its slope near
+        # closure, 1 / (1 - c), raises the small-signal loop gain (at rest: a hold that cycles), and in full it made
+        # every mode switch ring (controllers.arc, measured). Gated on the ripple detector instead, the switch-off
+        # mid-motion was itself a bump in the force
+        shaped = jp[J_EST] == EST_PREDICTION and qd_dot != 0.0
+        shape = jp[J_SHU] * hest.shape_hat(st[S_HE:S_HE + hest.HS_SIZE]) if shaped else 0.0
         if mode == M_EOR or mode == M_ERR:
             q_rh = max(-q_rod, 0.0)                                   # rod -> head through valve 3
             # rod -> head (an opening is direction-free)
@@ -639,6 +652,8 @@ def _report(te, jp, vp, st, beta, f_d, force, lam):
         k_nominal = jp[J_VALVES + IM_SIZE * c + VM_K]         # 0: none there (a spool's cross port)
         te[T_FLOW_GAIN_V1 + c] = vp[IM_SIZE * c + VM_K] / k_nominal if k_nominal > 0.0 else np.nan
     te[T_LOOP_GAIN_SCALE] = lam
+    te[T_DEADBAND_SHIFT_V] = hest.deadband_shift_hat(st[S_HE:S_HE + hest.HS_SIZE])
+    te[T_OPENING_SHAPE] = hest.shape_hat(st[S_HE:S_HE + hest.HS_SIZE])
 
 
 @njit(cache=True)

@@ -9,8 +9,9 @@ response (bandwidth and damping). So the controllers model each cartridge as
     tau x' = x_cmd - x                                      first-order opening lag, exact for the sample
     Q = K x dp / (dp^2 + DP_REG^2)^(1/4),  K = Q_rated / sqrt(dp_rated)                          (eq. 4)
 
-with tau the lag of the datasheet's response (`equivalent_time_constant`) (the inverse map may bend x_cmd into
-x = s + c (s^2 - s) with an identified shape c: `flow_to_volts`), and the square-root orifice made
+with tau the lag of the datasheet's response (`equivalent_time_constant`) (the controller may shift u_db by an
+identified amount, and the inverse map bend x_cmd into x = s + c (s^2 - s) with an identified shape c:
+`controllers.hydraulic_estimator`, `flow_to_volts`), and the square-root orifice made
 linear below DP_REG = 0.1 bar so that its inverse stays finite at a vanishing drop (a conditioning choice
 of the controller, not a claim about laminar flow).
 
@@ -93,17 +94,21 @@ def shaped_opening(s, shape):
 
 
 @njit(cache=True)
-def opening_command(row, volts):
-    """Static map x_cmd(u) with deadband and saturation."""
-    x = (volts - row[VM_UDB]) / (row[VM_UMAX] - row[VM_UDB])
+def opening_command(row, volts, db_shift=0.0):
+    """Static map x_cmd(u) with deadband (the datasheet's plus `db_shift` [V]) and saturation."""
+    u_db = row[VM_UDB] + db_shift
+    x = (volts - u_db) / (row[VM_UMAX] - u_db)
     return min(max(x, 0.0), 1.0)
 
 
 @njit(cache=True)
-def opening_lag(row, volts, x):
-    """The modelled opening one sample later, the command `volts` held over the sample."""
-    x_cmd = opening_command(row, volts)
-    return x_cmd + row[VM_LAG] * (x - x_cmd)
+def opening_command_slope_db(row, volts, db_shift=0.0):
+    """d x_cmd / d u_db [1/V] of `opening_command`: -(u_max - u) / (u_max - u_db)^2 on the open range, else 0."""
+    u_db = row[VM_UDB] + db_shift
+    if volts <= u_db or volts >= row[VM_UMAX]:
+        return 0.0
+    span = row[VM_UMAX] - u_db
+    return -(row[VM_UMAX] - volts) / (span * span)
 
 
 @njit(cache=True, inline="always")

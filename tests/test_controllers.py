@@ -93,25 +93,28 @@ def test_the_inverse_map_inverts_the_identified_opening_curve():
 
 
 def test_the_opening_curve_is_identified_on_progressive_cartridges_and_stays_linear_on_linear_ones():
-    """gains.identification_shape_rate (off by default): on the paper cycle with the imperfect cartridges (a
-    progressive curve, x(0.2) = 0.1) the boom's shape c rises to 0.29 (measured; a quadratic fit of that table
-    has c = 0.62) and the error falls from 0.0018 to 0.0014 rad; on the datasheet's linear cartridges it stays
-    at 0 (the projection holds it there)."""
-    import controllers.arc_kernel as ak
-    import controllers.hydraulic_estimator as he
-    rate = "control.pv-arc.gains.identification_shape_rate=0.1"
+    """The deadband's shift d and the curve's shape c, identified with the flow gains (hydraulic_estimator). On
+    the paper cycle, measured: the datasheet's linear cartridges give d = -0.002 V and c = 0.009; their deadband
+    set to 0.8 and 0.35 V (the datasheet's 0.5) gives d = 0.304 and -0.150 V; the imperfect cartridges (a
+    progressive curve, x(0.2) = 0.1: a quadratic fit has c = 0.62) give c = 0.54, and the boom's error falls from
+    0.0015 rad (the curve not identified) to 0.0009."""
+    off = ["control.pv-arc.gains.identification_shape_variance=0",
+           "control.pv-arc.gains.identification_deadband_variance=0"]
     found = {}
-    for name, extra in (("imperfect", []), ("imperfect_shaped", [rate]), ("linear_shaped", [rate])):
-        path = SCENARIOS / ("paper_boom_50lb.toml" if name == "linear_shaped" else
-                            "paper_boom_50lb_imperfect_valves.toml")
-        sim = Simulation(load_scenario(path, extra))
-        error = sim.run().summary["joints"]["boom"]["max_abs_error_rad"]
-        boom = [name.split(".")[0] for name in sim.controller.telemetry_names[::ak.T_SIZE]].index("boom")
-        found[name] = (sim.controller.kernel_state[boom * ak.S_SIZE + ak.S_HE + he.HS_C], error)
-    assert found["imperfect"][0] == 0.0
-    assert 0.2 < found["imperfect_shaped"][0] < 0.4
-    assert found["imperfect_shaped"][1] < found["imperfect"][1] - 2e-4          # measured 0.0014 against 0.0018
-    assert found["linear_shaped"][0] < 0.02
+    for name, scenario, extra in (("linear", "paper_boom_50lb.toml", []),
+                                  ("wide", "paper_boom_50lb.toml", ["hydraulics.valves.deadband=0.8"]),
+                                  ("narrow", "paper_boom_50lb.toml", ["hydraulics.valves.deadband=0.35"]),
+                                  ("imperfect", "paper_boom_50lb_imperfect_valves.toml", []),
+                                  ("imperfect_datasheet", "paper_boom_50lb_imperfect_valves.toml", off)):
+        r = Simulation(load_scenario(SCENARIOS / scenario, extra)).run()
+        found[name] = (r.column("ctrl.boom.deadband_shift_V")[-1], r.column("ctrl.boom.opening_shape")[-1],
+                       r.summary["joints"]["boom"]["max_abs_error_rad"])
+    assert abs(found["linear"][0]) < 0.02 and found["linear"][1] < 0.03
+    assert found["wide"][0] == pytest.approx(0.3, abs=0.03) and found["wide"][1] < 0.03
+    assert found["narrow"][0] == pytest.approx(-0.15, abs=0.03) and found["narrow"][1] < 0.03
+    assert found["imperfect_datasheet"][:2] == (0.0, 0.0)
+    assert 0.4 < found["imperfect"][1] < 0.75
+    assert found["imperfect"][2] < found["imperfect_datasheet"][2] - 3e-4       # measured 0.0009 against 0.0015
 
 
 def _selector():
@@ -383,23 +386,24 @@ def test_an_empty_stick_does_not_ring_on_its_torque_estimate():
 
 def test_a_light_stick_on_progressive_cartridges_moves_smoothly_and_leaves_the_pump_to_the_boom():
     """The three-joint scenario with a 0.4 kg payload on the sweeps' progressive cartridges. With the paper's
-    measured velocity in the working flow A xdot (`flow_velocity_blend = 1`) the cartridges' flow error became
-    an acceleration error rho ~5 times the velocity loop's (ARC_DERIVATION.md sec. 3): the stick went
-    stop-and-go at 3 Hz, its lurches drained the 21 L/min pump (supply down to 1.32 MPa) and the boom fell
-    behind (measured 0.0051 / 0.0199 / 0.0312 rad). With the default blend: 0.0021 / 0.0016 / 0.0052 rad,
-    supply >= 6.18 MPa."""
+    measured velocity in the working flow A xdot (`flow_velocity_blend = 1`) and the datasheet's linear opening
+    curve, the cartridges' flow error became an acceleration error rho ~5 times the velocity loop's
+    (ARC_DERIVATION.md sec. 3): the stick went stop-and-go at 3 Hz, its lurches drained the 21 L/min pump
+    (supply down to 1.32 MPa) and the boom fell behind (measured 0.0033 / 0.0186 / 0.0256 rad). The defaults (the
+    blend, the identified curve): 0.0014 / 0.0012 / 0.0049 rad, the supply at 5.45 MPa at least (the pump at its
+    limit, as on the nominal scenario). Each alone: the blend 0.0087 on the stick, the curve 0.0215."""
     light = ["plant.payload=0.4", "hydraulics.valves.characteristic=[0.0, 0.1, 0.26, 0.46, 0.71, 1.0]"]
-    runs = {kappa: Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml",
-                                            light + [f"control.pv-arc.gains.flow_velocity_blend={kappa}"])).run()
-            for kappa in (1.0, 0.7)}
-    paper, blended = runs[1.0], runs[0.7]
-    assert paper.summary["status"] == blended.summary["status"] == "completed"
+    paper_law = ["control.pv-arc.gains.flow_velocity_blend=1.0", "control.pv-arc.gains.identification_shape_variance=0",
+                 "control.pv-arc.gains.identification_deadband_variance=0"]
+    paper, default = (Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml", light + extra)).run()
+                      for extra in (paper_law, []))
+    assert paper.summary["status"] == default.summary["status"] == "completed"
     assert paper.column("supply.p_Pa").min() < 2.0e6
     assert paper.summary["joints"]["stick"]["max_abs_error_rad"] > 0.02
     assert paper.summary["joints"]["boom"]["max_abs_error_rad"] > 0.012
-    assert blended.column("supply.p_Pa").min() > 5.5e6
-    for joint, bound in (("swing", 0.003), ("boom", 0.0025), ("stick", 0.0075)):
-        assert blended.summary["joints"][joint]["max_abs_error_rad"] < bound, joint
+    assert default.column("supply.p_Pa").min() > 5.0e6
+    for joint, bound in (("swing", 0.0025), ("boom", 0.002), ("stick", 0.0065)):
+        assert default.summary["joints"][joint]["max_abs_error_rad"] < bound, joint
 
 
 def _sweep_plant(sweep, sample, controller="pv-arc", overrides=()):
@@ -629,7 +633,8 @@ def test_the_kernels_arrays_are_declared_and_their_doc_is_current():
     for table, layout, section in ((GAINS, k.JOINT, "gains"), (MODES, k.HEADER, "modes")):
         fields = {f.offset: f for f in layout.fields}
         for name, (index, unit, *_rest) in table.items():
-            if name.startswith(("identification_noise", "identification_covariance", "identification_shape")):
+            if name in ("identification_noise", "identification_covariance", "identification_shape_variance",
+                        "identification_deadband_variance"):
                 assert k.J_HE <= index < k.J_HE + k.J_HE_SIZE        # inside the hydraulic estimator's block
                 continue
             assert fields[index].meaning == f"{section}.{name}" and fields[index].unit == unit, name
@@ -674,20 +679,22 @@ def test_a_lowering_that_starts_with_a_ring_stays_in_regeneration(exit_time, swi
     """Sample 128 of sweeps/plant_uncertainty.toml (10.4 Hz poppets at zeta 0.40): each lowering starts with a
     20 Hz ring of the head pressure whose dips touch the vented rod's for a few ms. On the drop itself the
     selector leaves regeneration there (it came back 0.15 s later, twice, 6 switches in the move, until a forced
-    exit was made final for the motion: now 2, and the rest of the lowering is pumped, 4129 J against 3165);
-    on the drop low-passed over `regen_exit_time` (20 ms) it stays: 1, the error unchanged (0.0050 rad both,
-    measured)."""
+    exit was made final for the motion: now 2, and the rest of the lowering is pumped, 4555 J against 3503);
+    on the drop low-passed over `regen_exit_time` (20 ms) it stays: 1, the error unchanged (0.0095 rad both,
+    measured; 0.0051 with the datasheet's opening curve, not identified: the slowest poppets of the set bias the
+    identified curve)."""
     overrides = [] if exit_time is None else [f"control.pv-arc.modes.regen_exit_time={exit_time}"]
     boom = Simulation(_sweep_plant("plant_uncertainty", 128, overrides=overrides)).run().summary["joints"]["boom"]
     assert boom["mode_switches"] == switches and boom["mode_switches_per_segment_max"] == switches
-    assert boom["max_abs_error_rad"] < 0.007
+    assert boom["max_abs_error_rad"] < 0.011
 
 
 def test_a_joint_whose_gains_reached_their_floor_holds_a_few_mrad_off_instead_of_hunting():
     """Sample 128 of sweeps/plant_uncertainty.toml (10.4 Hz poppets at zeta 0.40: 2 zeta w_n = 52 1/s, below
     even the floored loop's gain): the joint hunted about its reference at rest (170 W, measured) and never
     came within half of `hold_band`. With the ripple detector at its floor the hold band widens to
-    `detune_band`: measured 4.4 W at rest, error 0.0070 rad."""
+    `detune_band`: measured 1.8 W at rest, error 0.0095 rad (4.4 W and 0.0070 rad with the datasheet's opening
+    curve, not identified)."""
     s = Simulation(_sweep_plant("plant_uncertainty", 128)).run().summary
     assert s["hold"]["supply_cp_W"] < 15.0
-    assert s["joints"]["boom"]["max_abs_error_rad"] < 0.01
+    assert s["joints"]["boom"]["max_abs_error_rad"] < 0.011

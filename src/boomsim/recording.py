@@ -68,6 +68,8 @@ _TELEMETRY_ROUTES = {
     "torque_hat_Nm": ("estimates/torque_Nm", "lumped torque estimate [N m]"),
     "beta_hat_Pa": ("estimates/beta_Pa", "bulk modulus estimate [Pa]"),
     **{f"flow_gain_v{k}": (f"estimates/flow_gain/v{k}", f"valve {k} flow gain (plant / nominal)") for k in range(1, 6)},
+    "deadband_shift_V": ("estimates/deadband_shift_V", "deadband shift from the datasheet's [V]"),
+    "opening_shape": ("estimates/opening_shape", "opening-curve shape c (0: linear)"),
 }
 
 
@@ -120,7 +122,9 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
                   rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: valve openings")]
         estimates = [rrb.TimeSeriesView(origin=f"/{c}/estimates/{sub}", name=label) for key, sub, label in (
             ("payload_hat_kg", "payload_kg", "payload [kg]"), ("torque_hat_Nm", "torque_Nm", "torque [N m]"),
-            ("beta_hat_Pa", "beta_Pa", "beta [Pa]"), ("flow_gain_v1", "flow_gain", "flow gains [1]")) if key in mine]
+            ("beta_hat_Pa", "beta_Pa", "beta [Pa]"), ("flow_gain_v1", "flow_gain", "flow gains [1]"),
+            ("deadband_shift_V", "deadband_shift_V", "deadband shift [V]"), ("opening_shape", "opening_shape",
+                                                                            "curve shape c [1]")) if key in mine]
         if estimates:
             views.append(rrb.Horizontal(*estimates))
         views.append(rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: flows [m^3/s]"))
