@@ -135,7 +135,8 @@ GAINS = {
                          "along the reference velocity (0: none, the paper's; the rest is in T_n)"),
     "coulomb_friction_velocity": (J_FCV, "m/s", 5.0e-3, 1e-5, 1.0, "cylinder speed of the smooth sign's knee"),
     "use_flow_gains": (J_UFG, "1", 1.0, 0.0, 1.0,
-                       "prediction law: 1 = inverse valve maps use the identified flow gains, 0 = nominal"),
+                       "prediction law: 1 = inverse valve maps use the identified flow gains and deadband, "
+                       "0 = nominal"),
     "gamma_q": (J_GQ, "m^6/(s^2 Pa)", 3.0e-14, 0.0, 1e-9, "adaptation rate of theta_Q (eq. 18)"),
     "payload_min": (J_MMIN, "kg", 0.0, 0.0, 1e3, "projection bounds of the payload estimate"),
     "payload_max": (J_MMAX, "kg", 60.0, 0.0, 1e3, ""),

@@ -433,12 +433,13 @@ def controller_step(t, sensors, state, params, volts, tele):
             continue
         if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
             # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known) and
-            # the identified deadband (its shift stays 0 unless gains.identification_deadband_rate > 0)
+            # the identified deadband (its shift stays 0 with gains.identification_deadband_variance = 0)
             vp = vp.copy()
             he = st[S_HE:S_HE + hest.HS_SIZE]
+            shift = hest.deadband_shift_hat(he)
             for c in range(5):
                 vp[IM_SIZE * c + VM_K] *= hest.gain_hat(he, c)
-                vp[IM_SIZE * c + VM_UDB] += hest.deadband_shift_hat(he)
+                vp[IM_SIZE * c + VM_UDB] += shift
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
         f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)

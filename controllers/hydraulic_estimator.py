@@ -46,7 +46,7 @@ from __future__ import annotations
 
 from numba import njit
 
-from controllers.valve_model import VM_LAG, VM_SIZE, model_flow, opening_command, opening_command_slope_db, shaped_opening
+from controllers.valve_model import VM_LAG, VM_SIZE, model_flow, opening_command_slope_db, opening_lag, shaped_opening
 from controllers.filters import filter2
 
 N_LIN = 6                        # the parameters the chamber equations are linear in: beta [g_1..g_5, 1]
@@ -63,7 +63,7 @@ DB_SHIFT_RANGE = (-0.6, 1.2)     # projection of the deadband's shift, as fracti
 
 # ---- parameter block (per joint)
 (HP_BNOM, HP_BMIN, HP_BMAX, HP_NOISE, HP_P0, HP_DB_P0, HP_DB_MIN, HP_DB_MAX, HP_C_P0) = range(9)
-HP_FIL = 9                      # H: controllers.filters.coefficients
+HP_FIL = 9                       # H: controllers.filters.coefficients
 HP_VROWS = HP_FIL + 6            # five nominal cartridge rows (controllers.valve_model, VM_* layout)
 HP_SIZE = HP_VROWS + 5 * VM_SIZE
 # ---- state block (per joint)
@@ -73,7 +73,7 @@ HS_V = HS_F + 10                 # filtered piston velocity (value, rate)
 HS_X = HS_V + 2                  # poppet observer (command fraction s, unused) x 5
 HS_TH = HS_X + 10                # theta / beta_nom: [beta g_1..g_5, beta]
 HS_P = HS_TH + N_THETA           # covariance, row-major
-HS_FC = HS_P + N_THETA * N_THETA                # filtered flow sensitivities dQ_c/dc of cartridges 1..5 (value, rate) x 5
+HS_FC = HS_P + N_THETA * N_THETA # filtered flow sensitivities dQ_c/dc of cartridges 1..5 (value, rate) x 5
 HS_FD = HS_FC + 10               # filtered flow sensitivities dQ_c/d(shift) (value, rate) x 5
 HS_XD = HS_FD + 10               # the observer's opening sensitivities dx_c/d(shift) [1/V] x 5
 HS_SIZE = HS_XD + 5
@@ -210,7 +210,7 @@ def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn=True):
     shift = st[th + TH_SHIFT]
     for c in range(5):
         row = vr[c * VM_SIZE:(c + 1) * VM_SIZE]
-        a, x, x_cmd = row[VM_LAG], st[HS_X + 2 * c], opening_command(row, volts_i[c], shift)
         if shifted:     # the sensitivity through the same lag: d/dd of x+ = x_cmd + a (x - x_cmd)
+            a = row[VM_LAG]
             st[HS_XD + c] = opening_command_slope_db(row, volts_i[c], shift) * (1.0 - a) + a * st[HS_XD + c]
-        st[HS_X + 2 * c] = x_cmd + a * (x - x_cmd)
+        st[HS_X + 2 * c] = opening_lag(row, volts_i[c], st[HS_X + 2 * c], shift)

@@ -102,6 +102,13 @@ def opening_command(row, volts, db_shift=0.0):
 
 
 @njit(cache=True)
+def opening_lag(row, volts, x, db_shift=0.0):
+    """The modelled opening one sample later, the command `volts` held over the sample."""
+    x_cmd = opening_command(row, volts, db_shift)
+    return x_cmd + row[VM_LAG] * (x - x_cmd)
+
+
+@njit(cache=True)
 def opening_command_slope_db(row, volts, db_shift=0.0):
     """d x_cmd / d u_db [1/V] of `opening_command`: -(u_max - u) / (u_max - u_db)^2 on the open range, else 0."""
     u_db = row[VM_UDB] + db_shift
