@@ -38,7 +38,7 @@ from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_TDP, H_DPOFF, H_DPON, 
                                     H_FHOLD, H_HOLD, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
-                                    J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_FC, J_FCV, J_SHU, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
+                                    J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_FC, J_FCV, J_GF, J_FCMAX, J_SHU, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import coefficients as filter_coefficients
@@ -132,7 +132,16 @@ GAINS = {
     # 0.011 / 0.017 rad (measured). Without the curve the light sticks began their lowering 0.013-0.02 rad
     # behind (friction removed from the plant: 0.005-0.014)
     "coulomb_friction": (J_FC, "N", 150.0, 0.0, 1e5, "the cylinder seals' Coulomb friction the force command adds "
-                         "along the reference velocity (0: none, the paper's; the rest is in T_n)"),
+                         "along the reference velocity, where its adaptation starts (0 with gamma_coulomb 0: "
+                         "none, the paper's; the rest is in T_n)"),
+    # 150 1/s^2, T_n's rate: three-joint sweep (pv-arc, 200 plants, 95th percentile / worst error, swing / boom /
+    # stick [rad]) 0 (F_c fixed) 0.0056 / 0.0047 / 0.011, 0.012 / 0.014 / 0.017, one plant 40 W at rest; 100
+    # 0.0051 / 0.0044 / 0.0099, 0.024 / 0.016 / 0.022; 150 0.0048 / 0.0042 / 0.0091, 0.011 / 0.0090 / 0.014, at
+    # most 17 W; 200 0.0051 / 0.0047 / 0.0092, 0.022 / 0.012 / 0.019; 400 0.0047 / 0.0037 / 0.0079, 0.027 / 0.013
+    # / 0.013 (measured). Floored at coulomb_friction instead of 0: boom worst 0.030
+    "gamma_coulomb": (J_GF, "1/s^2", 150.0, 0.0, 1e6, "adaptation rate of the Coulomb friction estimate, per "
+                      "unit inertia, as gamma_torque (0: fixed at coulomb_friction)"),
+    "coulomb_friction_max": (J_FCMAX, "N", 1000.0, 0.0, 1e5, "projection bound of the Coulomb friction estimate"),
     "coulomb_friction_velocity": (J_FCV, "m/s", 5.0e-3, 1e-5, 1.0, "cylinder speed of the smooth sign's knee"),
     "use_flow_gains": (J_UFG, "1", 1.0, 0.0, 1.0,
                        "prediction law: 1 = inverse valve maps use the identified flow gains and deadband, "

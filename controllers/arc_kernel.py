@@ -108,6 +108,7 @@ JOINT = Layout("J_", [
     ("oscband", 1, "rad", "gains.detune_band"), ("oscmove", 1, "1", "gains.detune_motion_min"),
     ("fvb", 1, "1", "gains.flow_velocity_blend"), ("fvr", 1, "1", "gains.flow_velocity_ratio"),
     ("fc", 1, "N", "gains.coulomb_friction"), ("fcv", 1, "m/s", "gains.coulomb_friction_velocity"),
+    ("gf", 1, "1/s^2", "gains.gamma_coulomb"), ("fcmax", 1, "N", "gains.coulomb_friction_max"),
     ("shu", 1, "1", "gains.identification_shape_use"),
     ("fil", 6, "-", "encoder filter, exact discretisation: Ad (2x2, row-major), Bd (2)"),
     ("fest", 6, "-", "the payload estimator's regressor filter, same form"),
@@ -127,7 +128,7 @@ STATE = Layout("S_", [
     ("init", 1, "1", "1 once the joint has started"),
     ("qf", 2, "rad, rad/s", "encoder filter: angle, velocity (S_QDF = S_QF + 1)"),
     ("m", 1, "kg", "payload estimate (shared by the joints)"), ("d", 1, "N m", "lumped torque estimate T_n"),
-    ("b", 1, "Pa", "bulk modulus estimate"), ("qh", 1, "m^3/s", "theta_Q of the head (eq. 18)"),
+    ("fc", 1, "N", "the seals' Coulomb friction estimate (A_f)"), ("b", 1, "Pa", "bulk modulus estimate"), ("qh", 1, "m^3/s", "theta_Q of the head (eq. 18)"),
     ("qr", 1, "m^3/s", "theta_Q of the rod"), ("mode", 1, "1", "working mode (M_*)"),
     ("tsw", 1, "s", "time of the last switch"), ("pref", 1, "Pa", "off-side pressure reference"),
     ("dir", 1, "1", "+1 extend, -1 retract"), ("cls", 1, "1", "+1 resistive, -1 overrunning"),
@@ -149,6 +150,7 @@ S_QDF, S_EQD, S_EUD, S_EGD, S_RLPD, S_ZFD = S_QF + 1, S_EQ + 1, S_EU + 1, S_EG +
 TELE = Layout("T_", [
     ("q_ref_rad", 1, "rad", "reference angle"), ("mode", 1, "1", "working mode (M_*)"),
     ("payload_hat_kg", 1, "kg", "payload estimate"), ("torque_hat_Nm", 1, "N m", "lumped torque estimate"),
+    ("coulomb_friction_hat_N", 1, "N", "the seals' Coulomb friction estimate"),
     ("beta_hat_Pa", 1, "Pa", "bulk modulus estimate"), ("force_cmd_N", 1, "N", "force command F_d"),
     ("force_N", 1, "N", "measured force P1 A1 - P2 A2"), ("p_offside_ref_Pa", 1, "Pa", "off-side reference"),
     *((f"flow_gain_v{k}", 1, "1", f"valve {k}'s identified flow gain (plant / nominal)") for k in range(1, 6)),
@@ -235,7 +237,7 @@ def reference(jp, q0, t):
 
 
 @njit(cache=True)
-def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other):
+def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other, fc_hat):
     """ARC step 1 (eqs. 22-24): cylinder force command F_d [N], and z2, phi (payload regressor), M_hat.
     qddot_other: reference acceleration of the boom-stick partner joint (inertial coupling feed-forward)."""
     qd, qd_dot, qd_ddot = reference(jp, q0, t)
@@ -253,9 +255,9 @@ def force_command(jp, rb, joint, q, qdot, t, q0, m_hat, d_hat, ck, qddot_other):
     if joint == 1 or joint == 2:
         tau += coupling_inertia(rb, q, m_hat) * qddot_other
     # the seals' Coulomb friction along the reference's direction (A_f S_f of Yao, Bu, Reedy and Chiu 2000, the
-    # paper's ARC with friction modelled; S_f = tanh, smooth): at each reversal it flips, which T_n cannot
-    # follow (it integrates; a light stick started its lowering 0.01-0.02 rad behind, measured)
-    f_friction = jp[J_FC] * math.tanh(r * qd_dot / jp[J_FCV]) if jp[J_FC] > 0.0 else 0.0
+    # paper's ARC with friction modelled; S_f = tanh, smooth; fc_hat adapted): at each reversal it flips, which
+    # T_n cannot follow (it integrates; a light stick started its lowering 0.01-0.02 rad behind, measured)
+    f_friction = fc_hat * math.tanh(r * qd_dot / jp[J_FCV]) if fc_hat > 0.0 else 0.0
     return tau / r + f_friction, z2, le2 * qr_ddot + GRAVITY * lg, m_hat_total
 
 
@@ -392,7 +394,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         first = st[S_INIT] == 0.0
         if first:
             st[S_INIT], st[S_QF], st[S_QDF], st[S_Q0] = 1.0, q[i], 0.0, q[i]
-            st[S_M], st[S_D], st[S_B] = jp[J_M0], jp[J_D0], jp[J_B0]
+            st[S_M], st[S_D], st[S_B], st[S_FC] = jp[J_M0], jp[J_D0], jp[J_B0], jp[J_FC]
             st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
             st[S_LAM], st[S_RLP], st[S_RLPD], st[S_RMS], st[S_HOLD] = 1.0, 0.0, 0.0, 0.0, 0.0
@@ -442,7 +444,8 @@ def controller_step(t, sensors, state, params, volts, tele):
                 vp[IM_SIZE * c + VM_UDB] += shift
         # 3b. ARC step 1
         qdd_other = _partner_acceleration(params, state, n, joint, t)
-        f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)
+        f_d, z2, phi_m, m_tot = force_command(jp, rb, joint, q, qdot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other,
+                                              st[S_FC])
         force = (p1 - pt) * a1 - (p2 - pt) * a2
         m0, g0, le2, lg = rigid_body(rb, joint, q)
         # one payload, one estimate: every joint's law moves it (applied after the loop). The boom's gravity
@@ -471,6 +474,11 @@ def controller_step(t, sensors, state, params, volts, tele):
         # z2 -> T_n had its corner at sqrt(gamma / M), 38 rad/s at damping 0.33 on an empty stick (M 6.9 kg m^2)
         # against 13 rad/s on the boom, and the light stick oscillated at 5 Hz until the shared pump ran dry
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * m_tot * z2, jp[J_DMIN]), jp[J_DMAX])
+        if jp[J_GF] > 0.0:
+            # A_f on its regressor S_f (Yao, Bu, Reedy and Chiu 2000), at T_n's rate per unit inertia: F_d holds
+            # F_c S_f, so dF_d/dF_c = S_f, and the law is T_n's mapped through 1/r (ARC_DERIVATION.md sec. 2)
+            s_f = math.tanh(r * qd_dot / jp[J_FCV])
+            st[S_FC] = min(max(st[S_FC] - dt * jp[J_GF] * m_tot * z2 * s_f / r, 0.0), jp[J_FCMAX])
         z3 = force - f_d
         lam = _detune(jp, st, z3 / a1, first, dt)
         if abs(q[i] - qd) > jp[J_OSCBAND]:
@@ -489,9 +497,9 @@ def controller_step(t, sensors, state, params, volts, tele):
             qp[k] += h * vk
             qm[k] -= h * vk
         fp = force_command(jp, rb, joint, qp, qdot + h * qddot_c, t + h, st[S_Q0], st[S_M], st[S_D], ck,
-                           qdd_other)[0]
+                           qdd_other, st[S_FC])[0]
         fm = force_command(jp, rb, joint, qm, qdot - h * qddot_c, t - h, st[S_Q0], st[S_M], st[S_D], ck,
-                           qdd_other)[0]
+                           qdd_other, st[S_FC])[0]
         fdot_c = (fp - fm) / (2.0 * h)
         fdot_model = fdot_c - jp[J_W23] * r / m_tot * z2
         fdot_fb = -lam * (jp[J_K3] + jp[J_KS3]) * z3
@@ -542,7 +550,8 @@ def controller_step(t, sensors, state, params, volts, tele):
         _, r_d = cylinder_length(ck, qd)
         q_on_ref = q.copy()
         q_on_ref[i] = qd
-        f_load = force_command(jp, rb, joint, q_on_ref, qd_dot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other)[0]
+        f_load = force_command(jp, rb, joint, q_on_ref, qd_dot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other,
+                               st[S_FC])[0]
         # the rod working: the force the head must carry with the rod g_wmin above tank (p_need, below), or, in
         # an extension by regeneration, g_wmin above the head (P1 A1 - P2 A2 = F): P_regen
         f_rod = f_load + hp[H_FMARGIN] + a2 * hp[H_GWMIN]
@@ -648,6 +657,7 @@ def _report(te, jp, vp, st, beta, f_d, force, lam):
     """The telemetry every ARC sample reports: estimates, force command and force, the flow gains the
     inverse maps use (nominal: 1) and the loop-gain scale (mode and off-side reference: the caller)."""
     te[T_PAYLOAD_HAT_KG], te[T_TORQUE_HAT_NM], te[T_BETA_HAT_PA] = st[S_M], st[S_D], beta
+    te[T_COULOMB_FRICTION_HAT_N] = st[S_FC]
     te[T_FORCE_CMD_N], te[T_FORCE_N] = f_d, force
     for c in range(5):
         k_nominal = jp[J_VALVES + IM_SIZE * c + VM_K]         # 0: none there (a spool's cross port)

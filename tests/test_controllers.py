@@ -97,7 +97,7 @@ def test_the_opening_curve_is_identified_on_progressive_cartridges_and_stays_lin
     the paper cycle, measured: the datasheet's linear cartridges give d = -0.002 V and c = 0.009; their deadband
     set to 0.8 and 0.35 V (the datasheet's 0.5) gives d = 0.304 and -0.150 V; the imperfect cartridges (a
     progressive curve, x(0.2) = 0.1: a quadratic fit has c = 0.62) give c = 0.54, and the boom's error falls from
-    0.0015 rad (the curve not identified) to 0.0009."""
+    0.0012 rad (the curve not identified) to 0.0009."""
     off = ["control.pv-arc.gains.identification_shape_variance=0",
            "control.pv-arc.gains.identification_deadband_variance=0"]
     found = {}
@@ -114,7 +114,7 @@ def test_the_opening_curve_is_identified_on_progressive_cartridges_and_stays_lin
     assert found["narrow"][0] == pytest.approx(-0.15, abs=0.03) and found["narrow"][1] < 0.03
     assert found["imperfect_datasheet"][:2] == (0.0, 0.0)
     assert 0.4 < found["imperfect"][1] < 0.75
-    assert found["imperfect"][2] < found["imperfect_datasheet"][2] - 3e-4       # measured 0.0009 against 0.0015
+    assert found["imperfect"][2] < found["imperfect_datasheet"][2] - 2e-4       # measured 0.00088 against 0.00116
 
 
 def _selector():
@@ -406,6 +406,26 @@ def test_a_light_stick_on_progressive_cartridges_moves_smoothly_and_leaves_the_p
         assert default.summary["joints"][joint]["max_abs_error_rad"] < bound, joint
 
 
+@pytest.mark.parametrize("scale", [0.5, 1.0, 2.0, 3.0])
+def test_the_coulomb_estimate_follows_the_light_sticks_seal_friction(scale):
+    """The three-joint scenario with the stick's seal friction (viscous, Coulomb, breakaway) scaled: its
+    Coulomb estimate (ARC_DERIVATION.md sec. 2, from 150 N) ends at the plant's Coulomb force within 25 %
+    (measured at x0.5 / 1 / 2 / 3: 58 / 113 / 194 / 343 N against 50 / 100 / 200 / 300). At x3 the estimate
+    takes the stick's worst error, at the start of its lowering, from 0.0045 rad (fixed at 150 N) to 0.0035."""
+    sets = [f"hydraulics.cylinders.stick.{k}={v * scale}"
+            for k, v in (("viscous_friction", 2000.0), ("coulomb_friction", 100.0), ("breakaway_friction", 150.0))]
+    r = Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml", sets)).run()
+    assert r.summary["status"] == "completed"
+    f_c = r.column("ctrl.stick.coulomb_friction_hat_N")[-1]
+    assert abs(f_c / (100.0 * scale) - 1.0) < 0.25, f_c
+    if scale == 3.0:
+        fixed = Simulation(load_scenario(SCENARIOS / "three_joints_shared_supply.toml",
+                                         sets + ["control.pv-arc.gains.gamma_coulomb=0"])).run()
+        assert fixed.column("ctrl.stick.coulomb_friction_hat_N")[-1] == 150.0
+        error = r.summary["joints"]["stick"]["max_abs_error_rad"]
+        assert error < 0.85 * fixed.summary["joints"]["stick"]["max_abs_error_rad"] and error < 0.004
+
+
 def _sweep_plant(sweep, sample, controller="pv-arc", overrides=()):
     """One plant sample of a shipped sweep, as the sweep runs it, with `--set`-style overrides on top."""
     import copy
@@ -421,13 +441,15 @@ def _sweep_plant(sweep, sample, controller="pv-arc", overrides=()):
 
 def test_the_four_way_arc_shares_the_blended_flow_term():
     """Sample 161 of sweeps/plant_uncertainty.toml on the baselines' spool (12.7 Hz): with the paper's measured
-    velocity in its flow term the four-way ARC missed by 0.037 rad and cycled at rest at 169 W; with pv-arc's
-    blend (the same gains) 0.014 rad and 1.2 W (measured)."""
+    velocity in its flow term the four-way ARC missed by 0.037 rad and cycled at rest at 169 W with the Coulomb
+    term fixed; with it adapted, 0.029 rad and 6.4 W; with pv-arc's blend (the same gains) 0.012 rad and 3.0 W
+    (measured)."""
     out = {kappa: Simulation(_sweep_plant("plant_uncertainty", 161, "4way-arc",
                                           [f"control.4way-arc.gains.flow_velocity_blend={kappa}"])).run().summary
            for kappa in (1.0, 0.7)}
-    assert out[1.0]["joints"]["boom"]["max_abs_error_rad"] > 0.03 and out[1.0]["hold"]["supply_cp_W"] > 100.0
-    assert out[0.7]["joints"]["boom"]["max_abs_error_rad"] < 0.02 and out[0.7]["hold"]["supply_cp_W"] < 5.0
+    assert out[1.0]["joints"]["boom"]["max_abs_error_rad"] > 0.025
+    assert out[0.7]["joints"]["boom"]["max_abs_error_rad"] < 0.015 and out[0.7]["hold"]["supply_cp_W"] < 5.0
+    assert out[0.7]["hold"]["supply_cp_W"] < out[1.0]["hold"]["supply_cp_W"]
 
 
 def test_tip_force_disturbance_is_rejected():
@@ -565,19 +587,19 @@ def _paper(*overrides):
 def test_poppets_half_as_fast_as_the_datasheet_do_not_cycle():
     """Issue 9: with 12 Hz poppets the force loop (gain 160 1/s with its backstepping part) is past the
     Routh bound 2 zeta w_n = 121 1/s. Each of the three measures counts: without the hold and the ripple
-    detector the boom draws 186 W at rest (a 16 Hz pressure cycle), with the detector alone 23 W, with both
-    1 W; tracking stays within 0.0033 rad and the cycle's energy within 5 % of the nominal plant's."""
+    detector the boom draws 125 W at rest (a 16 Hz pressure cycle), with the detector alone 19 W, with both
+    none; tracking stays within 0.0029 rad and the cycle's energy within 2 % of the nominal plant's (measured)."""
     _, nominal = _paper()
     r, both = _paper(SLOW_POPPETS)
     _, detector = _paper(SLOW_POPPETS, "control.pv-arc.modes.hold_band=0")
     _, neither = _paper(SLOW_POPPETS, "control.pv-arc.modes.hold_band=0",
                         "control.pv-arc.gains.oscillation_pressure=0")
-    assert neither["hold"]["supply_cp_W"] > 120.0                              # measured 186 W
-    assert detector["hold"]["supply_cp_W"] < 40.0                              # measured 23 W
-    assert both["hold"]["supply_cp_W"] < 5.0                                   # measured 1.1 W
+    assert neither["hold"]["supply_cp_W"] > 90.0                               # measured 125 W
+    assert detector["hold"]["supply_cp_W"] < 30.0                              # measured 19 W
+    assert both["hold"]["supply_cp_W"] < 2.0                                   # measured 0
     assert max(s["joints"]["boom"]["max_abs_error_rad"] for s in (both, detector, neither)) < 0.005
-    assert both["energy"]["supply_cp_J"] < 1.08 * nominal["energy"]["supply_cp_J"]     # 2253 against 2146 J
-    assert np.nanmin(r.column("ctrl.boom.loop_gain_scale")) == pytest.approx(0.25)  # detuned to detune_min
+    assert both["energy"]["supply_cp_J"] < 1.04 * nominal["energy"]["supply_cp_J"]     # 2171 against 2145 J
+    assert np.nanmin(r.column("ctrl.boom.loop_gain_scale")) < 0.35       # detuned: measured 0.28 (detune_min 0.25)
 
 
 def test_the_ripple_detector_leaves_the_datasheet_plant_alone():

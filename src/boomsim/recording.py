@@ -66,6 +66,7 @@ _TELEMETRY_ROUTES = {
     "loop_gain_scale": ("mode/loop_gain_scale", "force and off-side loop gain scale"),
     "payload_hat_kg": ("estimates/payload_kg", "payload estimate [kg]"),
     "torque_hat_Nm": ("estimates/torque_Nm", "lumped torque estimate [N m]"),
+    "coulomb_friction_hat_N": ("estimates/coulomb_friction_N", "Coulomb friction estimate [N]"),
     "beta_hat_Pa": ("estimates/beta_Pa", "bulk modulus estimate [Pa]"),
     **{f"flow_gain_v{k}": (f"estimates/flow_gain/v{k}", f"valve {k} flow gain (plant / nominal)") for k in range(1, 6)},
     "deadband_shift_V": ("estimates/deadband_shift_V", "deadband shift from the datasheet's [V]"),
@@ -122,6 +123,7 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
                   rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: valve openings")]
         estimates = [rrb.TimeSeriesView(origin=f"/{c}/estimates/{sub}", name=label) for key, sub, label in (
             ("payload_hat_kg", "payload_kg", "payload [kg]"), ("torque_hat_Nm", "torque_Nm", "torque [N m]"),
+            ("coulomb_friction_hat_N", "coulomb_friction_N", "Coulomb friction [N]"),
             ("beta_hat_Pa", "beta_Pa", "beta [Pa]"), ("flow_gain_v1", "flow_gain", "flow gains [1]"),
             ("deadband_shift_V", "deadband_shift_V", "deadband shift [V]"), ("opening_shape", "opening_shape",
                                                                             "curve shape c [1]")) if key in mine]
