@@ -142,7 +142,8 @@ STATE = Layout("S_", [
     ("rms", 1, "Pa^2", "ripple mean square"), ("hold", 1, "1", "1: in the in-position hold"),
     ("zf", 2, "rad, rad/s", "the hold's low-passed position error (S_ZFD = S_ZF + 1)"),
     ("dpf", 1, "Pa", "P1 - P2 low-passed over modes.regen_exit_time (regeneration's exits)"),
-    ("noregen", 1, "1", "1: a regeneration of this motion ended forced; not retried until the reference rests"),
+    ("noregen", 1, "1", "1: a regeneration of this motion ended forced, or a light resistive one ended; not "
+     "retried until the reference rests"),
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
 ])
 globals().update(STATE.constants())
@@ -311,7 +312,9 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
     # the rod's outflow into the head, the pump only the area difference; the head then sits at F / (A1 - A2)),
     # on the same drop rules. Entering that one on the drop's sign alone (the set-point makes the drop) saved the
     # soak's swing a second switch in 25 of its 120 extensions, but on the three-joint sweep 84 sticks instead
-    # of 34 made more than two a move
+    # of 34 made more than two a move. Leaving it (the load grew past the limit) is final for the motion, as a
+    # forced exit is: a heavy swing on slow poppets rang across the limit and went ER -> ERR -> ER -> ERR at the
+    # dwell rate (three-joint sweep: 6 swings above two switches a move, at most 5, -> 4, at most 3; measured)
     if not moving:
         st[S_NOREGEN] = 0.0
     if st[S_NOREGEN] > 0.0 and st[S_REGEN] == 0.0:
@@ -337,7 +340,7 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
         mode = current                      # the same valves: a load crossing zero while regenerating is no switch
     forced = (current == M_EOR or current == M_ERR or current == M_ROR) and dp_exit <= 0.0   # regeneration impossible
     if first or (mode != current and (t - st[S_TSW] >= hp[H_DWELL] or forced)):
-        if forced and regen == 0.0:
+        if (forced or current == M_ERR) and regen == 0.0:
             st[S_NOREGEN] = 1.0
         st[S_DIR], st[S_CLS], st[S_REGEN] = dir_, cls, regen
         if mode != current or first:

@@ -140,7 +140,7 @@ def test_a_light_resistive_extension_regenerates_and_a_heavy_one_does_not():
     """Beyond the paper: `light` (the head pressure regeneration needs is within the set fraction of the supply)
     turns a resistive extension into extend_resistive_regeneration when the rod is above the head by regen_on;
     retraction cannot regenerate a resistive load (A1 > A2), and a load that grows past the limit leaves for
-    extend resistive after the dwell."""
+    extend resistive after the dwell, for the rest of the motion."""
     hp, st = _selector()
     st[S_MODE] = -1.0
     assert _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)[0] == M_ERR
@@ -156,6 +156,11 @@ def test_a_light_resistive_extension_regenerates_and_a_heavy_one_does_not():
     assert _select_mode(hp, st, 0.1, 0.05, 9000.0, 1e6, 2e6, False, False)[0] == M_ERR      # within the dwell
     mode, switched = _select_mode(hp, st, 0.2, 0.05, 9000.0, 1e6, 2e6, False, False)
     assert switched and mode == M_ER
+    # light again within the motion: not re-entered (on the three-joint sweep's slow poppets a heavy swing rang
+    # and went ER -> ERR -> ER -> ERR at the dwell rate: 6 swings above 2 switches a move, the most 5 -> 4 and 3)
+    assert _select_mode(hp, st, 0.5, 0.05, 3000.0, 1e6, 2e6, False, True) == (M_ER, False)
+    _select_mode(hp, st, 1.0, 0.0, 3000.0, 1e6, 2e6, False, True)                      # the reference rests
+    assert _select_mode(hp, st, 2.0, 0.05, 3000.0, 1e6, 2e6, False, True) == (M_ERR, True)  # a new motion may
     hp, st = _selector()                 # a load crossing zero while regenerating relabels nothing
     st[S_MODE] = -1.0
     _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)
