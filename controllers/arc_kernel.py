@@ -325,6 +325,13 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
             # carry with room for the feedback force (force_margin)
             can = dir_ > 0.0 or f_des > hp[H_FMARGIN]
             regen = 1.0 if ((dp > hp[H_DPON] and can) or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
+            if cls > 0.0 and dir_ > 0.0 and dir_ != st[S_DIR] and not first and st[S_NOREGEN] == 0.0:
+                # a new light extension from rest regenerates on `light` alone: the drop is what the hold left,
+                # the head's set-point makes the next one. Started in ER, heavy swings on slow poppets entered ERR
+                # after the dwell and rang out of it (3 switches a move on 4 / 8 / 6 swings of the three-joint
+                # draws seeds 2026 / 7 / 11 -> 0; CP energy at the 95th percentile 6624 -> 6564 J, measured).
+                # Only at the start: mid-motion the drop rule stands (on it alone 84 sticks made > 2 switches)
+                regen = 1.0
         elif regen > 0.0 and dp_exit <= 0.0:
             regen = 0.0
             if cls < 0.0:
