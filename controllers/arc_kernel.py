@@ -142,6 +142,7 @@ STATE = Layout("S_", [
     ("rms", 1, "Pa^2", "ripple mean square"), ("hold", 1, "1", "1: in the in-position hold"),
     ("zf", 2, "rad, rad/s", "the hold's low-passed position error (S_ZFD = S_ZF + 1)"),
     ("dpf", 1, "Pa", "P1 - P2 low-passed over modes.regen_exit_time (regeneration's exits)"),
+    ("tmove", 1, "s", "the last time the reference was at rest (its motion's start)"),
     ("noregen", 1, "1", "1: a regeneration of this motion ended forced, or a light resistive one ended; not "
      "retried until the reference rests"),
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
@@ -310,13 +311,13 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
     regen = st[S_REGEN]
     # an overrunning load regenerates; beyond the paper, so does a light resistive extension (valve 3 carries
     # the rod's outflow into the head, the pump only the area difference; the head then sits at F / (A1 - A2)),
-    # on the same drop rules. Entering that one on the drop's sign alone (the set-point makes the drop) saved the
-    # soak's swing a second switch in 25 of its 120 extensions, but on the three-joint sweep 84 sticks instead
-    # of 34 made more than two a move. Leaving it (the load grew past the limit) is final for the motion, as a
-    # forced exit is: a heavy swing on slow poppets rang across the limit and went ER -> ERR -> ER -> ERR at the
-    # dwell rate (three-joint sweep: 6 swings above two switches a move, at most 5, -> 4, at most 3; measured)
+    # on the same exit rules, entered only at its start (below). Leaving it (the load grew past the limit) is
+    # final for the motion, as a forced exit is: a heavy swing on slow poppets rang across the limit and went
+    # ER -> ERR -> ER -> ERR at the dwell rate (three-joint sweep: 6 swings above two switches a move, at most 5,
+    # -> 4, at most 3; measured)
     if not moving:
         st[S_NOREGEN] = 0.0
+        st[S_TMOVE] = t
     if st[S_NOREGEN] > 0.0 and st[S_REGEN] == 0.0:
         regen = 0.0
     elif cls < 0.0 or (light and dir_ > 0.0):
@@ -324,14 +325,19 @@ def _select_mode(hp, st, t, v_des, f_des, p1, p2, first, light=False):
             # retracting, the vented rod pushes nothing: regeneration is entered only on a load the head can
             # carry with room for the feedback force (force_margin)
             can = dir_ > 0.0 or f_des > hp[H_FMARGIN]
-            regen = 1.0 if ((dp > hp[H_DPON] and can) or (regen > 0.0 and dp_exit > hp[H_DPOFF])) else 0.0
-            if cls > 0.0 and dir_ > 0.0 and dir_ != st[S_DIR] and not first and st[S_NOREGEN] == 0.0:
-                # a new light extension from rest regenerates on `light` alone: the drop is what the hold left,
-                # the head's set-point makes the next one. Started in ER, heavy swings on slow poppets entered ERR
-                # after the dwell and rang out of it (3 switches a move on 4 / 8 / 6 swings of the three-joint
-                # draws seeds 2026 / 7 / 11 -> 0; CP energy at the 95th percentile 6624 -> 6564 J, measured).
-                # Only at the start: mid-motion the drop rule stands (on it alone 84 sticks made > 2 switches)
-                regen = 1.0
+            stay = regen > 0.0 and dp_exit > hp[H_DPOFF]
+            if cls > 0.0:
+                # a light resistive extension regenerates from its start, on `light` alone (the drop is what the
+                # hold left; the head's set-point makes the next), and is not entered later in the motion.
+                # Entered on the drop, heavy swings on slow poppets started in ER, entered ERR after the dwell
+                # and rang out of it: 3 switches a move on 4 / 8 / 6 swings of the three-joint draws (seeds
+                # 2026 / 7 / 11) -> 0, CP energy at the 95th percentile 6624 -> 6564 J; a 40 kg stick entered
+                # it mid-lowering and left it forced 31 ms later (4 switches). Mid-motion on the drop's sign
+                # alone, 84 sticks made more than two (measured)
+                start = (dp > hp[H_DPON]) if first else t - st[S_TMOVE] <= hp[H_DWELL]   # first: the drop
+                regen = 1.0 if ((start and st[S_NOREGEN] == 0.0) or stay) else 0.0
+            else:
+                regen = 1.0 if ((dp > hp[H_DPON] and can) or stay) else 0.0
         elif regen > 0.0 and dp_exit <= 0.0:
             regen = 0.0
             if cls < 0.0:
@@ -407,6 +413,7 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_M], st[S_D], st[S_B], st[S_FC] = jp[J_M0], jp[J_D0], jp[J_B0], jp[J_FC]
             st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
+            st[S_TMOVE] = t
             st[S_LAM], st[S_RLP], st[S_RLPD], st[S_RMS], st[S_HOLD] = 1.0, 0.0, 0.0, 0.0, 0.0
             st[S_ZF], st[S_ZFD] = 0.0, 0.0
             hest.reset(jp[J_HE:J_HE + hest.HP_SIZE], st[S_HE:S_HE + hest.HS_SIZE], p1, p2)

@@ -140,9 +140,10 @@ def test_a_light_resistive_extension_regenerates_and_a_heavy_one_does_not():
     """Beyond the paper: `light` (the head pressure regeneration needs is within the set fraction of the supply)
     turns a resistive extension into extend_resistive_regeneration when the rod is above the head by regen_on;
     retraction cannot regenerate a resistive load (A1 > A2), and a load that grows past the limit leaves for
-    extend resistive after the dwell, for the rest of the motion. A new extension enters it on `light` alone: the
-    drop the hold left says nothing (the head's set-point makes it), and starting in ER, then entering ERR after
-    the dwell and ringing out of it, was 3 switches a move on 4-8 heavy swings per three-joint draw (0 after)."""
+    extend resistive after the dwell, for the rest of the motion. It is entered only as a new extension starts,
+    on `light` alone: the drop the hold left says nothing (the head's set-point makes it), and starting in ER,
+    then entering ERR after the dwell and ringing out of it, was 3 switches a move on 4-8 heavy swings per
+    three-joint draw (0 after)."""
     hp, st = _selector()
     st[S_MODE] = -1.0
     assert _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)[0] == M_ERR
@@ -161,13 +162,18 @@ def test_a_light_resistive_extension_regenerates_and_a_heavy_one_does_not():
     # light again within the motion: not re-entered (on the three-joint sweep's slow poppets a heavy swing rang
     # and went ER -> ERR -> ER -> ERR at the dwell rate: 6 swings above 2 switches a move, the most 5 -> 4 and 3)
     assert _select_mode(hp, st, 0.5, 0.05, 3000.0, 1e6, 2e6, False, True) == (M_ER, False)
-    _select_mode(hp, st, 1.0, 0.0, 3000.0, 1e6, 2e6, False, True)                      # the reference rests
+    _select_mode(hp, st, 1.95, 0.0, 3000.0, 1e6, 2e6, False, True)                     # the reference rests
     assert _select_mode(hp, st, 2.0, 0.05, 3000.0, 1e6, 2e6, False, True) == (M_ERR, True)  # a new motion may
     hp, st = _selector()                 # a new extension from rest: the set-point makes the drop, not the hold
     st[S_MODE] = -1.0
     assert _select_mode(hp, st, 0.0, -0.05, -3000.0, 2e6, 1e6, True, True)[0] == M_RR
-    assert _select_mode(hp, st, 1.0, 0.0, 3000.0, 1e6, 1.1e6, False, True) == (M_RR, False)    # rests
+    assert _select_mode(hp, st, 1.95, 0.0, 3000.0, 1e6, 1.1e6, False, True) == (M_RR, False)   # rests
     assert _select_mode(hp, st, 2.0, 0.05, 3000.0, 1e6, 1.1e6, False, True) == (M_ERR, True)   # drop 0.1 MPa
+    hp, st = _selector()                 # not entered later in the motion, whatever the drop
+    st[S_MODE] = -1.0
+    _select_mode(hp, st, 0.0, -0.05, -3000.0, 2e6, 1e6, True, True)
+    assert _select_mode(hp, st, 1.0, 0.05, 3000.0, 1e6, 1.1e6, False, False) == (M_ER, True)   # heavy at the start
+    assert _select_mode(hp, st, 2.0, 0.05, 3000.0, 1e6, 2e6, False, True) == (M_ER, False)     # light, drop 1 MPa
     hp, st = _selector()                 # a load crossing zero while regenerating relabels nothing
     st[S_MODE] = -1.0
     _select_mode(hp, st, 0.0, 0.05, 3000.0, 1e6, 2e6, True, True)
