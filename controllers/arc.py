@@ -35,7 +35,7 @@ import numpy as np
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_TDP, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
-                                    H_FHOLD, H_HOLD, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    H_FHOLD, H_HOLD, H_HOLDT, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_FC, J_FCV, J_GF, J_FCMAX, J_SHU, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
@@ -207,6 +207,13 @@ MODES = {
                   "reference at rest: valves shut while the low-passed error is within half of this, control "
                   "resumes past it (0: never hold; a joint whose loop gains reached detune_min: detune_band)"),
     "hold_speed": (H_HOLDV, "rad/s", 0.02, 0.0, 10.0, "a joint enters the hold only slower than this"),
+    # 0.5 s: a stick with seals 2.4 times the datasheet's on 13 Hz poppets crept to its reference by stick-slip
+    # for 0.8 s after each move (34 W at rest, three-joint sweep, seed 7); three-joint draws seeds 2026 / 7 / 11,
+    # pv-arc, most power at rest 0 s (never) 19 / 34 / 11 W, 0.3 s 14 / 20 / 9.9 W (the design draw's stick
+    # 0.0091 -> 0.0095 rad at the 95th percentile, seed 11's swing worst 0.014 -> 0.017), 0.5 s 17 / 25 / 9.9 W,
+    # errors within 0.0005 rad of 0 s's; the boom sweeps unchanged (measured)
+    "hold_settle_time": (H_HOLDT, "s", 0.5, 0.0, 1e3, "a joint the reference has left at rest longer than this "
+                         "holds within detune_band (0: never)"),
     # 0: the head's whole outflow through valve 3 (valve 1 only past its capacity), the excess over the rod's fill
     # out through the vented rod (valve 5). The paper's split (1: the excess through valve 1) runs both cartridges
     # at small openings near their deadbands: on the extended sweep the lowering's error was 0.0072 / 0.0174 /

@@ -79,7 +79,8 @@ HEADER = Layout("H_", [
     ("dpoff", 1, "Pa", "modes.regen_off"), ("gwmin", 1, "Pa", "modes.working_pressure_min"),
     ("qdz", 1, "m^3/s", "modes.flow_deadzone"), ("fmargin", 1, "N", "modes.force_margin"),
     ("vset", 1, "m^3/s", "modes.reverse_flow_threshold"), ("hold", 1, "rad", "modes.hold_band"),
-    ("holdv", 1, "rad/s", "modes.hold_speed"), ("rorv1", 1, "1", "modes.regeneration_excess_valve1"),
+    ("holdv", 1, "rad/s", "modes.hold_speed"), ("holdt", 1, "s", "modes.hold_settle_time"),
+    ("rorv1", 1, "1", "modes.regeneration_excess_valve1"),
     ("rres", 1, "1", "modes.regeneration_resistive_fraction"), ("tdp", 1, "s", "modes.regen_exit_time"),
     ("fhold", 6, "-", "the hold's error filter (HOLD_FILTER_FREQUENCY), exact discretisation as J_FIL"),
     ("rb", RB_SIZE, "-", "the nominal rigid body (controllers.nominal, RB_*)"),
@@ -143,6 +144,8 @@ STATE = Layout("S_", [
     ("zf", 2, "rad, rad/s", "the hold's low-passed position error (S_ZFD = S_ZF + 1)"),
     ("dpf", 1, "Pa", "P1 - P2 low-passed over modes.regen_exit_time (regeneration's exits)"),
     ("tmove", 1, "s", "the last time the reference was at rest (its motion's start)"),
+    ("trest", 1, "s", "the last time the reference moved (its rest's start)"),
+    ("zhold", 1, "rad", "the low-passed error a settled hold was entered at (0: about the reference)"),
     ("noregen", 1, "1", "1: a regeneration of this motion ended forced, or a light resistive one ended; not "
      "retried until the reference rests"),
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
@@ -413,9 +416,9 @@ def controller_step(t, sensors, state, params, volts, tele):
             st[S_M], st[S_D], st[S_B], st[S_FC] = jp[J_M0], jp[J_D0], jp[J_B0], jp[J_FC]
             st[S_QH], st[S_QR], st[S_INT] = 0.0, 0.0, 0.0
             st[S_DIR], st[S_CLS], st[S_REGEN], st[S_MODE], st[S_TSW] = 1.0, 1.0, 0.0, -1.0, t
-            st[S_TMOVE] = t
+            st[S_TMOVE], st[S_TREST] = t, t
             st[S_LAM], st[S_RLP], st[S_RLPD], st[S_RMS], st[S_HOLD] = 1.0, 0.0, 0.0, 0.0, 0.0
-            st[S_ZF], st[S_ZFD] = 0.0, 0.0
+            st[S_ZF], st[S_ZFD], st[S_ZHOLD] = 0.0, 0.0, 0.0
             hest.reset(jp[J_HE:J_HE + hest.HP_SIZE], st[S_HE:S_HE + hest.HS_SIZE], p1, p2)
         # 2. velocity: state-variable filter on the encoder, discretised exactly (zero-order hold on q), so
         # that it stays stable for any w_f dt (explicit Euler diverges past w_f dt ~ 1: 500 rad/s at 500 Hz)
@@ -437,7 +440,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
         te[T_Q_REF_RAD] = qd
         filter2(hp[H_FHOLD:H_FHOLD + 6], st, S_ZF, q[i] - qd)
-        holding = _hold(hp, jp, st, q[i] - qd, qd_dot) and not first   # first: the mode is chosen
+        holding = _hold(hp, jp, st, q[i] - qd, qd_dot, t) and not first   # first: the mode is chosen
         te[T_HOLDING] = 1.0 if holding else 0.0
         if kind == KIND_PID:
             if holding:                      # in position: valves shut, the integrator kept
@@ -685,7 +688,7 @@ def _report(te, jp, vp, st, beta, f_d, force, lam):
 
 
 @njit(cache=True)
-def _hold(hp, jp, st, z1, qd_dot):
+def _hold(hp, jp, st, z1, qd_dot, t):
     """In-position hold (load holding, as a mobile machine's valves do with the lever at neutral): with the
     reference at rest, a joint whose low-passed error (HOLD_FILTER_FREQUENCY) is within half of `hold_band`
     and changes slower than `hold_speed` has all its cartridges shut, and leaves the hold when that error
@@ -696,17 +699,28 @@ def _hold(hp, jp, st, z1, qd_dot):
     On a joint whose loop gains the ripple detector has taken to their floor (`_detune`: poppets too slow for
     even those), the band widens to `detune_band`: such a joint hunts about its reference (2 Hz, +-9 mrad,
     35-170 W on the slowest poppets of the uncertainty sweep, measured) and would never come within half of
-    `hold_band`; it holds a few mrad off instead."""
+    `hold_band`; it holds a few mrad off instead. So does a joint the reference has left at rest for longer
+    than `hold_settle_time` (stiff seals creep to the reference by stick-slip, a ripple too small for the
+    detector: a stick at 2.4 times the datasheet's friction on 13 Hz poppets drew 34 W at rest, measured);
+    that hold is left when the error moves `hold_band` from where it was held (a push), not `detune_band`."""
     band = hp[H_HOLD]
+    if qd_dot != 0.0:
+        st[S_TREST] = t
+    entry = band
     if band > 0.0 and jp[J_OSCP] > 0.0 and st[S_LAM] <= jp[J_OSCMIN]:
         band = max(band, jp[J_OSCBAND])
+        entry = band
+    elif band > 0.0 and hp[H_HOLDT] > 0.0 and t - st[S_TREST] > hp[H_HOLDT]:
+        entry = max(band, jp[J_OSCBAND])
     if band <= 0.0 or qd_dot != 0.0:
         st[S_HOLD] = 0.0
     elif st[S_HOLD] != 0.0:
-        if abs(st[S_ZF]) > band or abs(z1) > 5.0 * band:
+        if abs(st[S_ZF] - st[S_ZHOLD]) > band or abs(z1 - st[S_ZHOLD]) > 5.0 * band:
             st[S_HOLD] = 0.0
-    elif abs(st[S_ZF]) < 0.5 * band and abs(st[S_ZFD]) < hp[H_HOLDV]:
+    elif abs(st[S_ZF]) < 0.5 * entry and abs(st[S_ZFD]) < hp[H_HOLDV]:
         st[S_HOLD] = 1.0
+        # held where it stands only when the wider entry let it in; else about the reference, as always
+        st[S_ZHOLD] = st[S_ZF] if abs(st[S_ZF]) >= 0.5 * band else 0.0
     return st[S_HOLD] != 0.0
 
 

@@ -647,6 +647,31 @@ def test_a_joint_in_position_holds_with_its_valves_shut_and_leaves_the_hold_when
         assert pushed.summary["joints"]["boom"]["max_abs_error_rad"] < 0.005       # measured 0.0027 both
 
 
+def test_a_joint_left_at_rest_holds_where_it_settled_and_leaves_that_hold_when_pushed():
+    """`hold_settle_time` (0.5 s): a joint the reference has left at rest that long enters the hold within
+    `detune_band` (a stick with stiff seals creeping to its reference by stick-slip drew 34 W at rest on the
+    three-joint sweep, seed 7: 25 W since), and leaves it when its error moves `hold_band` from where it was held."""
+    from controllers.arc import GAINS
+    from controllers.arc_kernel import J_SIZE, S_HOLD, S_LAM, S_ZF, S_ZFD, S_ZHOLD, _hold
+    hp, st = _selector()
+    st[S_LAM] = 1.0                                     # gains not lowered (the detector's widening is apart)
+    jp = np.zeros(J_SIZE)
+    for idx, _, default, *_ in GAINS.values():
+        jp[idx] = default
+    z = 0.004                                           # 4 mrad off, still: outside half the 2 mrad band
+    st[S_ZF], st[S_ZFD] = z, 0.0
+    assert not _hold(hp, jp, st, z, 0.01, 0.0)          # moving
+    assert not _hold(hp, jp, st, z, 0.0, 0.4)           # at rest 0.4 s: not yet
+    assert _hold(hp, jp, st, z, 0.0, 0.6) and st[S_ZHOLD] == z
+    st[S_ZF] = z + 0.0015
+    assert _hold(hp, jp, st, z + 0.0015, 0.0, 0.7)      # moved 1.5 mrad: held
+    st[S_ZF] = z + 0.0025
+    assert not _hold(hp, jp, st, z + 0.0025, 0.0, 0.8) and st[S_HOLD] == 0.0     # 2.5 mrad: a push
+    hp[MODES["hold_settle_time"][0]] = 0.0
+    st[S_ZF] = z
+    assert not _hold(hp, jp, st, z, 0.0, 5.0)           # off: never within half the band
+
+
 def test_the_summary_hold_power_and_switches_per_move_are_the_signals():
     """summary.hold is the mean supply power over the rows whose reference did not change over a control
     period; mode_switches_per_segment_max counts the switches from one move's start to the next's."""
