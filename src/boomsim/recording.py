@@ -121,12 +121,13 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
             views.append(rrb.TimeSeriesView(origin=f"/{c}/force", name=f"{c}: cylinder force [N]"))
         views += [rrb.TimeSeriesView(origin=f"/{c}/pressure", name=f"{c}: pressures [Pa]"),
                   rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: valve openings")]
-        estimates = [rrb.TimeSeriesView(origin=f"/{c}/estimates/{sub}", name=label) for key, sub, label in (
-            ("payload_hat_kg", "payload_kg", "payload [kg]"), ("torque_hat_Nm", "torque_Nm", "torque [N m]"),
-            ("coulomb_friction_hat_N", "coulomb_friction_N", "Coulomb friction [N]"),
-            ("beta_hat_Pa", "beta_Pa", "beta [Pa]"), ("flow_gain_v1", "flow_gain", "flow gains [1]"),
-            ("deadband_shift_V", "deadband_shift_V", "deadband shift [V]"), ("opening_shape", "opening_shape",
-                                                                            "curve shape c [1]")) if key in mine]
+        # one panel per estimate, where its route puts it (the five flow gains share estimates/flow_gain)
+        estimates = [rrb.TimeSeriesView(origin=f"/{c}/" + "/".join(_TELEMETRY_ROUTES[key][0].split("/")[:2]),
+                                        name=label) for key, label in (
+            ("payload_hat_kg", "payload [kg]"), ("torque_hat_Nm", "torque [N m]"),
+            ("coulomb_friction_hat_N", "Coulomb friction [N]"), ("beta_hat_Pa", "beta [Pa]"),
+            ("flow_gain_v1", "flow gains [1]"), ("deadband_shift_V", "deadband shift [V]"),
+            ("opening_shape", "curve shape c [1]")) if key in mine]
         if estimates:
             views.append(rrb.Horizontal(*estimates))
         views.append(rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: flows [m^3/s]"))
