@@ -86,6 +86,17 @@ def _finish(spec: mujoco.MjSpec, names, joints, cylinders: dict[str, Cylinder], 
                       urdf_path)
 
 
+def _inertial_frame_at_origin(body) -> None:
+    """Put an added body's centre of mass and principal axes at its own frame.
+
+    MuJoCo's compiler, given `mass` and `inertia` with `explicitinertial` but no `ipos`, copies the body's
+    `pos` (its offset in the parent) into `ipos` as well, so the centre of mass would sit at twice the
+    offset: set both explicitly whenever an inertia is set."""
+    body.ipos = [0.0, 0.0, 0.0]
+    body.iquat = [1.0, 0.0, 0.0, 0.0]
+    body.explicitinertial = True
+
+
 def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float, dt: float,
               links: dict | None = None) -> PlantModel:
     """The three-DOF arm from its URDF with cylinders as tendons and the payload at the stick tip.
@@ -134,13 +145,13 @@ def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float
             rod = spec.body(f"{joint}_cyl_rod").add_body(name=f"{joint}_cyl_moving_mass")
             rod.mass = m_rod
             rod.inertia = [1e-6 * m_rod] * 3
-            rod.explicitinertial = True
+            _inertial_frame_at_origin(rod)
     # Dumbbell payload: a point-like mass (10 cm sphere inertia) on the mount; mass 0 is left out.
     if payload_kg > 0.0:
         body = spec.body("payload_mount").add_body(name="payload", pos=[0.0, 0.0, -0.06])
         body.mass = payload_kg
         body.inertia = [0.4 * payload_kg * 0.05 ** 2] * 3
-        body.explicitinertial = True
+        _inertial_frame_at_origin(body)
         body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.06, 0, 0], rgba=[0.2, 0.2, 0.25, 1.0])
     pm = _finish(spec, ARM_JOINTS, ARM_JOINTS, cylinders, dt, where, urdf_path)
     pm.payload_body = pm.model.body("payload").id if payload_kg > 0.0 else -1
