@@ -1,0 +1,79 @@
+"""numba's cache follows every source file a kernel compiles from (`boomsim.jit_cache`)."""
+
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from boomsim import jit_cache
+
+from conftest import ROOT
+
+PROBE = """
+import os
+from boomsim.hydraulics.valve import CartridgeValve, cartridge_flow
+row = CartridgeValve(rated_flow=3e-4, rated_pressure_drop=1e6).kernel_row(1e-3, 870.0, 4.6e-5, 100.0)
+print(repr(cartridge_flow(row, 0.5, 1e6)[0]), os.environ["NUMBA_CACHE_DIR"])
+"""
+
+
+def _copy_packages(dest: Path) -> Path:
+    for name, src in (("boomsim", ROOT / "src" / "boomsim"), ("controllers", ROOT / "controllers")):
+        shutil.copytree(src, dest / name, ignore=shutil.ignore_patterns("__pycache__"))
+    return dest
+
+
+def _probe(pkg: Path, cache: Path) -> tuple[float, str]:
+    env = {k: v for k, v in os.environ.items() if k not in ("BOOMSIM_NUMBA_CACHE_DIR",)}
+    env.update(PYTHONPATH=str(pkg), NUMBA_CACHE_DIR=str(cache))
+    out = subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, check=True)
+    value, folder = out.stdout.split()
+    return float(value), folder
+
+
+def test_editing_an_inlined_module_recompiles_the_kernels_that_inline_it(tmp_path):
+    """`cartridge_flow` (valve.py) inlines `orifice_flow` (orifice.py). numba alone keys the cached
+    `cartridge_flow` on valve.py only, so after an edit of orifice.py it would load the old machine code;
+    with the cache keyed on every source, the edited law is what runs."""
+    pkg = _copy_packages(tmp_path / "pkg")
+    cache = tmp_path / "cache"
+    before, folder = _probe(pkg, cache)
+    again, folder_again = _probe(pkg, cache)
+    assert again == before and folder_again == folder                     # unchanged sources: the same cache
+    assert any(Path(folder).rglob("*.nbi"))                               # ... which was written
+    orifice = pkg / "boomsim" / "hydraulics" / "orifice.py"
+    text = orifice.read_text()
+    assert text.count("    q = kx * dp / r4\n") == 1
+    orifice.write_text(text.replace("    q = kx * dp / r4\n", "    q = 2.0 * kx * dp / r4\n"))
+    after, folder_after = _probe(pkg, cache)
+    assert after == 2.0 * before and folder_after != folder
+    assert Path(folder_after).parent == cache                            # NUMBA_CACHE_DIR stays the base
+
+
+def test_the_digest_covers_every_python_source_and_only_those(tmp_path):
+    pkg = _copy_packages(tmp_path / "pkg")
+    dirs = [pkg / "boomsim", pkg / "controllers"]
+    d0 = jit_cache.source_digest(dirs)
+    (pkg / "boomsim" / "hydraulics" / "KERNEL_LAYOUT.md").write_text("edited")   # not a source
+    assert jit_cache.source_digest(dirs) == d0
+    kernel = pkg / "controllers" / "filters.py"
+    kernel.write_text(kernel.read_text() + "\n# a comment is an edit too\n")
+    assert jit_cache.source_digest(dirs) != d0
+
+
+def test_old_digests_are_pruned_beyond_the_newest_few(tmp_path, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    monkeypatch.delenv("BOOMSIM_NUMBA_CACHE_DIR", raising=False)
+    for k in range(jit_cache.KEEP_DIGESTS + 3):
+        old = tmp_path / f"{k:016x}"
+        old.mkdir()
+        os.utime(old, (1e9 + k, 1e9 + k))
+    folder = jit_cache.configure()
+    try:
+        kept = sorted(p.name for p in tmp_path.iterdir())
+        assert folder.name in kept and len(kept) == jit_cache.KEEP_DIGESTS
+        assert f"{jit_cache.KEEP_DIGESTS + 2:016x}" in kept and f"{0:016x}" not in kept    # the newest stay
+    finally:
+        monkeypatch.undo()
+        jit_cache.configure()                  # this process's own folder back, for the tests after this one
