@@ -164,3 +164,14 @@ def test_report_compares_only_runs_of_the_same_scenario(tmp_path):
     assert main(["report", str(tmp_path / "a"), str(tmp_path / "b"), "--out", str(tmp_path)]) == 0
     rows = {r["controller"]: r for r in json.loads((tmp_path / "comparison.json").read_text())}
     assert "saving_percent" not in rows["pv-arc"]
+
+
+def test_compare_fails_when_any_controller_fails(tmp_path, capsys):
+    """The exit status of `compare` is the worst of its runs', not the last one's: a failing first controller
+    and a completing second exit 1."""
+    paper = SCENARIOS / "paper_boom_50lb.toml"
+    code = main(["compare", str(paper), "--controllers", "user_controllers:Raising,pid", "--out", str(tmp_path),
+                 "--quiet", "--set", "run.duration=0.5"])
+    err = capsys.readouterr().err
+    assert code == 1 and "valve driver fault" in err
+    assert json.loads((tmp_path / "pid" / "summary.json").read_text())["status"] == "completed"

@@ -672,6 +672,61 @@ def test_a_joint_left_at_rest_holds_where_it_settled_and_leaves_that_hold_when_p
     assert not _hold(hp, jp, st, z, 0.0, 5.0)           # off: never within half the band
 
 
+def test_the_hold_is_entered_within_half_its_band_only():
+    """A still joint at rest enters the hold only within half of `hold_band` (the other half is the room it
+    leaves for the load settling on the oil), and stays in it out to the whole band."""
+    from controllers.arc import GAINS
+    from controllers.arc_kernel import J_SIZE, S_HOLD, S_LAM, S_ZF, S_ZFD, _hold
+    hp, st = _selector()
+    hp[MODES["hold_settle_time"][0]] = 0.0                 # the settled hold's wider entry apart
+    band = hp[MODES["hold_band"][0]]
+    st[S_LAM] = 1.0
+    jp = np.zeros(J_SIZE)
+    for idx, _, default, *_ in GAINS.values():
+        jp[idx] = default
+    for z in (0.55 * band, 0.9 * band, -0.7 * band):       # between half and all of the band: not entered
+        st[S_ZF], st[S_ZFD], st[S_HOLD] = z, 0.0, 0.0
+        assert not _hold(hp, jp, st, z, 0.0, 1.0), z / band
+    st[S_ZF] = 0.45 * band
+    assert _hold(hp, jp, st, 0.45 * band, 0.0, 1.0)
+    st[S_ZF] = 0.9 * band                                  # once in, held out to the whole band
+    assert _hold(hp, jp, st, 0.9 * band, 0.0, 1.1)
+    st[S_ZF] = 0.5 * band
+    st[S_ZFD] = 2.0 * hp[MODES["hold_speed"][0]]           # moving too fast: not entered
+    st[S_HOLD] = 0.0
+    assert not _hold(hp, jp, st, 0.3 * band, 0.0, 1.2)
+
+
+def test_the_pid_integrates_only_while_its_command_is_unsaturated():
+    """Anti-windup: the PID's integrator grows while its command is inside +-1 and stops while it saturates
+    (a fast boom move saturates it; a wound-up integrator overshoots afterwards)."""
+    from controllers.arc_kernel import S_INT, S_SIZE
+    from controllers.base import SensorReadings
+    sim = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", ["control.controller=pid"]))
+    ctl, info = sim.controller, sim.info
+    ctl.reset(info)
+    boom = info.joints.index("boom")
+    sensors = SensorReadings(len(info.joints))
+    sensors.q[:] = [0.0, -0.3, -1.6]
+    sensors.p_head[:], sensors.p_rod[:], sensors.values[-1] = 3e6, 1e6, 7e6
+    volts = np.zeros((len(info.joints), 5))
+    integ = lambda: ctl.kernel_state[boom * S_SIZE + S_INT]  # noqa: E731
+    dt = info.control_dt
+    ctl.step(0.0, sensors, volts)
+    # a small error (the reference just started): unsaturated, the integrator grows
+    for k in range(1, 40):
+        ctl.step(0.5 + k * dt, sensors, volts)
+    small = integ()
+    assert small > 0.0
+    # the rig stuck at -0.3 rad while the reference runs on to 0.4 rad: the command saturates
+    ctl.step(2.5, sensors, volts)
+    wound = integ()
+    for k in range(1, 200):
+        ctl.step(2.5 + k * dt, sensors, volts)
+    assert abs(volts[boom, 0]) > 0.0
+    assert integ() == wound                                 # held while saturated
+
+
 def test_the_summary_hold_power_and_switches_per_move_are_the_signals():
     """summary.hold is the mean supply power over the rows whose reference did not change over a control
     period; mode_switches_per_segment_max counts the switches from one move's start to the next's."""

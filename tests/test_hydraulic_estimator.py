@@ -80,3 +80,25 @@ def test_closed_loop_estimates_move_to_the_truth_inside_their_bounds():
         g = r.column(f"ctrl.boom.flow_gain_v{k}")
         assert np.all((g >= hest.G_MIN) & (g <= hest.G_MAX))
         assert g[-1] == pytest.approx(RATED[k - 1] / 3.3e-4, rel=0.05), f"valve {k}"
+
+
+def test_every_identified_parameter_stays_inside_its_projection():
+    """A plant far off the datasheet (valve 2 at twice its rated flow, valve 3 at 0.42): the identified flow
+    gains ride their projection bounds [G_MIN, G_MAX] (where the RLS would leave them), beta_hat stays within
+    gains.beta_min/beta_max, the deadband shift and the curve shape within their ranges."""
+    from controllers import hydraulic_estimator as he
+    from controllers.arc import GAINS
+    r = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml", ["hydraulics.valves.v2.rated_flow=6.6e-4",
+                                                                      "hydraulics.valves.v3.rated_flow=1.4e-4"])).run()
+    gains = np.array([r.column(f"ctrl.boom.flow_gain_v{k}") for k in range(1, 6)])
+    assert np.all(np.isfinite(gains))
+    assert np.all(gains >= he.G_MIN - 1e-12) and np.all(gains <= he.G_MAX + 1e-12)
+    assert np.max(gains[1]) == pytest.approx(he.G_MAX, abs=1e-12)            # valve 2 rides the bound
+    beta = r.column("ctrl.boom.beta_hat_Pa")
+    assert GAINS["beta_min"][2] - 1.0 <= beta.min() and beta.max() <= GAINS["beta_max"][2] + 1.0
+    deadband = nominal_hydraulics(r.scenario).valves["boom"][0].deadband        # the datasheet's
+    shift = r.column("ctrl.boom.deadband_shift_V")
+    lo, hi = he.DB_SHIFT_RANGE
+    assert lo * deadband - 1e-12 <= shift.min() and shift.max() <= hi * deadband + 1e-12
+    shape = r.column("ctrl.boom.opening_shape")
+    assert 0.0 <= shape.min() and shape.max() <= he.SHAPE_MAX

@@ -110,3 +110,29 @@ def test_the_kernels_rows_are_declared_and_their_doc_is_current():
     fluid = Fluid(bulk_modulus=8e8, air_fraction=0.01)
     row = fluid.kernel_row()
     assert row.shape == (FLUID_ROW.size,) and row[FLUID_ROW["beta"]] == 8e8 and row[FLUID_ROW["air"]] == 0.01
+
+
+@pytest.mark.parametrize("feed", ["v4", "v2"])
+def test_load_sensing_prices_the_supply_flow_at_the_chamber_it_feeds(feed):
+    """The load-sensing line reads the chamber the supply feeds: the rod end while only valve 4 feeds it
+    (retracting), the head while only valve 2 does (extending); each step books (p_LS + margin - p_t) Q dt."""
+    from boomsim.hydraulics.network import ES_LS, OS_PLS, OS_QSUPPLY
+    supply = Supply(kind="pressure_compensated", pressure=7e6, max_flow=5e-4, relief_pressure=7.6e6)
+    net, cyl = _network(supply)
+    pt = FLUID.tank_pressure
+    volts = np.zeros((1, 5))
+    fed, drained = (1, 0) if feed == "v4" else (0, 1)          # node of the fed and the drained chamber
+    volts[0, [3, 0] if feed == "v4" else [1, 4]] = 6.0         # supply -> fed chamber, other chamber -> tank
+    rate = -0.03 if feed == "v4" else 0.03
+    length = 0.6
+    for k in range(400):
+        length += rate * DT
+        e_before = net.energy[1, ES_LS]
+        net.step(np.array([length]), np.array([rate]), volts)
+        q_supply, p_ls = net.outputs[1, OS_QSUPPLY], net.outputs[1, OS_PLS]
+        if k > 50:
+            assert q_supply > 1e-5
+            assert p_ls == pytest.approx(net.p[fed], rel=1e-12)
+            assert net.p[fed] > net.p[drained] + 5e5
+            assert net.energy[1, ES_LS] - e_before == pytest.approx(
+                (net.p[fed] + supply.ls_margin - pt) * q_supply * DT, rel=1e-12)

@@ -69,3 +69,19 @@ def test_the_pump_outlet_check_lets_no_oil_back_through_the_pump(kind):
             assert pump_flow(row, p_s, p_ls)[0] >= 0.0
     if kind != "fixed_displacement":
         assert pump_flow(row, 2e7, 0.0) == (0.0, 0.0)              # shut, and no slope to run backwards on
+
+
+def test_port_relief_and_anticavitation_valves_crack_where_their_pressures_say():
+    """Each chamber's port relief passes G_rel (p - p_rel) above its cracking pressure; its anti-cavitation
+    check opens only below tank by its cracking drop, passing G_ac (p_t - p_ac - p) into the chamber."""
+    from boomsim.hydraulics.cylinder import port_valve_flow
+    cyl = Cylinder(stroke=0.25, closed_length=0.5, port_relief_pressure=9e6, port_relief_gain=6.7e-10,
+                   anticavitation_pressure=3e4, anticavitation_gain=3.3e-9)
+    cp, pt = cyl.kernel_row(), 1e5
+    g_ac, g_rel = cyl.anticavitation_gain, cyl.port_relief_gain
+    for p in (pt, pt - 2e4, pt + 5e5, 8.99e6):
+        assert port_valve_flow(cp, p, pt) == (0.0, 0.0), p          # shut between the two
+    q, dq = port_valve_flow(cp, pt - 4e4, pt)
+    assert q == pytest.approx(-g_ac * 1e4, rel=1e-12) and dq == g_ac
+    q, dq = port_valve_flow(cp, 9.5e6, pt)
+    assert q == pytest.approx(g_rel * 5e5, rel=1e-12) and dq == g_rel

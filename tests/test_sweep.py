@@ -96,6 +96,28 @@ seed = 7
     assert runs[2].values["hydraulics.valves.v2.rated_flow"] == g2.values[1]
 
 
+def test_the_sweeps_seed_sets_the_random_axes_draws(tmp_path):
+    """Axes without a seed of their own draw from the sweep's top-level `seed`: another seed, other plants;
+    an axis's own `seed` is kept whatever the sweep's."""
+    body = """
+[axes.payload]
+key = "plant.payload"
+uniform = { low = 0.0, high = 45.36 }
+samples = 5
+[axes.beta]
+key = "hydraulics.fluid.bulk_modulus"
+uniform = { low = 4e8, high = 1.2e9 }
+samples = 5
+seed = 3
+"""
+    draws = {seed: {a.name: a.values for a in load_sweep(_sweep(tmp_path, f"seed = {seed}\n" + body, f"s{seed}")).axes}
+             for seed in (0, 5)}
+    assert draws[0]["payload"] != draws[5]["payload"]
+    assert draws[0]["beta"] == draws[5]["beta"]
+    default = {a.name: a.values for a in load_sweep(_sweep(tmp_path, body, "plain")).axes}
+    assert default == draws[0]                                  # no seed given: seed 0
+
+
 def test_scale_axis_multiplies_the_resolved_base_value(tmp_path):
     s = load_sweep(_sweep(tmp_path, """
 [axes.friction]
@@ -170,6 +192,11 @@ def test_results_table_columns_and_paired_savings(tmp_path, capsys):
     saving = t["saving_vs.4way-arc.constant_pressure_percent"]
     assert saving[0] == pytest.approx(100 * (1 - cp[0] / cp[1])) and saving[1] == 0.0
     assert saving[2] == pytest.approx(100 * (1 - cp[2] / cp[3]))
+    ls = t["energy.supply_ls_J"]
+    ls_saving = t["saving_vs.4way-arc.load_sensing_percent"]
+    assert ls_saving[0] == pytest.approx(100 * (1 - ls[0] / ls[1]), rel=1e-12) and ls_saving[1] == 0.0
+    assert ls_saving[2] == pytest.approx(100 * (1 - ls[2] / ls[3]), rel=1e-12)
+    assert abs(ls_saving[2] - saving[2]) > 1.0                 # the two prices give different savings
     # each run's folder keeps its summary, with the sweep's record of it
     summary = json.loads((tmp_path / "out" / "runs" / t["run_id"][2] / "summary.json").read_text())
     assert summary["sweep"]["values"] == {"plant.payload": 22.68} and summary["payload_kg"] == 22.68
