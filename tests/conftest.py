@@ -1,4 +1,5 @@
 import os
+import time
 from pathlib import Path
 
 import pytest
@@ -33,3 +34,15 @@ IDEAL_VALVES = ["hydraulics.valves.characteristic=[0.0, 0.2, 0.4, 0.6, 0.8, 1.0]
 #: ... and without the chambers' port relief and anti-cavitation valves
 NO_PORT_VALVES = [f"hydraulics.cylinders.{c}.{f}=0.0" for c in ("swing", "boom", "stick")
                   for f in ("port_relief_pressure", "anticavitation_gain")]
+
+
+def wait_running(proc, out: Path, timeout: float = 600.0) -> None:
+    """Until a `boomsim run` subprocess writing to `out` is past start-up (its progress is not printed with
+    --quiet, so: until its folder's lock file exists, then a second more). The timeout covers a cold numba
+    cache on a loaded machine (every kernel compiled: a minute or more)."""
+    deadline = time.monotonic() + timeout
+    while not (out / ".boomsim.lock").exists() and time.monotonic() < deadline:
+        if proc.poll() is not None:
+            return
+        time.sleep(0.02)
+    time.sleep(1.0)

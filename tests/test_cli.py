@@ -13,7 +13,7 @@ import pytest
 from boomsim.cli import main
 from boomsim.output import read_signals
 
-from conftest import IDEAL_VALVES, NO_PORT_VALVES, ROOT, SCENARIOS, assert_input_error
+from conftest import IDEAL_VALVES, NO_PORT_VALVES, ROOT, SCENARIOS, assert_input_error, wait_running
 
 GOOD = SCENARIOS / "open_loop_boom_raise_lower.toml"
 
@@ -127,7 +127,7 @@ def test_ctrl_c_leaves_a_valid_recording_marked_interrupted(tmp_path):
                              "--quiet", "--set", "run.duration=3000.0", "--set", "run.record_rate=10.0",
                              "--set", "run.visual_rate=1.0"],
                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(8.0)                   # past start-up (imports, compilation from cache)
+    wait_running(proc, tmp_path)      # past start-up (imports; a cold cache compiles every kernel first)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 1, err

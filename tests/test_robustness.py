@@ -14,7 +14,7 @@ import pytest
 from boomsim.cli import main
 from boomsim.output import OutputFolder, read_signals
 
-from conftest import ROOT, SCENARIOS, assert_input_error
+from conftest import ROOT, SCENARIOS, assert_input_error, wait_running
 
 OPEN = SCENARIOS / "open_loop_boom_raise_lower.toml"
 PAPER = SCENARIOS / "paper_boom_50lb.toml"
@@ -165,14 +165,6 @@ def _start(args, tmp_path):
                             stderr=subprocess.PIPE, text=True)
 
 
-def _wait_running(proc, out: Path, timeout=120):
-    """Until the run is past start-up: its progress is not printed (--quiet), so wait for the lock file."""
-    deadline = time.monotonic() + timeout
-    while not (out / ".boomsim.lock").exists() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    time.sleep(1.0)
-
-
 LONG = ["--set", "run.duration=3000.0", "--set", "run.record_rate=10.0", "--set", "run.visual_rate=1.0"]
 
 
@@ -181,7 +173,7 @@ LONG = ["--set", "run.duration=3000.0", "--set", "run.record_rate=10.0", "--set"
 def test_interrupts_mid_run_end_in_whole_files(signals, tmp_path):
     out = tmp_path / "out"
     proc = _start(["run", str(OPEN), "--out", str(out), "--quiet", *LONG], tmp_path)
-    _wait_running(proc, out)
+    wait_running(proc, out)
     for i, sig in enumerate(signals):
         proc.send_signal(sig)
         time.sleep(0.02 if i == 0 else 0.0)      # the second one while the summary and files are made
@@ -195,17 +187,69 @@ def test_interrupts_mid_run_end_in_whole_files(signals, tmp_path):
     assert subprocess.run([str(rerun), "rrd", "verify", str(out / "recording.rrd")], capture_output=True).returncode == 0
 
 
-def test_ctrl_c_during_start_up_writes_nothing_and_prints_no_traceback(tmp_path):
+def _wait_handlers_installed(proc, timeout=60.0) -> None:
+    """Until the command has installed its own SIGINT/SIGTERM handlers (the start of `main`): before that
+    moment a Ctrl-C is the interpreter's own, as for any Python program. Read from /proc (SigCgt: the
+    caught signals; SIGTERM is caught only once boomsim's handler is in)."""
+    status = Path(f"/proc/{proc.pid}/status")
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            caught = next(int(line.split()[1], 16) for line in status.read_text().splitlines()
+                          if line.startswith("SigCgt:"))
+        except (OSError, StopIteration):
+            caught = 0
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return
+        time.sleep(0.002)
+    raise AssertionError("the command never installed its signal handlers")
+
+
+@pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads the signal mask from /proc (Linux)")
+@pytest.mark.parametrize("delay", [0.0, 0.05, 0.15, 0.3, 0.6, 1.2])
+def test_ctrl_c_during_start_up_writes_nothing_and_prints_no_traceback(tmp_path, delay):
+    """A Ctrl-C at any moment of start-up (imports of mujoco and numba, the kernels' loading, the model's
+    building) is an interrupt: exit 1 and one line, nothing written; past start-up, a run with whole files."""
     out = tmp_path / "out"
     proc = _start(["run", str(PAPER), "--out", str(out), "--quiet"], tmp_path)
-    time.sleep(0.4)                              # inside the imports and the kernels' loading
+    _wait_handlers_installed(proc)
+    time.sleep(delay)
     proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=120)
-    assert "Traceback" not in err, err
-    if proc.returncode == 1 and "before the run started" in err:
-        assert not out.exists() or not (out / "summary.json").exists()
-    else:                                        # a fast machine may be past start-up: then whole files
-        assert proc.returncode in (0, 1) and json.loads((out / "summary.json").read_text())["status"]
+    _, err = proc.communicate(timeout=180)
+    assert "Traceback" not in err and "internal error" not in err, err
+    if "before the run started" in err:
+        assert proc.returncode == 1 and len(err.strip().splitlines()) == 1, err
+        assert not (out / "summary.json").exists()
+    else:                                        # past start-up: the run's files, whole
+        assert proc.returncode in (0, 1), err
+        assert json.loads((out / "summary.json").read_text())["status"] in ("completed", "interrupted")
+
+
+def test_an_interrupt_an_extension_turned_into_its_own_error_is_an_interrupt(capsys):
+    """pybind11 modules turn a KeyboardInterrupt raised during their initialisation into "ImportError:
+    initialization failed" (seen with `import mujoco`): after boomsim's handler raised the interrupt, that
+    error is the interrupt, exit 1, not an internal error (exit 3)."""
+    from boomsim.cli import _Interrupts, _guarded
+
+    class Args:
+        pass
+
+    def start_up(args):
+        try:
+            args.interrupts.handler(signal.SIGINT, None)         # Ctrl-C inside the extension's init
+        except KeyboardInterrupt:
+            raise ImportError("initialization failed") from None
+
+    args = Args()
+    args.interrupts = _Interrupts()
+    assert _guarded(start_up, args) == 1
+    assert capsys.readouterr().err.strip() == "boomsim: interrupted before the run started; nothing written"
+
+    def fault(args):
+        raise ImportError("a real fault")
+
+    args.interrupts = _Interrupts()
+    assert _guarded(fault, args) == 3                           # no interrupt: still boomsim's own fault
 
 
 def test_compare_stops_at_ctrl_c_and_reports_no_saving_against_unfinished_runs(tmp_path):
@@ -213,7 +257,7 @@ def test_compare_stops_at_ctrl_c_and_reports_no_saving_against_unfinished_runs(t
     proc = _start(["compare", str(PAPER), "--out", str(out), "--quiet", "--controllers", "pv-arc,4way-arc,pid",
                    "--set", "run.duration=3000.0", "--set", "run.record_rate=10.0", "--set", "run.visual_rate=1.0"],
                   tmp_path)
-    _wait_running(proc, out / "pv-arc")
+    wait_running(proc, out / "pv-arc")
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
     assert proc.returncode == 1, err

@@ -71,6 +71,7 @@ class _Interrupts:
     def __init__(self):
         self.phase = "raise"
         self.fired = False           # an interrupt came: the command stops after the files it owes
+        self.raised = False          # ... and was raised as a KeyboardInterrupt (before a run)
         self.previous = {}
 
     def handler(self, signum, frame):
@@ -82,11 +83,13 @@ class _Interrupts:
                 self.phase = "pending"
                 return
             self.phase = "hold"
+            self.raised = True
             raise KeyboardInterrupt
 
     def running(self) -> None:
         if self.phase == "pending":         # interrupted during start-up: the run does not start
             self.phase = "hold"
+            self.raised = True
             raise KeyboardInterrupt
         self.phase = "flag"
 
@@ -121,14 +124,19 @@ def main(argv: list[str] | None = None) -> int:
 _INTERRUPTED_AT_START = False
 
 
-def _guarded(fn, args) -> int:
+def _interrupted_at_start() -> int:
     global _INTERRUPTED_AT_START
+    _INTERRUPTED_AT_START = True
+    print("boomsim: interrupted before the run started; nothing written", file=sys.stderr)
+    return 1
+
+
+def _guarded(fn, args) -> int:
+    interrupts = getattr(args, "interrupts", None)
     try:
         return fn(args)
     except KeyboardInterrupt:
-        _INTERRUPTED_AT_START = True
-        print("boomsim: interrupted before the run started; nothing written", file=sys.stderr)
-        return 1
+        return _interrupted_at_start()
     except InputError as exc:
         print(f"boomsim: error: {exc}", file=sys.stderr)
         return 2
@@ -138,6 +146,10 @@ def _guarded(fn, args) -> int:
         os.dup2(devnull, sys.stdout.fileno())
         return 1
     except Exception as exc:
+        if interrupts is not None and interrupts.raised:
+            # the KeyboardInterrupt landed inside an extension's initialisation (`import mujoco`), which
+            # turned it into its own error ("ImportError: initialization failed"): it is the interrupt
+            return _interrupted_at_start()
         # a fault of boomsim's, not of the input: one line (BOOMSIM_DEBUG=1 shows the traceback), exit 3
         if os.environ.get("BOOMSIM_DEBUG"):
             raise
