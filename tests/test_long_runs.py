@@ -42,6 +42,7 @@ def test_streamed_and_kept_runs_give_the_same_numbers(tmp_path):
     assert len(sig["time_s"]) == 6001 > ROW_CAPACITY
 
 
+@pytest.mark.slow
 def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
     """120 cycles of the three joints (out and back, then a 22 s hold): the energy balance closes, the hold
     and tracking errors of the last ten cycles are those of the first ten, the estimates settle and stay
@@ -82,6 +83,7 @@ def test_an_hour_of_work_cycles_does_not_drift(tmp_path):
             assert 0.5 <= s[f"ctrl.{j}.flow_gain_v{k}"][-1] <= 1.5
 
 
+@pytest.mark.slow
 def test_a_600_s_hold_does_not_move_the_estimates():
     """Issue 8: beta_hat fell from 703 to 485 MPa (true 750) over a 600 s hold; the estimator now uses only
     samples whose regressor carries flow (controllers/hydraulic_estimator.py, EXCITATION)."""
@@ -97,14 +99,17 @@ def test_a_600_s_hold_does_not_move_the_estimates():
         assert abs(g[-1] - g[i10]) < 0.01, k
 
 
+@pytest.mark.slow
 def test_a_killed_run_leaves_readable_partial_files(tmp_path):
     out = tmp_path / "out"
     proc = subprocess.Popen([sys.executable, "-m", "boomsim.cli", "run", str(PAPER), "--out", str(out), "--quiet",
                              "--set", "run.duration=3000.0"], cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE)
-    deadline = time.monotonic() + 120
+    # long enough for a cold numba cache on a loaded machine (every kernel compiled first: minutes)
+    deadline = time.monotonic() + 900
     partial = out / "signals.partial.arrow"
     while time.monotonic() < deadline and (not partial.exists() or partial.stat().st_size < 2_000_000):
+        assert proc.poll() is None, proc.communicate()[1][-2000:]
         time.sleep(0.05)
     proc.send_signal(signal.SIGKILL)
     proc.communicate(timeout=60)

@@ -238,3 +238,25 @@ def test_hose_compliance_softens_the_chamber_as_a_series_spring():
     assert w_measured < 0.95 * rigid                                  # the hoses are what moved it
     e = r.summary["energy"]
     assert abs(e["balance_residual"]) < 1e-8                         # the swelling is booked as storage
+
+
+def test_a_load_sensing_pump_holds_the_fed_chamber_plus_its_margin():
+    """A load-sensing pump sets its pressure at the highest pressure fed from the supply at the last step (the
+    chamber valve 2 or valve 4 opens onto) plus its margin, or its stand-by pressure if higher: raising the
+    boom (valves 2 and 5) the load-sensing line reads the head, lowering it (valves 4 and 1) the rod end; the
+    pump delivers none above that setting, full flow a regulation band below it, and in proportion between."""
+    r = run("open_loop_boom_raise_lower", 'hydraulics.supply.kind="load_sensing"')
+    sup = r.scenario.hydraulics.supply
+    t, p_s, p_ls = r.column("time_s"), r.column("supply.p_Pa"), r.column("supply.p_ls_Pa")
+    for window, chamber, valve in (((1.0, 2.4), "p_head_Pa", "x_v2"), ((4.0, 5.4), "p_rod_Pa", "x_v4")):
+        sel = (t > window[0]) & (t < window[1]) & (r.column(f"boom.{valve}") > 0.0)
+        assert np.count_nonzero(sel) > 1000, chamber
+        assert np.allclose(p_ls[sel], r.column(f"boom.{chamber}")[sel], rtol=1e-12), chamber
+        rows = np.nonzero(sel)[0]
+        setting = np.maximum(sup.ls_standby, p_ls[rows - 1] + sup.ls_margin)
+        gap = setting - p_s[rows]
+        q_pump = r.column("supply.q_pump_m3_s")[rows]
+        assert np.count_nonzero((q_pump > 0.0) & (q_pump < sup.max_flow)) > 100, chamber   # inside the band
+        # the compensator's law about that setting: none above it, full flow a band below
+        np.testing.assert_allclose(q_pump, sup.max_flow * np.clip(gap / sup.regulation_band, 0.0, 1.0),
+                                   rtol=1e-9, atol=1e-12, err_msg=chamber)
