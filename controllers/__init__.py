@@ -1,12 +1,17 @@
 """boomsim's controllers: the programmable-valve ARC stack and the baselines, behind one interface.
 
-See `controllers.base` for the interface. `make(name, params, info)` builds a controller from the registry
-or from an import path "package.module:ClassName" (a user's own controller sits beside ours that way).
+See `controllers.base` for the interface. `make(name, params, info)` builds a controller from the registry,
+from an import path "package.module:ClassName" or from a file "path/to/file.py:ClassName" (a user's own
+controller sits beside ours that way).
 """
 
 from __future__ import annotations
 
+import hashlib
 import importlib
+import importlib.util
+import sys
+from pathlib import Path
 
 from boomsim.errors import InputError
 from controllers.base import Controller, PlantInfo, SensorReadings
@@ -41,7 +46,9 @@ def make(name: str, params: dict, info: PlantInfo, task: dict | None = None) -> 
                 raise InputError(f"control.{name}.{key}", "set in [task]; give it once")
         params = {**(task or {}), **params}
     elif task:
-        raise InputError("task", f"the {name!r} controller takes no [task] table")
+        raise InputError("task", f"the {name!r} controller takes no [task] table; a controller that follows the "
+                         "scenario's trajectory declares it with the class attribute uses_task = True "
+                         "(docs/controllers.md)")
     try:
         return cls(params, info)
     except InputError:
@@ -56,15 +63,65 @@ def controller_class(name: str) -> type:
     return _resolve(name)
 
 
+def is_file_path(module: str) -> bool:
+    """A controller's module given as a file ("my_controller.py", "lab/ctl.py") rather than an import path."""
+    return module.endswith(".py") or "/" in module or "\\" in module
+
+
+def module_file(module: str) -> Path | None:
+    """The source file of a user's controller module (a file path, or an import path found on sys.path or in
+    the working directory), or None."""
+    if is_file_path(module):
+        path = Path(module).expanduser()
+        return path.resolve() if path.is_file() else None
+    try:
+        spec = importlib.util.find_spec(module)
+    except (ImportError, ValueError):
+        spec = None
+    if spec is None and (Path.cwd() / (module.replace(".", "/") + ".py")).is_file():
+        return Path.cwd() / (module.replace(".", "/") + ".py")
+    return Path(spec.origin) if spec is not None and spec.origin and Path(spec.origin).is_file() else None
+
+
+def _import(module: str):
+    """Import a user's controller module by import path (the working directory searched last, as `python`
+    would search it first) or by file path."""
+    if is_file_path(module):
+        path = Path(module).expanduser()
+        if not path.is_file():
+            raise FileNotFoundError(f"no such file: {path}")
+        key = "boomsim_user_controller_" + hashlib.sha256(str(path.resolve()).encode()).hexdigest()[:12]
+        if key in sys.modules:
+            return sys.modules[key]
+        spec = importlib.util.spec_from_file_location(key, path.resolve())
+        mod = importlib.util.module_from_spec(spec)
+        sys.modules[key] = mod
+        try:
+            spec.loader.exec_module(mod)
+        except BaseException:
+            del sys.modules[key]
+            raise
+        return mod
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        here = str(Path.cwd())
+        if exc.name != module.split(".")[0] or here in sys.path:
+            raise
+        sys.path.append(here)          # a module in the working directory, as `python -m` would find it
+        return importlib.import_module(module)
+
+
 def _resolve(name: str) -> type:
     if name in REGISTRY:
         return REGISTRY[name]
-    module, sep, attr = name.partition(":")
+    module, sep, attr = name.rpartition(":")
     if not sep or not module.strip() or not attr.strip():
         raise InputError("control.controller",
-                         f"got {name!r}; allowed: one of {', '.join(sorted(REGISTRY))} or 'package.module:Class'")
+                         f"got {name!r}; allowed: one of {', '.join(sorted(REGISTRY))}, 'package.module:Class' "
+                         "or 'path/to/file.py:Class'")
     try:
-        obj = importlib.import_module(module.strip())
+        obj = _import(module.strip())
     except Exception as exc:      # ImportError, SyntaxError or whatever the module raised on import
         msg = str(exc).splitlines()[0] if str(exc) else ""
         raise InputError("control.controller", f"cannot import {module.strip()!r}: {type(exc).__name__}: {msg}") from None

@@ -36,6 +36,8 @@ class ControllerPolicy:
         self.rows = np.array([base.cylinders.index(c) for c in base.active])
         self.tele = np.zeros(len(getattr(controller, "telemetry_names", ())))
         self._t = base.obs_slices["t"].start
+        if base.policy_name == "policy":            # unnamed: the episodes' summaries name the controller
+            base.policy_name = getattr(controller, "name", type(controller).__name__)
         controller.reset(base.plant_info)
 
     @classmethod

@@ -121,6 +121,7 @@ def test_divergence_stops_with_a_diagnostic_and_keeps_the_files(tmp_path, capsys
     assert len(read_signals(tmp_path / "signals.parquet")["time_s"]) >= 1
 
 
+@pytest.mark.slow
 def test_ctrl_c_leaves_a_valid_recording_marked_interrupted(tmp_path):
     env = dict(os.environ)
     proc = subprocess.Popen([sys.executable, "-m", "boomsim.cli", "run", str(GOOD), "--out", str(tmp_path),

@@ -2,7 +2,8 @@
 
     boomsim run SCENARIO.toml [--out DIR] [--set key=value ...] [--no-recording] [--quiet]
     boomsim check SCENARIO.toml [--set key=value ...]      validate only
-    boomsim compare SCENARIO.toml [--controllers a,b,c] [--out DIR]   one scenario, several controllers, report
+    boomsim compare SCENARIO.toml [--controllers a,b,c] [--out DIR] [--no-recording]   one scenario, several
+                                                           controllers, report (default runs/<name>/compare)
     boomsim report RUN_DIR [RUN_DIR ...] [--out DIR]       figures; a comparison for several runs
     boomsim sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--limit N] [--dry-run]
     boomsim sweep-report DIR                               redraw a sweep's figures from its results table
@@ -10,7 +11,7 @@
 Exit status: 0 completed (a sweep: every run has its row, whatever its status); 1 the run diverged or was
 interrupted (its files are still written; a sweep: interrupted, the finished runs are kept);
 2 bad input (one line on stderr naming the field and the allowed values); 3 a fault of boomsim's own (one
-line; BOOMSIM_DEBUG=1 shows the traceback).
+line; BOOMSIM_DEBUG=1 shows the traceback, BOOMSIM_DEBUG=0 or unset does not).
 """
 
 from __future__ import annotations
@@ -29,23 +30,27 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="boomsim", description="Hydraulic-arm co-simulation (MuJoCo + hydraulics).")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scenario and write recording.rrd, signals.parquet, summary.json")
-    run.add_argument("scenario", type=Path)
+    run.add_argument("scenario", type=Path, help="scenario file (TOML), e.g. scenarios/paper_boom_50lb.toml")
     run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario name>)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario field, e.g. --set plant.payload=45 (repeatable)")
     run.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     rep = sub.add_parser("report", help="figures of finished runs, and a comparison when several are given")
-    rep.add_argument("runs", type=Path, nargs="+", metavar="RUN_DIR")
+    rep.add_argument("runs", type=Path, nargs="+", metavar="RUN_DIR", help="folders of finished runs")
     rep.add_argument("--out", type=Path, default=None, help="where comparison.* go (default: the first run's parent)")
     cmp_ = sub.add_parser("compare", help="run one scenario with several controllers, then report")
-    cmp_.add_argument("scenario", type=Path)
-    cmp_.add_argument("--controllers", default="pv-arc,4way-arc,pid", help="comma-separated (default: %(default)s)")
-    cmp_.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario name>)")
-    cmp_.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    cmp_.add_argument("--quiet", action="store_true")
+    cmp_.add_argument("scenario", type=Path, help="scenario file (TOML)")
+    cmp_.add_argument("--controllers", default="pv-arc,4way-arc,pid",
+                      help="comma-separated registry names, module:Class or file.py:Class (default: %(default)s)")
+    cmp_.add_argument("--out", type=Path, default=None,
+                      help="output folder: one subfolder per controller (default runs/<scenario name>/compare)")
+    cmp_.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a scenario field for every controller's run (repeatable)")
+    cmp_.add_argument("--no-recording", action="store_true", help="skip each run's recording.rrd")
+    cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
     sw = sub.add_parser("sweep", help="run a sweep file: a scenario over axes, controllers and seeds")
-    sw.add_argument("sweep", type=Path)
+    sw.add_argument("sweep", type=Path, help="sweep file (TOML), e.g. sweeps/payload_0_100lb.toml")
     sw.add_argument("--out", type=Path, default=None, help="output folder (default runs/<sweep name>)")
     sw.add_argument("--workers", type=int, default=None,
                     help="local worker processes (default: one per core; 0: run in this process)")
@@ -55,10 +60,11 @@ def _parser() -> argparse.ArgumentParser:
     sw.add_argument("--dry-run", action="store_true", help="validate every run and list them; run nothing")
     sw.add_argument("--quiet", action="store_true", help="no progress bar")
     swr = sub.add_parser("sweep-report", help="redraw a sweep's figures and percentiles from results.parquet")
-    swr.add_argument("dir", type=Path, metavar="DIR")
+    swr.add_argument("dir", type=Path, metavar="DIR", help="a sweep's output folder (with results.parquet)")
     check = sub.add_parser("check", help="validate a scenario without running it")
-    check.add_argument("scenario", type=Path)
-    check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    check.add_argument("scenario", type=Path, help="scenario file (TOML)")
+    check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                       help="override a scenario field before validation (repeatable)")
     return p
 
 
@@ -151,12 +157,36 @@ def _guarded(fn, args) -> int:
             # turned it into its own error ("ImportError: initialization failed"): it is the interrupt
             return _interrupted_at_start()
         # a fault of boomsim's, not of the input: one line (BOOMSIM_DEBUG=1 shows the traceback), exit 3
-        if os.environ.get("BOOMSIM_DEBUG"):
+        if debug_enabled():
             raise
         detail = str(exc).splitlines()[0] if str(exc) else ""
         print(f"boomsim: internal error: {type(exc).__name__}: {detail} (please report it; BOOMSIM_DEBUG=1 shows "
               "the traceback)", file=sys.stderr)
         return 3
+
+
+def debug_enabled() -> bool:
+    """BOOMSIM_DEBUG set to anything but empty, 0, false, no or off: tracebacks instead of one line."""
+    return os.environ.get("BOOMSIM_DEBUG", "").strip().lower() not in ("", "0", "false", "no", "off")
+
+
+def controller_folders(names: list[str], instances) -> list[str]:
+    """A folder name per controller of a compare that every OS accepts: a registry name as it is, a user's
+    controller ("module:Class", "file.py:Class") by its `name` attribute (else its class name), reduced to
+    letters, digits, '.', '_' and '-'; repeated names get -2, -3, ..."""
+    import re
+
+    import controllers
+
+    out: list[str] = []
+    for name, ctl in zip(names, instances):
+        label = name if name in controllers.REGISTRY else str(getattr(ctl, "name", "") or type(ctl).__name__)
+        label = re.sub(r"[^A-Za-z0-9._-]+", "-", label).strip("-.") or "controller"
+        unique, k = label, 2
+        while unique in out:
+            unique, k = f"{label}-{k}", k + 1
+        out.append(unique)
+    return out
 
 
 def _dispatch(args) -> int:
@@ -221,6 +251,8 @@ def _report(runs: list[Path], out: Path | None) -> int:
         result = comparison(runs, out)
         for r in result["runs"]:
             saving = r.get("saving_percent", {}).get("4way-arc", {}).get("constant_pressure")
+            if r["controller"] == "4way-arc":
+                saving = None                   # the baseline against itself says nothing
             err = ", ".join(f"{j} {e:.4f}" for j, e in r["max_abs_error_rad"].items() if e is not None)
             print(f"{r['controller']:>9}: supply {r['supply_cp_J']:.0f} J (LS {r['supply_ls_J']:.0f} J), "
                   f"max error {err} rad" + (f", saving vs 4way-arc {saving:.1f}%" if saving is not None else ""))
@@ -237,11 +269,12 @@ def _compare(args) -> int:
         raise InputError("--controllers", f"got {args.controllers!r}; allowed: comma-separated controller names, "
                          "e.g. pv-arc,4way-arc,pid")
     sims = [Simulation(load_scenario(args.scenario, args.overrides + [f'control.controller="{c}"'])) for c in names]
-    out = args.out or Path("runs") / sims[0].scenario.name
+    out = args.out or Path("runs") / sims[0].scenario.name / "compare"
+    folders = controller_folders(names, [s.controller for s in sims])
     code, done = 0, []
-    for name, sim in zip(names, sims):
-        code = max(code, _run_and_write(sim, out / name, args.quiet, True, args.interrupts))
-        done.append(out / name)
+    for name, folder, sim in zip(names, folders, sims):
+        code = max(code, _run_and_write(sim, out / folder, args.quiet, not args.no_recording, args.interrupts))
+        done.append(out / folder)
         if args.interrupts.fired:           # interrupted: the runs not started are not started
             print(f"boomsim: compare stopped after {name}; not run: {', '.join(names[len(done):]) or 'none'}",
                   file=sys.stderr)

@@ -46,7 +46,8 @@ class OutputFolder:
     """A run's output folder, checked before the run starts and held (flock) while the run lives.
 
     `open()` raises a one-line InputError naming `--out` when the folder cannot be made or written, or when
-    another live boomsim run holds it; the lock dies with the process, so a killed run leaves no stale lock.
+    another live boomsim run holds it; the lock dies with the process, so a killed run leaves no stale lock,
+    and a run that ends removes the lock file.
     """
 
     def __init__(self, path: Path, where: str = "--out"):
@@ -82,6 +83,10 @@ class OutputFolder:
 
     def close(self) -> None:
         if self._fd is not None:
+            try:
+                os.unlink(self.path / LOCK_NAME)     # while still held: a finished folder keeps no lock file
+            except OSError:
+                pass
             os.close(self._fd)                       # releases the lock
             self._fd = None
 

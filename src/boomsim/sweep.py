@@ -401,16 +401,14 @@ def code_digest(controller_module: str = "") -> str:
     """Hash of the source that computes a run: every .py file of boomsim and controllers, and the module of
     a user's controller named by import path (`controller_key`). The version alone stays the same across
     commits, and a changed estimator must not find the old results 'finished' (computed once per process)."""
-    import importlib.util
-
     import boomsim
     import controllers
     h = hashlib.sha256()
     files = sorted(Path(boomsim.__file__).parent.rglob("*.py")) + sorted(Path(controllers.__file__).parent.rglob("*.py"))
     if controller_module:
-        spec = importlib.util.find_spec(controller_module)
-        if spec is not None and spec.origin and Path(spec.origin).is_file():
-            files.append(Path(spec.origin))
+        source = controllers.module_file(controller_module)
+        if source is not None:
+            files.append(source)
     for f in files:
         h.update(f.name.encode())
         h.update(f.read_bytes())
@@ -418,8 +416,8 @@ def code_digest(controller_module: str = "") -> str:
 
 
 def controller_key(controller: str) -> str:
-    """The module of a controller named "module:Class" (registry names: "")."""
-    return controller.partition(":")[0] if ":" in controller else ""
+    """The module of a controller named "module:Class" or "file.py:Class" (registry names: "")."""
+    return controller.rpartition(":")[0] if ":" in controller else ""
 
 
 def run_id(raw: dict, scenario) -> str:

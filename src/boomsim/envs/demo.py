@@ -63,7 +63,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     def make(name, **kw):
-        env = gym.make("BoomSim-v0", scenario=args.scenario, **kw)
+        # the episode's controller name in its summary.json: what `boomsim report` labels it by
+        env = gym.make("BoomSim-v0", scenario=args.scenario, policy_name=f"{name} policy", **kw)
         return RecordEpisodes(env, args.out / name) if args.out else env
 
     random_env = make("random")
