@@ -25,7 +25,7 @@ and each controller's own table, all optional:
                                                               # "tracking" (the paper's z2 / z3-driven laws)
 
 Gains may also be set per joint: `[control.pv-arc.gains.boom]`. The kernel is `controllers.arc_kernel`; the
-design and the derivation of what the paper omits are in `controllers/ARC_DERIVATION.md`.
+design and the derivation of what the paper omits are in `docs/arc-derivation.md`.
 """
 
 from __future__ import annotations
@@ -75,7 +75,7 @@ GAINS = {
     # errors up by 0-17 %. Without the regeneration exception the extended worst was 0.0356 rad
     "detune_motion_min": (J_OSCMOVE, "1", 0.7, 0.0, 1.0, "least loop-gain scale while the reference moves "
                                                            "(lowering by regeneration: 1)"),
-    # the velocity in the working chamber's flow A xdot (ARC_DERIVATION.md sec. 3; the four-way ARC's (A1^2/V1 +
+    # the velocity in the working chamber's flow A xdot (docs/arc-derivation.md sec. 3; the four-way ARC's (A1^2/V1 +
     # A2^2/V2) xdot alike: on its spool base set 0.0081 / 0.037 -> 0.0083 / 0.017 rad). Measured (pv-arc,
     # 200 plants each, 95th percentile / worst error): three-joint sweep 1 (the paper's) 0.014 / 0.030 swing,
     # 0.024 / 0.044 boom, 0.026 / 0.044 stick rad, 8 plants above 30 W at rest; 0.7 0.011 / 0.030, 0.0083 /

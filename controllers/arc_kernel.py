@@ -1,7 +1,7 @@
 """Compiled core of the ARC controllers and the PID baseline (one kernel, three kinds).
 
 Per joint and per sample (dt = the control period), in this order; the derivation is in
-`controllers/ARC_DERIVATION.md`:
+`docs/arc-derivation.md`:
 
 1. reference q_d, qdot_d, qddot_d: quintic point-to-point segments;
 2. velocity from the encoder: a second-order state-variable filter (w_f, zeta_f) on the measured angle;
@@ -490,13 +490,13 @@ def controller_step(t, sensors, state, params, volts, tele):
             if jp[J_EST] == EST_PREDICTION:
                 _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
             continue
-        # T_n's rate per unit inertia, as k2's (ARC_DERIVATION.md sec. 2): with a fixed N m/rad rate the loop
+        # T_n's rate per unit inertia, as k2's (docs/arc-derivation.md sec. 2): with a fixed N m/rad rate the loop
         # z2 -> T_n had its corner at sqrt(gamma / M), 38 rad/s at damping 0.33 on an empty stick (M 6.9 kg m^2)
         # against 13 rad/s on the boom, and the light stick oscillated at 5 Hz until the shared pump ran dry
         st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * m_tot * z2, jp[J_DMIN]), jp[J_DMAX])
         if jp[J_GF] > 0.0:
             # A_f on its regressor S_f (Yao, Bu, Reedy and Chiu 2000), at T_n's rate per unit inertia: F_d holds
-            # F_c S_f, so dF_d/dF_c = S_f, and the law is T_n's mapped through 1/r (ARC_DERIVATION.md sec. 2)
+            # F_c S_f, so dF_d/dF_c = S_f, and the law is T_n's mapped through 1/r (docs/arc-derivation.md sec. 2)
             s_f = math.tanh(r * qd_dot / jp[J_FCV])
             st[S_FC] = min(max(st[S_FC] - dt * jp[J_GF] * m_tot * z2 * s_f / r, 0.0), jp[J_FCMAX])
         z3 = force - f_d
@@ -530,7 +530,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         fdot_target = fdot_model + fdot_fb * beta / jp[J_B0]
         _report(te, jp, vp, st, beta, f_d, force, lam)
         te[T_MODE] = 0.0
-        # the velocity in the working flow A xdot (ARC_DERIVATION.md sec. 3, beyond the paper; pv-arc and the
+        # the velocity in the working flow A xdot (docs/arc-derivation.md sec. 3, beyond the paper; pv-arc and the
         # four-way ARC alike): a share flow_velocity_blend of the measured, the rest the reference velocity
         # qr_dot of eq. 22. With the measured velocity alone a relative flow error eps of the valves becomes an
         # acceleration error eps rho (k2 + ks2) xdot, rho = omega_h^2 / ((k3 + ks3)(k2 + ks2)), ~4-8 on the
@@ -759,7 +759,7 @@ def _filtered_acceleration(we, st, q_now):
 @njit(cache=True)
 def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torque, m0, g0, le2, lg, first):
     """Payload rate [kg/s] from the prediction error of the joint's own dynamics (indirect estimation;
-    ARC_DERIVATION.md sec. 2). Both sides of M qddot + G = r F + T, filtered by H = we^2 / (s + we)^2:
+    docs/arc-derivation.md sec. 2). Both sides of M qddot + G = r F + T, filtered by H = we^2 / (s + we)^2:
 
         H[rF - G0] - M0 H[qddot] - M23_0 H[qddot_p] = m (le2 H[qddot] + H[g lg] + m23_1 H[qddot_p])
 
@@ -791,7 +791,7 @@ def _prediction_error_step(jp, rb, params, state, sensors, n, i, joint, q, torqu
 
 @njit(cache=True)
 def _tracking_beta(jp, st, beta, psi, z3, dt):
-    """The paper's gradient law for theta_3: beta_hat' = Proj(gamma_b psi z3) (ARC_DERIVATION.md sec. 3)."""
+    """The paper's gradient law for theta_3: beta_hat' = Proj(gamma_b psi z3) (docs/arc-derivation.md sec. 3)."""
     st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
 
 

@@ -2,7 +2,7 @@
 exact zero-order-hold discretisation at the control period, and one compiled step of it.
 
 Used for the encoder's velocity (controllers.arc_kernel, step 2), the payload estimator's regressors
-(ARC_DERIVATION.md sec. 2) and the hydraulic estimator's (controllers.hydraulic_estimator). Exact
+(docs/arc-derivation.md sec. 2) and the hydraulic estimator's (controllers.hydraulic_estimator). Exact
 discretisation keeps it stable at any w dt (explicit Euler diverges past w dt ~ 1).
 """
 

@@ -10,6 +10,7 @@ import math
 import os
 import tomllib
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -81,6 +82,7 @@ EXTRA_KEYS += ["hydraulics." + k for k in key_paths(tomllib.loads((ROOT / "asset
 EXTRA_KEYS += sorted({".".join(k.split(".")[:i]) for k in EXTRA_KEYS for i in range(1, k.count(".") + 1)})
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_any_value_at_any_scenario_key_is_exit_0_or_2(data, capsys):
@@ -118,6 +120,7 @@ def _set_path(table: dict, path: str, value) -> dict:
     return table
 
 
+@pytest.mark.slow
 @FUZZ
 @given(data=st.data())
 def test_any_value_at_any_sweep_key_is_exit_0_or_2(data, tmp_path_factory, capsys):

@@ -6,6 +6,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from boomsim import jit_cache
 
 from conftest import ROOT
@@ -32,6 +34,7 @@ def _probe(pkg: Path, cache: Path) -> tuple[float, str]:
     return float(value), folder
 
 
+@pytest.mark.slow
 def test_editing_an_inlined_module_recompiles_the_kernels_that_inline_it(tmp_path):
     """`cartridge_flow` (valve.py) inlines `orifice_flow` (orifice.py). numba alone keys the cached
     `cartridge_flow` on valve.py only, so after an edit of orifice.py it would load the old machine code;

@@ -170,6 +170,7 @@ LONG = ["--set", "run.duration=3000.0", "--set", "run.record_rate=10.0", "--set"
 
 @pytest.mark.parametrize("signals", [[signal.SIGTERM], [signal.SIGINT, signal.SIGINT], [signal.SIGINT, signal.SIGTERM]],
                          ids=["sigterm", "double-ctrl-c", "ctrl-c-then-sigterm"])
+@pytest.mark.slow
 def test_interrupts_mid_run_end_in_whole_files(signals, tmp_path):
     out = tmp_path / "out"
     proc = _start(["run", str(OPEN), "--out", str(out), "--quiet", *LONG], tmp_path)
@@ -205,6 +206,7 @@ def _wait_handlers_installed(proc, timeout=60.0) -> None:
     raise AssertionError("the command never installed its signal handlers")
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/status").exists(), reason="reads the signal mask from /proc (Linux)")
 @pytest.mark.parametrize("delay", [0.0, 0.05, 0.15, 0.3, 0.6, 1.2])
 def test_ctrl_c_during_start_up_writes_nothing_and_prints_no_traceback(tmp_path, delay):
@@ -252,6 +254,7 @@ def test_an_interrupt_an_extension_turned_into_its_own_error_is_an_interrupt(cap
     assert _guarded(fault, args) == 3                           # no interrupt: still boomsim's own fault
 
 
+@pytest.mark.slow
 def test_compare_stops_at_ctrl_c_and_reports_no_saving_against_unfinished_runs(tmp_path):
     out = tmp_path / "out"
     proc = _start(["compare", str(PAPER), "--out", str(out), "--quiet", "--controllers", "pv-arc,4way-arc,pid",

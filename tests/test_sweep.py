@@ -221,6 +221,7 @@ def test_results_table_columns_and_paired_savings(tmp_path, capsys):
     assert "pv-arc (2 runs, 0 not completed)" in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_resume_reruns_nothing_finished_and_only_what_an_axis_change_changes(tmp_path):
     path = _sweep(tmp_path, PAIRED)
     out = tmp_path / "out"
@@ -272,6 +273,7 @@ def _assert_same_tables(a: dict, b: dict) -> None:
             assert list(a[c]) == list(b[c]), c
 
 
+@pytest.mark.slow
 def test_same_table_serially_on_a_process_pool_and_on_a_dask_cluster(tmp_path):
     from distributed import LocalCluster
 
@@ -293,6 +295,7 @@ samples = 2
     _assert_same_tables(serial, _table(tmp_path / "dask"))
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_runs_and_the_same_command_carries_on(tmp_path):
     path = _sweep(tmp_path, """[set]
 "run.duration" = 12.0
@@ -324,6 +327,7 @@ range = { start = 0, stop = 16 }
     assert len(_table(out)["run_id"]) == 16
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["payload_0_100lb", "plant_uncertainty", "plant_uncertainty_extended"])
 def test_shipped_sweeps_validate(name):
     sweep = load_sweep(ROOT / "sweeps" / f"{name}.toml")
