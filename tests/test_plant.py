@@ -260,3 +260,18 @@ def test_a_load_sensing_pump_holds_the_fed_chamber_plus_its_margin():
         # the compensator's law about that setting: none above it, full flow a band below
         np.testing.assert_allclose(q_pump, sup.max_flow * np.clip(gap / sup.regulation_band, 0.0, 1.0),
                                    rtol=1e-9, atol=1e-12, err_msg=chamber)
+
+
+def test_the_scripted_tip_force_is_linear_between_its_points():
+    """plant.tip_force: linear between the points, zero before the first, held after the last, as the
+    scenario reference says (cosim._tip_force writes the force part of MuJoCo's xfrc_applied row)."""
+    from boomsim.cosim import _tip_force
+    points = np.array([[0.5, 0.0, 0.0, 0.0], [1.5, 100.0, 0.0, -50.0], [2.5, 100.0, 0.0, -50.0],
+                       [3.0, -20.0, 10.0, 0.0]])
+    xfrc = np.full(6, 7.0)
+    for t, expected in ((0.2, (0.0, 0.0, 0.0)), (0.5, (0.0, 0.0, 0.0)), (1.0, (50.0, 0.0, -25.0)),
+                        (1.5, (100.0, 0.0, -50.0)), (2.0, (100.0, 0.0, -50.0)), (2.75, (40.0, 5.0, -25.0)),
+                        (9.0, (-20.0, 10.0, 0.0))):
+        _tip_force(points, t, xfrc)
+        np.testing.assert_allclose(xfrc[:3], expected, atol=1e-12, err_msg=str(t))
+        assert np.all(xfrc[3:] == 7.0)                       # the torque part is left alone

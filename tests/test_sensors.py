@@ -49,6 +49,21 @@ def test_pressure_noise_has_the_set_standard_deviation_and_no_bias():
     assert np.array_equal(clean[:, n], r0.column(f"{r0.plant.names[0]}.p_head_Pa"))   # no noise: the plant's
 
 
+def test_every_transducer_has_noise_of_its_own():
+    """Each pressure transducer (head and rod of each cylinder, the supply) draws its own noise: the errors
+    of any two are uncorrelated (2001 samples: |r| < 0.1 at 4.5 standard errors), each of the set size."""
+    std = 2.0e4
+    sensed, r = _readings(f"sensors.pressure_noise={std}")
+    n = len(r.plant.names)
+    truth = [r.column(f"{c}.p_head_Pa") for c in r.plant.names] + [r.column(f"{c}.p_rod_Pa") for c in r.plant.names]
+    truth.append(r.column("supply.p_Pa"))
+    errors = np.array([sensed[:, n + k] - truth[k] for k in range(2 * n + 1)])
+    assert np.allclose(np.std(errors, axis=1), std, rtol=0.06)
+    corr = np.corrcoef(errors)
+    off_diagonal = corr[~np.eye(len(corr), dtype=bool)]
+    assert np.max(np.abs(off_diagonal)) < 0.1, np.max(np.abs(off_diagonal))
+
+
 def test_encoder_quantisation_rounds_to_the_nearest_step():
     res = 1.0e-3
     sensed, r = _readings(f"sensors.angle_resolution={res}")
