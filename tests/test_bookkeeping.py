@@ -88,3 +88,25 @@ def test_the_percentile_table_reads_percent_not_fractions(tmp_path):
     saving = row["saving_vs.b.constant_pressure_percent"]
     assert saving == {"median": 50.5, "p95": pytest.approx(5.95), "worst": 1.0}
     assert row["runs"] == 100 and row["not_completed"] == 0
+
+
+def test_time_in_each_mode_and_its_supply_energy_are_the_recorded_rows(tour):
+    """summary joints.<j>.time_in_mode_s: the rows in each mode times the row period (they add up to the
+    run), and supply_cp_by_mode_J: (p_s - p_t)(Q_v2 + Q_v4) summed over those rows, keyed by mode name."""
+    from controllers.arc import MODE_NAMES
+    s = tour.summary
+    dt, pt = s["plant_dt_s"], tour.scenario.hydraulics.fluid.tank_pressure
+    checked = 0
+    for joint, entry in s["joints"].items():
+        if "time_in_mode_s" not in entry:
+            continue
+        mode = tour.column(f"ctrl.{joint}.mode").astype(int)
+        draw = (tour.column("supply.p_Pa") - pt) * (tour.column(f"{joint}.q_v2_m3_s") + tour.column(f"{joint}.q_v4_m3_s"))
+        assert sum(entry["time_in_mode_s"].values()) == pytest.approx(len(mode) * dt, rel=1e-12)
+        for k in np.unique(mode):
+            name = MODE_NAMES[k]
+            assert entry["time_in_mode_s"][name] == pytest.approx(np.count_nonzero(mode == k) * dt, rel=1e-12)
+            assert entry["supply_cp_by_mode_J"][name] == pytest.approx(np.sum(draw[mode == k]) * dt, rel=1e-9,
+                                                                       abs=1e-9)
+        checked += 1
+    assert checked >= 2

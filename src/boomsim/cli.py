@@ -292,10 +292,15 @@ def _sweep(args) -> int:
     if args.limit is not None and args.limit < 1:
         raise InputError("--limit", f"got {args.limit}; allowed: 1 or more")
     sweep = load_sweep(args.sweep)
-    t0 = time.perf_counter()
-    runs = expand(sweep)                          # every run validated before any starts
-    validated_in = time.perf_counter() - t0
     out = args.out or Path("runs") / sweep.name
+    t0 = time.perf_counter()
+    if args.limit is None:
+        runs = expand(sweep)                      # every run validated before any starts
+    else:                                         # only the runs --limit will start are built
+        from boomsim.sweep import _finished, validate_runs
+        runs = expand(sweep, validate=False)
+        validate_runs(sweep, [r for r in runs if _finished(out, r, sweep) is None][:args.limit])
+    validated_in = time.perf_counter() - t0
     samples = len({r.sample for r in runs})
     controllers = list(dict.fromkeys(r.controller for r in runs))
     print(f"{sweep.name}: {len(runs)} runs = {samples} plant samples x {len(controllers)} controllers "

@@ -188,14 +188,10 @@ def effective_masses(pm: PlantModel, data: mujoco.MjData) -> np.ndarray:
     """Mass [kg] each cylinder sees at the current pose: 1 / (J M^-1 J^T), J the tendon Jacobian."""
     m = pm.model
     mujoco.mj_forward(m, data)
-    out = np.empty(len(pm.cylinders))
-    jac = tendon_jacobian(m, data)
-    for i, tid in enumerate(pm.tendon_ids):
-        j = jac[tid].copy()
-        minv_j = np.zeros(m.nv)
-        mujoco.mj_solveM(m, data, minv_j.reshape(1, -1), j.reshape(1, -1))
-        out[i] = 1.0 / float(j @ minv_j)
-    return out
+    jac = np.ascontiguousarray(tendon_jacobian(m, data)[pm.tendon_ids])
+    minv_jt = np.zeros_like(jac)
+    mujoco.mj_solveM(m, data, minv_jt, jac)             # every cylinder's M^-1 J^T in one call
+    return 1.0 / np.einsum("ij,ij->i", jac, minv_jt)
 
 
 def least_effective_masses(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder],
@@ -236,6 +232,23 @@ def least_effective_masses(pm: PlantModel, data: mujoco.MjData, cylinders: dict[
     return least
 
 
+_LEAST_MASSES: dict[bytes, np.ndarray] = {}
+
+
+def _least_masses_cached(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder]) -> np.ndarray:
+    """`least_effective_masses`, remembered by what it depends on (the bodies' inertial data, the joints'
+    ranges, the pose and the cylinders' strokes): a sweep builds the same plant once per controller."""
+    m = pm.model
+    key = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (
+        m.body_mass, m.body_inertia, m.body_ipos, m.body_iquat, m.body_pos, m.body_quat, m.jnt_range,
+        m.site_pos, data.qpos, [[cylinders[c].closed_length, cylinders[c].stroke] for c in pm.cylinders]))
+    if key not in _LEAST_MASSES:
+        if len(_LEAST_MASSES) > 256:
+            _LEAST_MASSES.clear()
+        _LEAST_MASSES[key] = least_effective_masses(pm, data, cylinders)
+    return _LEAST_MASSES[key].copy()
+
+
 def check_step_size(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder], bulk_modulus: float,
                     dt: float) -> None:
     """Reject a plant step too coarse for the explicit hydraulic-mechanical coupling (see network doc).
@@ -244,7 +257,7 @@ def check_step_size(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cy
     over the workspace (the least effective mass, `least_effective_masses`), and the friction slope at its
     steepest (zero velocity); both must satisfy w_h dt <= 1 and c dt / M <= 1.
     """
-    masses = least_effective_masses(pm, data, cylinders)
+    masses = _least_masses_cached(pm, data, cylinders)
     for name, mass in zip(pm.cylinders, masses):
         cyl = cylinders[name]
         w_h = max(cyl.natural_frequency(0.0, mass, bulk_modulus), cyl.natural_frequency(cyl.stroke, mass, bulk_modulus))

@@ -10,6 +10,7 @@ one-line `InputError`s that name the field and the allowed range.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import typing
 from typing import Any, Mapping
@@ -97,6 +98,12 @@ def _check_int(value: int | float, meta: Mapping[str, Any], where: str) -> int:
     return value
 
 
+@functools.cache
+def _type_hints(cls: type) -> dict:
+    # resolving the string annotations is most of a scenario's validation (600 runs of a sweep: 9 of 27 s)
+    return typing.get_type_hints(cls)
+
+
 def build(cls: type, table: Mapping[str, Any] | None, where: str, **fixed: Any) -> Any:
     """Build the dataclass `cls` from a TOML table, validating every field (see module doc)."""
     if table is None:
@@ -104,7 +111,7 @@ def build(cls: type, table: Mapping[str, Any] | None, where: str, **fixed: Any) 
     if not isinstance(table, Mapping):
         raise InputError(where, f"expected a table, got {table!r}")
     table = dict(table)
-    hints = typing.get_type_hints(cls)
+    hints = _type_hints(cls)
     names = {f.name for f in dataclasses.fields(cls)}
     for key in table:
         if key not in names or key in fixed:

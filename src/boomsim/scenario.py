@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import functools
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -139,13 +140,20 @@ def read_toml(path: Path, where: str) -> dict:
     if not path.is_file():
         raise InputError(where, f"file not found: {path}")
     try:
-        return tomllib.loads(path.read_text())
+        stat = path.stat()
+        return copy.deepcopy(_parsed(str(path), stat.st_mtime_ns, stat.st_size))
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(path), f"not valid TOML: {exc}") from None
     except UnicodeDecodeError:
         raise InputError(str(path), "not a text file") from None
     except OSError as exc:
         raise InputError(str(path), f"cannot read the file: {exc.strerror or exc}") from None
+
+
+@functools.lru_cache(maxsize=64)
+def _parsed(path: str, mtime_ns: int, size: int) -> dict:
+    # keyed by the file's stamp: a sweep reads the model's hydraulics file once per run (400 parses, 4 s)
+    return tomllib.loads(Path(path).read_text())
 
 
 def apply_override(raw: dict, assignment: str) -> None:

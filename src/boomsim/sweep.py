@@ -430,10 +430,24 @@ def run_id(raw: dict, scenario) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
+def single_threaded_blas():
+    """Limit numpy's BLAS and any OpenMP pool in this process to one thread (a context manager; as a plain
+    call, for the rest of the process). A run's linear algebra is on 3x3 to 7x7 matrices, where a pool's
+    threads only wait for each other, and two sweep workers with a pool each oversubscribe two cores:
+    validating the 600 runs of plant_uncertainty.toml took 76 s with the pool and 38 s without, on a
+    loaded 2-core machine (measured)."""
+    from threadpoolctl import threadpool_limits
+    return threadpool_limits(limits=1)
+
+
 def expand(sweep: Sweep, validate: bool = True) -> list[RunSpec]:
     """Every run of the sweep, in order (plant samples in axis order, controllers innermost), each scenario
     validated (and, with `validate`, its plant and controller built) before anything runs."""
-    from boomsim.cosim import Simulation
+    with single_threaded_blas():
+        return _expand(sweep, validate)
+
+
+def _expand(sweep: Sweep, validate: bool) -> list[RunSpec]:
     from boomsim.scenario import read_toml, set_value
 
     base_raw = read_toml(sweep.scenario_path, "scenario")
@@ -472,13 +486,28 @@ def expand(sweep: Sweep, validate: bool = True) -> list[RunSpec]:
             spec = RunSpec(index=len(runs), sample=sample, controller=c, values=dict(values),
                            axis_values=dict(axis_values), raw=r, run_id=run_id(r, scenario))
             if validate and spec.run_id not in built:
-                try:
-                    Simulation(scenario)        # the plant and the controller check what the file cannot
-                except InputError as exc:
-                    raise InputError(where, str(exc)) from None
+                _build(scenario, where)
                 built[spec.run_id] = True
             runs.append(spec)
     return runs
+
+
+def _build(scenario, where: str) -> None:
+    from boomsim.cosim import Simulation
+    try:
+        Simulation(scenario)        # the plant and the controller check what the file cannot
+    except InputError as exc:
+        raise InputError(where, str(exc)) from None
+
+
+def validate_runs(sweep: Sweep, runs: list[RunSpec]) -> None:
+    """Build the plant and controller of each of `runs` (from `expand(sweep, validate=False)`): what
+    `expand` does for every run, for the runs a `--limit` will start."""
+    with single_threaded_blas():
+        for spec in {r.run_id: r for r in runs}.values():
+            _build(_validated(spec.raw, sweep.scenario_path, _describe(spec.sample, spec.controller,
+                                                                       spec.axis_values)), _describe(
+                spec.sample, spec.controller, spec.axis_values))
 
 
 class UncertaintySet:
@@ -564,6 +593,8 @@ def execute(task: dict) -> dict:
 
     source = Path(task["source"])
     if _WORKER["startup_s"] is None:
+        if _WORKER.get("blas") is None:
+            _WORKER["blas"] = single_threaded_blas()        # for the worker's life (see single_threaded_blas)
         _WORKER["startup_s"] = _warm_up(task["raw"], source)
     startup = None
     if not _WORKER["reported"]:
