@@ -339,3 +339,17 @@ def test_shipped_sweeps_validate(name):
     assert len({r.run_id for r in runs}) == len(runs)
     if name == "payload_0_100lb":
         assert sorted({r.values["plant.payload"] for r in runs}) == pytest.approx(list(np.linspace(0, 45.36, 10)))
+
+
+def test_a_run_folder_counts_as_finished_only_for_its_own_run(tmp_path):
+    """Resume reads a run's summary.json only when its recorded run id is the run's own and its status is
+    final: a folder's summary of another run (copied, or an id's collision) is not taken for this one."""
+    from boomsim.sweep import _finished, _run_dir
+    sweep = load_sweep(_sweep(tmp_path, PAIRED))
+    run = expand(sweep, validate=False)[0]
+    folder = _run_dir(tmp_path / "out", run)
+    folder.mkdir(parents=True)
+    for recorded, status, finished in ((run.run_id, "completed", True), ("0123456789abcdef", "completed", False),
+                                       (run.run_id, "interrupted", False), (run.run_id, "diverged", True)):
+        (folder / "summary.json").write_text(json.dumps({"status": status, "sweep": {"run_id": recorded}}))
+        assert (_finished(tmp_path / "out", run, sweep) is not None) == finished, (recorded, status)
