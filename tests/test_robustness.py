@@ -315,3 +315,16 @@ def test_ctrl_c_inside_numbas_compiler_callback_stops_the_run_before_it_starts()
     it = _Interrupts()
     with pytest.raises(KeyboardInterrupt):                    # anywhere else at start-up: at once
         it.handler(signal.SIGINT, types.SimpleNamespace(f_code=types.SimpleNamespace(co_filename="cli.py")))
+
+
+@pytest.mark.parametrize("command", ["run", "compare", "sweep", "report"])
+def test_an_empty_out_is_refused_not_taken_for_the_current_folder(command, tmp_path, capsys, monkeypatch):
+    """`--out ''` is bad input naming --out (Path('') is '.': a run would have replaced the files of the
+    folder the user stands in), refused before anything is built or written."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "summary.json").write_text("the user's own")
+    target = {"run": str(OPEN), "compare": str(OPEN), "sweep": str(ROOT / "sweeps" / "payload_0_100lb.toml"),
+              "report": str(tmp_path)}[command]
+    code = main([command, target, "--out", ""])
+    assert_input_error(code, capsys, "--out")
+    assert (tmp_path / "summary.json").read_text() == "the user's own"

@@ -150,6 +150,15 @@ BAD_SWEEPS = [
     ("[options]\ntime_limit = 0\n", "options.time_limit"),
     ("[set]\n\"run.dt\" = 0.5\n", "run.dt"),
     ("[set]\ncontrollers = [\"pid\"]\n", "set: controllers"),
+    # draws that cannot be served: an unbounded redraw, an overflow, a range wider than a float
+    ("[axes.a]\nkey = \"plant.payload\"\nnormal = { mean = 0.5, std = 1e300, low = 0, high = 1 }\nsamples = 3\n",
+     "axes.a.normal.std"),
+    ("[axes.a]\nkey = \"plant.payload\"\nlognormal = { median = 1, sigma = 1e300 }\nsamples = 3\n",
+     "axes.a.lognormal.sigma"),
+    ("[axes.a]\nkey = \"plant.payload\"\nuniform = { low = -1e308, high = 1e308 }\nsamples = 3\n",
+     "axes.a.uniform"),
+    ("controllers = [\"pv-arc\"]\nbaselines = [\"4way-arc\"]\n", "baselines"),
+    ("baselines = [\"pid\"]\n", "baselines"),
 ]
 
 
@@ -161,6 +170,8 @@ def test_bad_sweep_is_one_line_naming_the_field_before_anything_runs(body, field
 
 
 def test_bad_sweep_name_and_missing_scenario(tmp_path, capsys):
+    (tmp_path / "c.toml").write_text(f'name = "   "\nscenario = "{PAPER}"\n')
+    assert main(["sweep", str(tmp_path / "c.toml")]) == 2 and "name" in capsys.readouterr().err
     (tmp_path / "a.toml").write_text(f'name = "../up"\nscenario = "{PAPER}"\n')
     (tmp_path / "b.toml").write_text('name = "b"\nscenario = "nowhere.toml"\n')
     assert main(["sweep", str(tmp_path / "a.toml")]) == 2

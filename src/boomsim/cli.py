@@ -26,24 +26,38 @@ from pathlib import Path
 from boomsim.errors import InputError
 
 
+class _EmptyPath(Path().__class__):
+    """An --out given as '' (kept apart from '.', which Path('') would silently become)."""
+
+
+def _out_path(value: str) -> Path:
+    return _EmptyPath(".") if not value.strip() else Path(value)
+
+
+def _checked_out(out: Path | None) -> Path | None:
+    if isinstance(out, _EmptyPath):
+        raise InputError("--out", "got an empty path; allowed: a folder path (the current folder is '.')")
+    return out
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="boomsim", description="Hydraulic-arm co-simulation (MuJoCo + hydraulics).")
     sub = p.add_subparsers(dest="command", required=True)
     run = sub.add_parser("run", help="run a scenario and write recording.rrd, signals.parquet, summary.json")
     run.add_argument("scenario", type=Path, help="scenario file (TOML), e.g. scenarios/paper_boom_50lb.toml")
-    run.add_argument("--out", type=Path, default=None, help="output folder (default runs/<scenario name>)")
+    run.add_argument("--out", type=_out_path, default=None, help="output folder (default runs/<scenario name>)")
     run.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario field, e.g. --set plant.payload=45 (repeatable)")
     run.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     rep = sub.add_parser("report", help="figures of finished runs, and a comparison when several are given")
     rep.add_argument("runs", type=Path, nargs="+", metavar="RUN_DIR", help="folders of finished runs")
-    rep.add_argument("--out", type=Path, default=None, help="where comparison.* go (default: the first run's parent)")
+    rep.add_argument("--out", type=_out_path, default=None, help="where comparison.* go (default: the first run's parent)")
     cmp_ = sub.add_parser("compare", help="run one scenario with several controllers, then report")
     cmp_.add_argument("scenario", type=Path, help="scenario file (TOML)")
     cmp_.add_argument("--controllers", default="pv-arc,4way-arc,pid",
                       help="comma-separated registry names, module:Class or file.py:Class (default: %(default)s)")
-    cmp_.add_argument("--out", type=Path, default=None,
+    cmp_.add_argument("--out", type=_out_path, default=None,
                       help="output folder: one subfolder per controller (default runs/<scenario name>/compare)")
     cmp_.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                       help="override a scenario field for every controller's run (repeatable)")
@@ -51,7 +65,7 @@ def _parser() -> argparse.ArgumentParser:
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
     sw = sub.add_parser("sweep", help="run a sweep file: a scenario over axes, controllers and seeds")
     sw.add_argument("sweep", type=Path, help="sweep file (TOML), e.g. sweeps/payload_0_100lb.toml")
-    sw.add_argument("--out", type=Path, default=None, help="output folder (default runs/<sweep name>)")
+    sw.add_argument("--out", type=_out_path, default=None, help="output folder (default runs/<sweep name>)")
     sw.add_argument("--workers", type=int, default=None,
                     help="local worker processes (default: one per core; 0: run in this process)")
     sw.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -193,8 +207,9 @@ def _dispatch(args) -> int:
     from boomsim.cosim import Simulation
     from boomsim.scenario import load_scenario
 
+    _checked_out(getattr(args, "out", None))      # before anything is built or run
     if args.command == "report":
-        return _report(args.runs, args.out)
+        return _report(args.runs, _checked_out(args.out))
     if args.command == "compare":
         return _compare(args)
     if args.command == "sweep":
@@ -207,7 +222,7 @@ def _dispatch(args) -> int:
     if args.command == "check":
         print(f"{scenario.name}: ok ({scenario.kind}, {scenario.run.duration:g} s, controller {scenario.controller})")
         return 0
-    out = args.out or Path("runs") / scenario.name
+    out = _checked_out(args.out) or Path("runs") / scenario.name
     return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts)
 
 
@@ -269,7 +284,7 @@ def _compare(args) -> int:
         raise InputError("--controllers", f"got {args.controllers!r}; allowed: comma-separated controller names, "
                          "e.g. pv-arc,4way-arc,pid")
     sims = [Simulation(load_scenario(args.scenario, args.overrides + [f'control.controller="{c}"'])) for c in names]
-    out = args.out or Path("runs") / sims[0].scenario.name / "compare"
+    out = _checked_out(args.out) or Path("runs") / sims[0].scenario.name / "compare"
     folders = controller_folders(names, [s.controller for s in sims])
     code, done = 0, []
     for name, folder, sim in zip(names, folders, sims):
@@ -292,7 +307,7 @@ def _sweep(args) -> int:
     if args.limit is not None and args.limit < 1:
         raise InputError("--limit", f"got {args.limit}; allowed: 1 or more")
     sweep = load_sweep(args.sweep)
-    out = args.out or Path("runs") / sweep.name
+    out = _checked_out(args.out) or Path("runs") / sweep.name
     t0 = time.perf_counter()
     if args.limit is None:
         runs = expand(sweep)                      # every run validated before any starts

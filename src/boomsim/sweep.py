@@ -215,6 +215,8 @@ def _axis(name: str, t: Any, sweep_seed: int) -> Axis:
         low, high = _number(spec["low"], f"{w}.low"), _number(spec["high"], f"{w}.high")
         if high < low:
             raise InputError(f"{w}.high", f"got {high:g}; allowed: >= low = {low:g}")
+        if not math.isfinite(high - low):
+            raise InputError(w, f"got low {low:g}, high {high:g}; allowed: a finite range (high - low below 1.8e308)")
         values = [float(v) for v in rng.uniform(low, high, n)]
     elif kind == "normal":
         _params(spec, w, ("mean", "std"), ("low", "high"))
@@ -224,15 +226,24 @@ def _axis(name: str, t: Any, sweep_seed: int) -> Axis:
         if not low < mean < high:
             raise InputError(f"{w}.mean", f"got {mean:g}; allowed: inside (low, high) = ({low:g}, {high:g})")
         values = []
+        draws = 0
         while len(values) < n:               # truncation by redrawing: the shape inside the bounds is kept
             x = float(mean + std * rng.standard_normal())
-            if low <= x <= high:
+            draws += 1
+            if low <= x <= high and math.isfinite(x):
                 values.append(x)
+            elif draws > 1000 * n + 1000:    # bounded: a std far beyond (low, high) would redraw forever
+                raise InputError(f"{w}.std", f"got {std:g}: fewer than 1 draw in 1000 falls inside (low, high) = "
+                                 f"({low:g}, {high:g}); allowed: a std that the bounds truncate, not exclude")
     elif kind == "lognormal":
         _params(spec, w, ("median", "sigma"))
         median = _number(spec["median"], f"{w}.median", 0.0, lo_open=True)
         sigma = _number(spec["sigma"], f"{w}.sigma", 0.0)
-        values = [float(median * math.exp(sigma * z)) for z in rng.standard_normal(n)]
+        with np.errstate(over="ignore"):
+            values = [float(v) for v in median * np.exp(sigma * rng.standard_normal(n))]
+        if not all(math.isfinite(v) and v > 0.0 for v in values):
+            raise InputError(f"{w}.sigma", f"got {sigma:g}: the draws overflow; allowed: a sigma whose draws "
+                             "median * exp(sigma z) stay finite (below about 700 / 5)")
     else:   # choice
         _params(spec, w, ("values",), ("weights",))
         options = _scalar_list(spec["values"], f"{w}.values")
@@ -252,6 +263,12 @@ def _axis(name: str, t: Any, sweep_seed: int) -> Axis:
                 spec={k: v for k, v in t.items()})
 
 
+def _scenario_controller(path: Path) -> str:
+    from boomsim.scenario import read_toml
+    control = read_toml(path, "scenario").get("control", {})
+    return str(control.get("controller", "")) if isinstance(control, dict) else ""
+
+
 def load_sweep(path: str | Path) -> Sweep:
     """Read and validate a sweep file (module doc); raises InputError naming the field."""
     from boomsim.scenario import read_toml
@@ -267,7 +284,7 @@ def load_sweep(path: str | Path) -> Sweep:
         if k not in raw:
             raise InputError(k, "missing; required: a string")
     name = check_value(raw["name"], {}, "name", str)
-    if not name or name in (".", "..") or any(c in name for c in "/\\\0"):
+    if not name.strip() or name != name.strip() or name in (".", "..") or any(c in name for c in "/\\\0"):
         raise InputError("name", f"got {name!r}; allowed: a folder name (no separators)")
     description = check_value(raw.get("description", ""), {}, "description", str)
     scenario_path = (path.parent / check_value(raw["scenario"], {}, "scenario", str)).resolve()
@@ -331,6 +348,11 @@ def load_sweep(path: str | Path) -> Sweep:
     baselines = raw.get("baselines")
     if baselines is not None and (not isinstance(baselines, list) or not all(isinstance(b, str) for b in baselines)):
         raise InputError("baselines", "expected a list of controller names")
+    if baselines:
+        run_by = list(controllers) if controllers else [_scenario_controller(scenario_path)]
+        for b in baselines:
+            if b not in run_by:
+                raise InputError("baselines", f"got {b!r}; allowed: controllers the sweep runs: {', '.join(run_by)}")
     return Sweep(
         name=name, description=description, source=path.resolve(), scenario_path=scenario_path,
         controllers=tuple(controllers or ()), baselines=tuple(baselines) if baselines is not None else None,
