@@ -110,3 +110,26 @@ def test_time_in_each_mode_and_its_supply_energy_are_the_recorded_rows(tour):
                                                                        abs=1e-9)
         checked += 1
     assert checked >= 2
+
+
+def test_sweep_report_prints_an_aligned_table_in_words(tmp_path):
+    """sweep-report's table: a row per metric named in words with its unit, median / 95th / worst per
+    controller, columns aligned; no column of a baseline's saving against itself. Each controller keeps one
+    style (colour, marker, dash) in every figure."""
+    from boomsim.report import controller_style, metric_label, percentile_text
+    v = np.arange(1.0, 101.0)
+    folder = _results(tmp_path / "s", {"controller": ["pv-arc"] * 100 + ["pid"] * 100,
+                                       "status": ["completed"] * 200,
+                                       "joints.boom.max_abs_error_rad": np.concatenate([v, 2 * v]),
+                                       "saving_vs.pid.load_sensing_percent": np.concatenate([v, 0 * v])},
+                      ["pv-arc", "pid"])
+    lines = percentile_text(folder).splitlines()
+    assert "pv-arc (100 runs)" in lines[0] and "pid (100 runs)" in lines[0]
+    boom = next(line for line in lines if line.startswith("max boom error [rad]"))
+    assert "50.5 / 95.05 / 100" in boom and "101 / 190.1 / 200" in boom
+    saving = next(line for line in lines if line.startswith("saving against pid, load sensing [%]"))
+    assert saving.rstrip().endswith("-")                                   # pid against itself: nothing
+    assert len({len(line) for line in lines[:2]}) == 1                    # header and rule aligned
+    assert metric_label("energy.supply_cp_J") == "supply energy, constant pressure [J]"
+    assert controller_style("pid", ["pid"]) == controller_style("pid", ["pv-arc", "4way-arc", "pid"])
+    assert controller_style("pv-arc")["color"] != controller_style("4way-arc")["color"]

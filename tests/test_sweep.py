@@ -229,7 +229,8 @@ def test_results_table_columns_and_paired_savings(tmp_path, capsys):
     (tmp_path / "out" / "sweep.json").unlink()
     assert main(["sweep-report", str(tmp_path / "out")]) == 0
     assert (tmp_path / "out" / "sweep_payload.png").read_bytes()[:4] == b"\x89PNG"
-    assert "pv-arc (2 runs, 0 not completed)" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "pv-arc (2 runs)" in out and "max boom error [rad]" in out
 
 
 @pytest.mark.slow

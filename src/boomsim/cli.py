@@ -354,14 +354,17 @@ def _sweep(args) -> int:
 
 
 def _sweep_report(folder: Path) -> int:
-    from boomsim.report import percentile_table, sweep_figures
+    from boomsim.report import percentile_text, sweep_figures
 
-    for path in sweep_figures(folder):
-        print(f"wrote {path}")
-    for row in percentile_table(folder):
-        parts = [f"{m} median {v['median']:.4g} / p95 {v['p95']:.4g} / worst {v['worst']:.4g}"
-                 for m, v in row.items() if isinstance(v, dict)]
-        print(f"{row['controller']} ({row['runs']} runs, {row['not_completed']} not completed): " + "; ".join(parts))
+    table = percentile_text(folder)          # reads the table first: a foreign folder fails before figures
+    try:
+        for path in sweep_figures(folder):
+            print(f"wrote {path}")
+    except InputError as exc:
+        if "matplotlib" not in str(exc):
+            raise
+        print("boomsim: no figures without matplotlib (the 'report' extra); the table:", file=sys.stderr)
+    print(table)
     return 0
 
 

@@ -214,6 +214,50 @@ def sweep_metrics(columns, info: dict) -> list[str]:
     return out
 
 
+_QUANTITIES = {
+    "max_abs_error_rad": "max {j} error [rad]", "rms_error_rad": "RMS {j} error [rad]",
+    "q_min_rad": "least {j} angle [rad]", "q_max_rad": "largest {j} angle [rad]",
+    "p_head_max_Pa": "peak {j} head pressure [Pa]", "p_rod_max_Pa": "peak {j} rod pressure [Pa]",
+    "mode_switches": "{j} mode switches", "mode_switches_per_segment_max": "most {j} mode switches in a move",
+    "work_J": "{j} work [J]", "friction_loss_J": "{j} friction loss [J]", "end_stop_time_s": "{j} time at an end stop [s]",
+}
+_ENERGIES = {"supply_cp_J": "supply energy, constant pressure [J]", "supply_ls_J": "supply energy, load sensing [J]",
+             "work_J": "work on the arm [J]", "losses_J": "losses [J]", "balance_residual": "energy balance residual",
+             "loss_throttle_J": "throttling loss [J]", "loss_integration_J": "integration loss [J]"}
+_KINDS = {"constant_pressure": "constant pressure", "load_sensing": "load sensing"}
+#: one colour, marker and dash per controller in every figure (the registry's, then by first appearance)
+_STYLES = [("#1f77b4", "o", "-"), ("#d62728", "s", "--"), ("#2ca02c", "^", ":"), ("#9467bd", "D", "-."),
+           ("#ff7f0e", "v", "-"), ("#8c564b", "P", "--"), ("#e377c2", "X", ":")]
+_ORDER = ["pv-arc", "4way-arc", "pid", "scripted", "constant"]
+
+
+def metric_label(metric: str) -> str:
+    """A summary column in words, with its unit: joints.boom.max_abs_error_rad -> 'max boom error [rad]'."""
+    parts = metric.split(".")
+    if parts[0] == "joints" and len(parts) == 3 and parts[2] in _QUANTITIES:
+        return _QUANTITIES[parts[2]].format(j=parts[1])
+    if parts[0] == "energy" and len(parts) == 2 and parts[1] in _ENERGIES:
+        return _ENERGIES[parts[1]]
+    if parts[0] == "saving_vs" and len(parts) == 3:
+        kind = parts[2].removesuffix("_percent")
+        return f"saving against {parts[1]}, {_KINDS.get(kind, kind)} [%]"
+    if metric == "hold.supply_cp_W":
+        return "supply power at rest, constant pressure [W]"
+    if metric == "hold.supply_ls_W":
+        return "supply power at rest, load sensing [W]"
+    return metric
+
+
+def controller_style(controller: str, seen: list[str] | None = None) -> dict:
+    """matplotlib keywords (colour, marker, dashes) of a controller, the same in every figure."""
+    if controller in _ORDER:
+        k = _ORDER.index(controller)
+    else:
+        k = len(_ORDER) + (seen.index(controller) if seen and controller in seen else 0)
+    color, marker, dash = _STYLES[k % len(_STYLES)]
+    return {"color": color, "marker": marker, "linestyle": dash}
+
+
 def _self_saving(metric: str, controller: str) -> bool:
     """A baseline's saving against itself (always 0): kept in the table, left out of figures and percentiles."""
     return metric.startswith(f"saving_vs.{controller}.")
@@ -266,16 +310,18 @@ def sweep_figures(out_dir: Path) -> list[Path]:
                     hi.append(v.max() if len(v) else np.nan)
                 if np.all(np.isnan(med)):
                     continue
-                line, = ax.plot(xs, med, "o-", ms=3, label=c)
+                style = controller_style(c, controllers)
+                ax.plot(xs, med, ms=4, label=c, mfc="none", **style)
                 if np.any(np.array(hi) > np.array(lo)):
-                    ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.15)
+                    ax.fill_between(xs, lo, hi, color=style["color"], alpha=0.12)
             ax.set_xlabel(f"{axis['name']} ({', '.join(axis['keys'])}{', factor' if axis['scale'] else ''})",
                           fontsize=8)
-            ax.set_ylabel(m, fontsize=8)
+            ax.set_ylabel(metric_label(m), fontsize=8)
             ax.grid(True, alpha=0.3)
-            ax.legend(fontsize=7)
+        handles, labels = axes[0].get_legend_handles_labels()
+        fig.legend(handles, labels, loc="lower center", ncol=max(1, len(labels)), fontsize=8, frameon=False)
         fig.suptitle(f"sweep {info.get('name', '')}: metrics against {axis['name']}", fontsize=10)
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0.05, 1, 1))                  # the legend below the panels, off the data
         path = Path(out_dir) / f"sweep_{axis['name']}.png"
         fig.savefig(path, dpi=90)
         plt.close(fig)
@@ -291,9 +337,11 @@ def sweep_figures(out_dir: Path) -> list[Path]:
                     data.append(v)
                     labels.append(f"{c}\n(n={len(v)})")
             if data:
-                ax.boxplot(data, whis=(5, 95), sym=".")
+                box = ax.boxplot(data, whis=(5, 95), sym=".", patch_artist=True)
+                for patch, c in zip(box["boxes"], [lab.split("\n")[0] for lab in labels]):
+                    patch.set(facecolor=controller_style(c, controllers)["color"], alpha=0.35)
                 ax.set_xticks(range(1, len(labels) + 1), labels, fontsize=7)
-            ax.set_ylabel(m, fontsize=8)
+            ax.set_ylabel(metric_label(m), fontsize=8)
             ax.grid(True, alpha=0.3)
         n_samples = len(np.unique(cols["sample"]))
         fig.suptitle(f"sweep {info.get('name', '')}: {n_samples} plant samples; box = quartiles, whiskers "
@@ -304,6 +352,21 @@ def sweep_figures(out_dir: Path) -> list[Path]:
         plt.close(fig)
         paths.append(path)
     return paths
+
+
+def percentile_text(out_dir: Path) -> str:
+    """`percentile_table` as an aligned text table: a row per metric, median / 95th / worst per controller."""
+    rows = percentile_table(out_dir)
+    metrics = list(dict.fromkeys(m for r in rows for m, v in r.items() if isinstance(v, dict)))
+    head = ["metric (median / 95th percentile / worst)"] + [f"{r['controller']} ({r['runs']} runs"
+                                                            + (f", {r['not_completed']} not completed)" if
+                                                               r["not_completed"] else ")") for r in rows]
+    body = [[metric_label(m)] + [" / ".join(f"{r[m][k]:.4g}" for k in ("median", "p95", "worst")) if m in r
+                                 else "-" for r in rows] for m in metrics]
+    widths = [max(len(line[i]) for line in [head, *body]) for i in range(len(head))]
+    fmt = lambda line: "  ".join(cell.ljust(w) if i == 0 else cell.rjust(w)   # noqa: E731
+                                 for i, (cell, w) in enumerate(zip(line, widths))).rstrip()
+    return "\n".join([fmt(head), "  ".join("-" * w for w in widths), *map(fmt, body)])
 
 
 def percentile_table(out_dir: Path, metrics: list[str] | None = None) -> list[dict]:
