@@ -53,7 +53,7 @@ def make(name: str, params: dict, info: PlantInfo, task: dict | None = None) -> 
         return cls(params, info)
     except InputError:
         raise
-    except Exception as exc:      # a user's constructor: its own words, on one line
+    except (Exception, SystemExit) as exc:      # a user's constructor: its own words, on one line
         raise InputError("control.controller", f"{name!r} could not be built: "
                          f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
 
@@ -122,7 +122,7 @@ def _resolve(name: str) -> type:
                          "or 'path/to/file.py:Class'")
     try:
         obj = _import(module.strip())
-    except Exception as exc:      # ImportError, SyntaxError or whatever the module raised on import
+    except (Exception, SystemExit) as exc:      # ImportError, SyntaxError, sys.exit() or whatever it raised
         msg = str(exc).splitlines()[0] if str(exc) else ""
         raise InputError("control.controller", f"cannot import {module.strip()!r}: {type(exc).__name__}: {msg}") from None
     for part in attr.strip().split("."):

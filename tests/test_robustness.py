@@ -328,3 +328,24 @@ def test_an_empty_out_is_refused_not_taken_for_the_current_folder(command, tmp_p
     code = main([command, target, "--out", ""])
     assert_input_error(code, capsys, "--out")
     assert (tmp_path / "summary.json").read_text() == "the user's own"
+
+
+@pytest.mark.parametrize("cls, what", [("Exiting", "SystemExit"), ("Interrupting", "KeyboardInterrupt")])
+def test_a_controller_that_exits_or_interrupts_itself_is_a_failed_run(cls, what, tmp_path, capsys):
+    """sys.exit() or a KeyboardInterrupt raised inside a controller's step is the controller's failure: exit 1,
+    status failed naming it, the files written (not exit 0 with nothing, nor 'interrupted by the user')."""
+    out = tmp_path / "out"
+    code = main(["run", str(PAPER), "--out", str(out), "--quiet", "--no-recording", "--set", "run.duration=0.5",
+                 "--set", f'control.controller="user_controllers:{cls}"'])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and what in summary["message"] and "interrupted" not in summary["message"]
+    assert len(read_signals(out / "signals.parquet")["time_s"]) > 100
+
+
+def test_a_controller_module_that_exits_on_import_is_bad_input(tmp_path, capsys):
+    (tmp_path / "exits_on_import.py").write_text("import sys\nsys.exit(7)\n")
+    code = main(["check", str(PAPER), "--set", f'control.controller="{tmp_path / "exits_on_import.py"}:X"'])
+    err = assert_input_error(code, capsys, "control.controller")
+    assert "SystemExit" in err

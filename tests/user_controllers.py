@@ -46,3 +46,26 @@ class BadInit(_Base):
 
     def __init__(self, params, info):
         raise ValueError("no calibration file")
+
+
+class Exiting(_Base):
+    """Calls sys.exit(0) inside step() from t = 0.2 s on."""
+
+    name = "exiting"
+
+    def step(self, t, sensors, volts):
+        import sys
+        if t >= 0.2:
+            sys.exit(0)
+        volts[:] = 0.0
+
+
+class Interrupting(_Base):
+    """Raises KeyboardInterrupt itself inside step() from t = 0.2 s on (no user pressed anything)."""
+
+    name = "interrupting"
+
+    def step(self, t, sensors, volts):
+        if t >= 0.2:
+            raise KeyboardInterrupt
+        volts[:] = 0.0

@@ -23,6 +23,7 @@ A run stops early, keeping what it recorded, when the hydraulics diverge (NaN, p
 from __future__ import annotations
 
 import math
+import signal
 import time
 from dataclasses import dataclass, field
 
@@ -476,7 +477,12 @@ class Episode:
                     ctrl.step(self.sensors.t, self.sensors, self.command_target())
                     if self.tele_names:
                         ctrl.telemetry(self.tele)
-                except Exception as exc:                # a user's controller: the run ends, its files are kept
+                except BaseException as exc:            # a user's controller: the run ends, its files are kept
+                    if isinstance(exc, KeyboardInterrupt) and signal.getsignal(signal.SIGINT) is \
+                            signal.default_int_handler:
+                        raise                           # Python's own Ctrl-C: the user's (run() says so)
+                    # SystemExit, and a KeyboardInterrupt the controller raised itself (the CLI's Ctrl-C only
+                    # sets a flag), are the controller's failure like any exception
                     self.stop("failed", f"controller {getattr(ctrl, 'name', type(ctrl).__name__)!r} raised at "
                               f"t = {k * dt:.4f} s: {type(exc).__name__}: "
                               f"{str(exc).splitlines()[0] if str(exc) else ''}")
