@@ -349,3 +349,19 @@ def test_a_controller_module_that_exits_on_import_is_bad_input(tmp_path, capsys)
     code = main(["check", str(PAPER), "--set", f'control.controller="{tmp_path / "exits_on_import.py"}:X"'])
     err = assert_input_error(code, capsys, "control.controller")
     assert "SystemExit" in err
+
+
+@pytest.mark.parametrize("override, field", [
+    ("task.trajectory.boom=[{t0=0.5,t1=3.5,q=3.0}]", "task.trajectory.boom[0].q"),     # beyond the URDF's 0.80
+    ("plant.initial.q.boom=1.2", "plant.initial.q.boom"),
+    ("hydraulics.cylinders.boom.stroke=0.001", "plant.initial.q.boom"),                  # the pose off the stroke
+    ("hydraulics.cylinders.boom.closed_length=10", "plant.initial.q.boom"),
+    ("hydraulics.fluid.tank_pressure=1e7", "hydraulics.fluid.tank_pressure"),             # tank above the supply
+])
+def test_impossible_plants_and_tasks_are_refused_before_the_run(override, field, capsys):
+    """Each of these passed `check` and ran to exit 0 (the boom sent to 3 rad missed by 2.85 rad; a pose past
+    an end stop started at 27 MPa; a tank above the supply booked no supply energy): now exit 2 naming the
+    field, with the allowed range."""
+    code = main(["check", str(PAPER), "--set", override])
+    err = assert_input_error(code, capsys, field)
+    assert "allowed" in err

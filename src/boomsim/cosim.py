@@ -229,6 +229,7 @@ class Plant:
         if s.kind == "arm":
             for j, adr in zip(self.pm.joints, self.pm.qpos_adr):
                 d.qpos[adr] = s.initial_q[j]
+            self._check_pose(d)
             p_rod = np.full(n, s.arm.p_rod)
             hold = self.hold_pressures(p_rod)
             p_head = np.array([hold[i] if s.initial_p_head[c] is None else s.initial_p_head[c]
@@ -245,6 +246,40 @@ class Plant:
         self.net.reset(d.ten_length.copy(), p_head, p_rod)
         self.stored0 = self.net.stored_energy()
         d.ctrl[:] = 0.0
+
+    def _check_pose(self, d) -> None:
+        """The initial pose inside every joint's URDF limits and every cylinder inside its stroke (a pose
+        past an end stop starts on the stop's spring: 27 MPa against a 9 MPa relief, measured)."""
+        m, s = self.model, self.scenario
+        for j, adr in zip(self.pm.joints, self.pm.qpos_adr):
+            jid = m.joint(j).id
+            lo, hi = m.jnt_range[jid]
+            if m.jnt_limited[jid] and not lo <= d.qpos[adr] <= hi:
+                raise InputError(f"plant.initial.q.{j}", f"got {d.qpos[adr]:g} rad; allowed: within the URDF's "
+                                 f"limits [{lo:g}, {hi:g}] rad")
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_tendon(m, d)
+        for i, c in enumerate(self.names):
+            cyl = s.hydraulics.cylinders[c]
+            x = d.ten_length[self.pm.tendon_ids[i]] - cyl.closed_length
+            if not 0.0 <= x <= cyl.stroke:
+                raise InputError(f"plant.initial.q.{self.pm.joints[i]}",
+                                 f"puts the {c} cylinder at {x:.4g} m of its stroke; allowed: [0, {cyl.stroke:g}] m "
+                                 f"(hydraulics.cylinders.{c}.closed_length = {cyl.closed_length:g} m, "
+                                 f"stroke = {cyl.stroke:g} m)")
+
+    def check_reference(self, blocks) -> None:
+        """Every trajectory target inside its joint's URDF limits (`controllers.task.task_blocks` rows)."""
+        from controllers.arc_kernel import J_NSEG, J_SEG
+        m = self.model
+        for i, j in enumerate(self.pm.joints):
+            jid = m.joint(j).id
+            lo, hi = m.jnt_range[jid]
+            for k in range(int(blocks[i, J_NSEG])):
+                q = blocks[i, J_SEG + 3 * k + 2]
+                if m.jnt_limited[jid] and not lo <= q <= hi:
+                    raise InputError(f"task.trajectory.{j}[{k}].q", f"got {q:g} rad; allowed: within the URDF's "
+                                     f"limits [{lo:g}, {hi:g}] rad")
 
     def info(self, control_dt: float, nominal) -> PlantInfo:
         cmax = np.array([[v.command_max for v in self.scenario.hydraulics.valves[n]] for n in self.names])
@@ -314,6 +349,9 @@ class Simulation:
         # the plant gets the valve block its controller drives (a bench has fixed orifices whatever drives it)
         driver = controller if controller is not None or s.kind != "arm" else controllers.controller_class(s.controller)
         self.plant = Plant(s, valve_block_for(s, driver))
+        if s.kind == "arm" and s.task:
+            from controllers.task import task_blocks
+            self.plant.check_reference(task_blocks(s.task, self.plant.names)[0])
         info = self.plant.info(self.n_ctrl * dt, nominal_hydraulics(s))
         if controller is None:
             if s.kind == "bench":

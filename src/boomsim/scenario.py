@@ -255,6 +255,10 @@ def hydraulics_from_table(table: dict, names: tuple[str, ...], where: str,
 
 
 def _check_limits(hyd: HydraulicParams, where: str) -> None:
+    if hyd.fluid.tank_pressure >= hyd.supply.pressure:
+        raise InputError(f"{where}.fluid.tank_pressure",
+                         f"got {hyd.fluid.tank_pressure:g} Pa; allowed: below {where}.supply.pressure = "
+                         f"{hyd.supply.pressure:g} Pa (the supply must lie above tank)")
     top = hyd.supply.pressure if hyd.supply.kind == "ideal" else max(hyd.supply.pressure, hyd.supply.relief_pressure)
     if hyd.fluid.divergence_pressure <= top:
         raise InputError(f"{where}.fluid.divergence_pressure",
