@@ -133,3 +133,17 @@ def test_sweep_report_prints_an_aligned_table_in_words(tmp_path):
     assert metric_label("energy.supply_cp_J") == "supply energy, constant pressure [J]"
     assert controller_style("pid", ["pid"]) == controller_style("pid", ["pv-arc", "4way-arc", "pid"])
     assert controller_style("pv-arc")["color"] != controller_style("4way-arc")["color"]
+
+
+def test_summary_json_is_strict_json_with_null_for_what_was_not_measured(tmp_path):
+    """JSON has no NaN or infinity: a summary entry that could not be measured is written as null, so that
+    any JSON reader (not only Python's lenient one) reads summary.json and sweep.json."""
+    from boomsim.output import write_json
+
+    def strict(text):
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"{c} in strict JSON"))
+
+    write_json(tmp_path / "s.json", {"a": float("nan"), "b": [float("inf"), 1.5], "c": {"d": -float("inf")},
+                                     "e": np.float64(2.0), "f": np.int64(3)})
+    assert strict((tmp_path / "s.json").read_text()) == {"a": None, "b": [None, 1.5], "c": {"d": None}, "e": 2.0,
+                                                           "f": 3}
