@@ -84,8 +84,8 @@ def module_file(module: str) -> Path | None:
 
 
 def _import(module: str):
-    """Import a user's controller module by import path (the working directory searched last, as `python`
-    would search it first) or by file path."""
+    """Import a user's controller module by file path, or by import path (where that finds nothing, the
+    working directory is searched as well, as `python -m` would)."""
     if is_file_path(module):
         path = Path(module).expanduser()
         if not path.is_file():

@@ -423,17 +423,13 @@ def code_digest(controller_module: str = "") -> str:
     """Hash of the source that computes a run: every .py file of boomsim and controllers, and the module of
     a user's controller named by import path (`controller_key`). The version alone stays the same across
     commits, and a changed estimator must not find the old results 'finished' (computed once per process)."""
-    import boomsim
     import controllers
-    h = hashlib.sha256()
-    files = sorted(Path(boomsim.__file__).parent.rglob("*.py")) + sorted(Path(controllers.__file__).parent.rglob("*.py"))
+    from boomsim.jit_cache import source_digest
+    h = hashlib.sha256(source_digest().encode())          # every .py file of boomsim and controllers
     if controller_module:
         source = controllers.module_file(controller_module)
         if source is not None:
-            files.append(source)
-    for f in files:
-        h.update(f.name.encode())
-        h.update(f.read_bytes())
+            h.update(source.read_bytes())
     return h.hexdigest()
 
 
