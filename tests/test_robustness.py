@@ -365,3 +365,16 @@ def test_impossible_plants_and_tasks_are_refused_before_the_run(override, field,
     code = main(["check", str(PAPER), "--set", override])
     err = assert_input_error(code, capsys, field)
     assert "allowed" in err
+
+
+def test_an_interrupt_the_moment_the_handlers_are_in_is_an_interrupt(monkeypatch, capsys):
+    """A Ctrl-C can land between the handlers' installation and the guarded call's own try (seen once in
+    five loaded rounds: a traceback of KeyboardInterrupt raised on entering _guarded): still exit 1, one line."""
+    import boomsim.cli as cli
+
+    def lands_on_entry(fn, args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "_guarded", lands_on_entry)
+    assert cli.main(["check", str(PAPER)]) == 1
+    assert capsys.readouterr().err.strip() == "boomsim: interrupted before the run started; nothing written"

@@ -136,9 +136,12 @@ def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.command in ("sweep", "sweep-report"):      # the sweep driver handles its own interrupts
         return _guarded(_dispatch, args)
-    with _Interrupts() as interrupts:
-        args.interrupts = interrupts
-        return _guarded(_dispatch, args)
+    args.interrupts = _Interrupts()
+    try:                    # outside the handlers: a Ctrl-C the moment they are in, before _guarded's own try
+        with args.interrupts:
+            return _guarded(_dispatch, args)
+    except KeyboardInterrupt:
+        return _interrupted_at_start()
 
 
 _INTERRUPTED_AT_START = False
