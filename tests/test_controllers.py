@@ -820,3 +820,19 @@ def test_a_joint_whose_gains_reached_their_floor_holds_a_few_mrad_off_instead_of
     s = Simulation(_sweep_plant("plant_uncertainty", 128)).run().summary
     assert s["hold"]["supply_cp_W"] < 15.0
     assert s["joints"]["boom"]["max_abs_error_rad"] < 0.011
+
+
+def test_the_ripple_detector_lowers_the_loop_gains_no_further_than_their_floor():
+    """_detune: while the force error's ripple stays above oscillation_pressure, lambda falls with time
+    constant detune_time, and stops at detune_min (the backstepping's own feedback stays in the loop)."""
+    from controllers.arc import GAINS
+    from controllers.arc_kernel import J_SIZE, S_LAM, _detune
+    jp = np.zeros(J_SIZE)
+    for idx, _, default, *_ in GAINS.values():
+        jp[idx] = default
+    _, st = _selector()
+    st[S_LAM] = 1.0
+    ripple = 10.0 * GAINS["oscillation_pressure"][2]
+    lam = [_detune(jp, st, ripple * (-1.0) ** k, k == 0, 1e-3) for k in range(20000)]      # 20 s of ripple
+    assert lam[-1] == GAINS["detune_min"][2] and min(lam) == GAINS["detune_min"][2]
+    assert lam[100] < 1.0                                                                  # it did fall
