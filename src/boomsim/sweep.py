@@ -523,9 +523,8 @@ def validate_runs(sweep: Sweep, runs: list[RunSpec]) -> None:
     `expand` does for every run, for the runs a `--limit` will start."""
     with single_threaded_blas():
         for spec in {r.run_id: r for r in runs}.values():
-            _build(_validated(spec.raw, sweep.scenario_path, _describe(spec.sample, spec.controller,
-                                                                       spec.axis_values)), _describe(
-                spec.sample, spec.controller, spec.axis_values))
+            where = _describe(spec.sample, spec.controller, spec.axis_values)
+            _build(_validated(spec.raw, sweep.scenario_path, where), where)
 
 
 class UncertaintySet:
