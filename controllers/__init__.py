@@ -13,7 +13,8 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from boomsim.errors import InputError
+from boomsim.errors import ControllerExit, InputError
+from boomsim.usercode import user_code
 from controllers.base import Controller, PlantInfo, SensorReadings
 from controllers.arc import ArcController, FourWayArc, Pid
 from controllers.scripted import ConstantValves, ScriptedValves
@@ -35,6 +36,12 @@ def make(name: str, params: dict, info: PlantInfo, task: dict | None = None) -> 
     a non-empty [task] is an error. Whatever goes wrong importing or building a user's controller is one
     InputError naming `control.controller` (the CLI's exit 2), never a traceback."""
     cls = _resolve(name)
+    missing = [m for m in ("reset", "step") + (("telemetry",) if getattr(cls, "telemetry_names", ()) else ())
+               if not callable(getattr(cls, m, None))]
+    if missing:
+        raise InputError("control.controller", f"{name!r} has no {' or '.join(f'{m}()' for m in missing)}; a "
+                         "controller needs reset(info), step(t, sensors, volts) and, with telemetry_names, "
+                         "telemetry(out) (docs/controllers.md)")
     if not isinstance(params, dict):
         raise InputError(f"control.{name}", f"expected a table of the controller's parameters, got {params!r}")
     if getattr(cls, "uses_task", False):
@@ -50,10 +57,11 @@ def make(name: str, params: dict, info: PlantInfo, task: dict | None = None) -> 
                          "scenario's trajectory declares it with the class attribute uses_task = True "
                          "(docs/controllers.md)")
     try:
-        return cls(params, info)
+        with user_code():
+            return cls(params, info)
     except InputError:
         raise
-    except (Exception, SystemExit) as exc:      # a user's constructor: its own words, on one line
+    except (Exception, SystemExit, ControllerExit) as exc:      # a user's constructor: its own words, one line
         raise InputError("control.controller", f"{name!r} could not be built: "
                          f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
 
@@ -121,8 +129,9 @@ def _resolve(name: str) -> type:
                          f"got {name!r}; allowed: one of {', '.join(sorted(REGISTRY))}, 'package.module:Class' "
                          "or 'path/to/file.py:Class'")
     try:
-        obj = _import(module.strip())
-    except (Exception, SystemExit) as exc:      # ImportError, SyntaxError, sys.exit() or whatever it raised
+        with user_code():
+            obj = _import(module.strip())
+    except (Exception, SystemExit, ControllerExit) as exc:      # ImportError, SyntaxError, sys.exit(), os._exit
         msg = str(exc).splitlines()[0] if str(exc) else ""
         raise InputError("control.controller", f"cannot import {module.strip()!r}: {type(exc).__name__}: {msg}") from None
     for part in attr.strip().split("."):

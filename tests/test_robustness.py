@@ -330,6 +330,25 @@ def test_an_empty_out_is_refused_not_taken_for_the_current_folder(command, tmp_p
     assert (tmp_path / "summary.json").read_text() == "the user's own"
 
 
+@pytest.mark.parametrize("ref, words", [
+    ("user_controllers:NoReset", "has no reset()"),
+    ("user_controllers:NoneKernel", "has kernel = NoneType"),
+])
+def test_a_controller_missing_what_the_loop_calls_is_bad_input(ref, words, tmp_path, capsys):
+    code = main(["run", str(PAPER), "--out", str(tmp_path / "o"), "--quiet", "--no-recording", "--set",
+                 "run.duration=0.1", "--set", f'control.controller="{ref}"'])
+    assert words in assert_input_error(code, capsys, "control.controller")
+
+
+def test_os_exit_on_import_or_in_the_constructor_is_bad_input(tmp_path, capsys):
+    (tmp_path / "exit_import.py").write_text("import os\nos._exit(4)\n")
+    (tmp_path / "exit_init.py").write_text("import os\nclass X:\n    def __init__(self, p, i):\n        os._exit(5)\n"
+                                           "    uses_task = True\n    def reset(self, info): pass\n    def step(self, t, s, v): pass\n")
+    for name, code in (("exit_import.py", "4"), ("exit_init.py", "5")):
+        rc = main(["check", str(PAPER), "--set", f'control.controller="{tmp_path / name}:X"'])
+        assert f"os._exit({code})" in assert_input_error(rc, capsys, "control.controller")
+
+
 @pytest.mark.parametrize("cls, what", [("Exiting", "SystemExit"), ("Interrupting", "KeyboardInterrupt")])
 def test_a_controller_that_exits_or_interrupts_itself_is_a_failed_run(cls, what, tmp_path, capsys):
     """sys.exit() or a KeyboardInterrupt raised inside a controller's step is the controller's failure: exit 1,

@@ -47,6 +47,9 @@ class BadInit(_Base):
     def __init__(self, params, info):
         raise ValueError("no calibration file")
 
+    def step(self, t, sensors, volts):
+        volts[:] = 0.0
+
 
 class Exiting(_Base):
     """Calls sys.exit(0) inside step() from t = 0.2 s on."""
@@ -68,4 +71,87 @@ class Interrupting(_Base):
     def step(self, t, sensors, volts):
         if t >= 0.2:
             raise KeyboardInterrupt
+        volts[:] = 0.0
+
+
+class OsExiting(_Base):
+    """Calls os._exit(3) inside step() from t = 0.2 s on (ends the process, unless boomsim holds it)."""
+
+    name = "os-exiting"
+
+    def step(self, t, sensors, volts):
+        import os
+        if t >= 0.2:
+            os._exit(3)
+        volts[:] = 0.0
+
+
+class Killing(_Base):
+    """Kills its own process with SIGKILL inside step() from t = 0.2 s on (nothing can catch it)."""
+
+    name = "killing"
+
+    def step(self, t, sensors, volts):
+        import os
+        import signal
+        if t >= 0.2:
+            os.kill(os.getpid(), signal.SIGKILL)
+        volts[:] = 0.0
+
+
+class Sleeping(_Base):
+    """Blocks in step() from t = 0.2 s on: sleeps for a day (a Python-level hang)."""
+
+    name = "sleeping"
+
+    def step(self, t, sensors, volts):
+        import time
+        if t >= 0.2:
+            time.sleep(86400)
+        volts[:] = 0.0
+
+
+class Spinning(_Base):
+    """Spins in compiled code from t = 0.2 s on, where Python's signal handlers never run (a C-level hang)."""
+
+    name = "spinning"
+
+    def __init__(self, params, info):
+        from numba import njit   # compiled: Python's handlers never run inside it (a blocking sleep lets them)
+
+        @njit(cache=False)
+        def spin(x):
+            while x > 0:
+                x = (x * 1103515245 + 12345) % 2147483647 + 1
+            return x
+
+        spin(-1)                 # compiled here, not in step()
+        self.spin = spin
+
+    def step(self, t, sensors, volts):
+        if t >= 0.2:
+            self.spin(1)
+        volts[:] = 0.0
+
+
+class NoReset:
+    """Has step() but no reset(): refused before the run."""
+
+    uses_task = True
+
+    def __init__(self, params, info):
+        pass
+
+    def step(self, t, sensors, volts):
+        volts[:] = 0.0
+
+
+class NoneKernel(_Base):
+    """Declares kernel = None (a compiled controller without its kernel)."""
+
+    kernel = None
+    kernel_state = None
+    kernel_params = None
+
+    def step(self, t, sensors, volts):
         volts[:] = 0.0

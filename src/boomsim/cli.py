@@ -1,6 +1,6 @@
 """The `boomsim` command.
 
-    boomsim run SCENARIO.toml [--out DIR] [--set key=value ...] [--no-recording] [--quiet]
+    boomsim run SCENARIO.toml [--out DIR] [--set key=value ...] [--no-recording] [--quiet] [--time-limit S]
     boomsim check SCENARIO.toml [--set key=value ...]      validate only
     boomsim compare SCENARIO.toml [--controllers a,b,c] [--out DIR] [--no-recording]   one scenario, several
                                                            controllers, report (default runs/<name>/compare)
@@ -50,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
                      help="override a scenario field, e.g. --set plant.payload=45 (repeatable)")
     run.add_argument("--no-recording", action="store_true", help="skip recording.rrd")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                     help="stop the run (status timeout, files written) after this much wall time")
     rep = sub.add_parser("report", help="figures of finished runs, and a comparison when several are given")
     rep.add_argument("runs", type=Path, nargs="+", metavar="RUN_DIR", help="folders of finished runs")
     rep.add_argument("--out", type=_out_path, default=None, help="where comparison.* go (default: the first run's parent)")
@@ -63,6 +65,8 @@ def _parser() -> argparse.ArgumentParser:
                       help="override a scenario field for every controller's run (repeatable)")
     cmp_.add_argument("--no-recording", action="store_true", help="skip each run's recording.rrd")
     cmp_.add_argument("--quiet", action="store_true", help="no progress bar")
+    cmp_.add_argument("--time-limit", type=float, default=None, metavar="SECONDS",
+                      help="stop each controller's run after this much wall time (status timeout)")
     sw = sub.add_parser("sweep", help="run a sweep file: a scenario over axes, controllers and seeds")
     sw.add_argument("sweep", type=Path, help="sweep file (TOML), e.g. sweeps/payload_0_100lb.toml")
     sw.add_argument("--out", type=_out_path, default=None, help="output folder (default runs/<sweep name>)")
@@ -93,9 +97,21 @@ class _Interrupts:
         self.fired = False           # an interrupt came: the command stops after the files it owes
         self.raised = False          # ... and was raised as a KeyboardInterrupt (before a run)
         self.previous = {}
+        self.sim = None              # the run in progress: its episode says whether a controller holds on
+        self.during_run = 0          # interrupts since the run started
+        self.watchdog = None
 
     def handler(self, signum, frame):
         self.fired = True
+        if self.phase == "flag":
+            # the first stops the run where its loop next returns to Python; a second also stops a Python
+            # controller that has not returned (its files are still written)
+            self.during_run += 1
+            episode = self.sim.episode if self.sim is not None else None
+            if self.during_run >= 2 and episode is not None and episode.in_user_code:
+                from boomsim.errors import HardStop
+                raise HardStop("interrupted", f"stopped by a second interrupt at t = {episode.t:.4f} s: the "
+                               "controller had not returned from step()")
         if self.phase == "raise":
             if frame is not None and "llvmlite" in frame.f_code.co_filename:
                 # inside numba's compiler callback (a kernel compiled at start-up): an exception raised
@@ -106,15 +122,21 @@ class _Interrupts:
             self.raised = True
             raise KeyboardInterrupt
 
-    def running(self) -> None:
+    def running(self, sim=None, out: Path | None = None, time_limit: float | None = None) -> None:
         if self.phase == "pending":         # interrupted during start-up: the run does not start
             self.phase = "hold"
             self.raised = True
             raise KeyboardInterrupt
         self.phase = "flag"
+        self.sim, self.during_run = sim, 0
+        if sim is not None and self.previous:
+            self.watchdog = _Watchdog(sim, out, time_limit)
 
     def hold(self) -> None:
         self.phase = "hold"
+        if self.watchdog is not None:
+            self.watchdog.stop()
+            self.watchdog = None
 
     def rearm(self) -> None:
         """For the next run of the same command (compare), unless the user has already interrupted."""
@@ -128,8 +150,82 @@ class _Interrupts:
         return self
 
     def __exit__(self, *exc):
+        if self.watchdog is not None:
+            self.watchdog.stop()
+            self.watchdog = None
         for sig, old in self.previous.items():
             signal.signal(sig, old)
+
+
+class _Watchdog:
+    """The last resort while a run's loop runs. Python's signal handlers only run when the main thread
+    executes Python, so a controller stuck in compiled code (a kernel's endless loop holds the interpreter
+    lock, so no thread of this process can act either) would ignore every Ctrl-C and SIGTERM. A small watcher
+    process reads each signal from the wakeup fd (written by the C-level handler, whatever the main thread
+    does) and, when the run has not ended FORCE_S seconds after a second signal or three graces past its
+    wall-time limit, prints one line and kills this process (exit status 137: the files streamed so far stay
+    readable). The run's end closes the pipe, and the watcher leaves."""
+
+    FORCE_S = 5.0
+
+    def __init__(self, sim, out: Path | None, time_limit: float | None):
+        import subprocess
+
+        from boomsim.cosim import wall_grace
+
+        read_fd, self._w = os.pipe()
+        os.set_blocking(self._w, False)
+        deadline = -1.0 if time_limit is None else time_limit + 3 * wall_grace(time_limit)
+        why_limit = f"the run did not stop at its wall-time limit of {time_limit:g} s" if time_limit else ""
+        where = f" in {out}" if out is not None else ""
+        tail = (": its controller holds the process; killed it, without summary.json: the signals streamed "
+                f"so far are in signals.partial.arrow{where}")
+        try:
+            self._proc = subprocess.Popen(
+                [sys.executable, "-I", "-S", "-c", _WATCHER, str(read_fd), str(os.getpid()), repr(deadline),
+                 repr(self.FORCE_S), f"the run did not stop within {self.FORCE_S:g} s of a second interrupt" + tail,
+                 why_limit + tail], pass_fds=(read_fd,), stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                start_new_session=True)     # its own session: the terminal's Ctrl-C reaches only boomsim
+        except OSError:                      # no process to spare: the run goes on without the last resort
+            self._proc = None
+        os.close(read_fd)
+        self._previous_fd = signal.set_wakeup_fd(self._w, warn_on_full_buffer=False) if self._proc else None
+
+    def stop(self) -> None:
+        if self._proc is not None:
+            try:
+                signal.set_wakeup_fd(self._previous_fd)
+            except ValueError:
+                pass
+        os.close(self._w)                    # EOF: the watcher leaves
+        self._proc = None
+
+
+#: the watcher process of _Watchdog: argv = read fd, pid, deadline s (< 0: none), force s, two messages
+_WATCHER = """
+import os, select, signal, sys, time
+fd, pid, deadline, force = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3]), float(sys.argv[4])
+t0, count, second = time.monotonic(), 0, None
+while True:
+    now = time.monotonic() - t0
+    waits = [t - now for t in ((deadline if deadline >= 0 else None), (None if second is None else second + force))
+             if t is not None]
+    ready, _, _ = select.select([fd], [], [], max(0.0, min(waits)) if waits else None)
+    if ready:
+        data = os.read(fd, 256)
+        if not data:
+            sys.exit(0)
+        count += sum(b in (signal.SIGINT, signal.SIGTERM) for b in data)
+        if count >= 2 and second is None:
+            second = time.monotonic() - t0
+    now = time.monotonic() - t0
+    why = sys.argv[5] if second is not None and now >= second + force else (
+        sys.argv[6] if deadline >= 0 and now >= deadline else None)
+    if why:
+        os.write(2, ("boomsim: " + why + chr(10)).encode())
+        os.kill(pid, signal.SIGKILL)
+        sys.exit(0)
+"""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -206,6 +302,15 @@ def controller_folders(names: list[str], instances) -> list[str]:
     return out
 
 
+def _time_limit(args) -> float | None:
+    import math
+
+    limit = args.time_limit
+    if limit is not None and not (math.isfinite(limit) and limit > 0):
+        raise InputError("--time-limit", f"got {limit:g}; allowed: seconds of wall time > 0")
+    return limit
+
+
 def _dispatch(args) -> int:
     from boomsim.cosim import Simulation
     from boomsim.scenario import load_scenario
@@ -226,10 +331,11 @@ def _dispatch(args) -> int:
         print(f"{scenario.name}: ok ({scenario.kind}, {scenario.run.duration:g} s, controller {scenario.controller})")
         return 0
     out = _checked_out(args.out) or Path("runs") / scenario.name
-    return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts)
+    return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts, _time_limit(args))
 
 
-def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _Interrupts) -> int:
+def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _Interrupts,
+                   time_limit: float | None = None) -> int:
     """Check and hold the output folder, run (Ctrl-C or SIGTERM: finish the current step, keep what was
     recorded), write the files whole, exit 1 unless the run completed."""
     from boomsim.output import OutputFolder, RunWriter
@@ -237,10 +343,10 @@ def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _In
     with OutputFolder(out):                 # a bad --out fails now, not after the simulation
         sim.after_loop = interrupts.hold
         sim.stop_requested = lambda: interrupts.fired
-        interrupts.running()
+        interrupts.running(sim, out, time_limit)
         try:
             writer = RunWriter.for_simulation(out, sim, recording=recording)
-            result = sim.run(progress=not quiet, sink=writer, keep=False)      # files stream: memory flat
+            result = sim.run(progress=not quiet, sink=writer, keep=False, wall_limit=time_limit)   # memory flat
             paths = writer.close(result.summary)
         except OSError as exc:              # the disk, not the input: what was streamed stays readable
             print(f"boomsim: cannot write the run's files in {out}: {exc.strerror or exc}; what was written so "
@@ -291,7 +397,8 @@ def _compare(args) -> int:
     folders = controller_folders(names, [s.controller for s in sims])
     code, done = 0, []
     for name, folder, sim in zip(names, folders, sims):
-        code = max(code, _run_and_write(sim, out / folder, args.quiet, not args.no_recording, args.interrupts))
+        code = max(code, _run_and_write(sim, out / folder, args.quiet, not args.no_recording, args.interrupts,
+                                        _time_limit(args)))
         done.append(out / folder)
         if args.interrupts.fired:           # interrupted: the runs not started are not started
             print(f"boomsim: compare stopped after {name}; not run: {', '.join(names[len(done):]) or 'none'}",

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 import signal
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -32,7 +33,8 @@ import numpy as np
 from numba import njit
 
 import controllers
-from boomsim.errors import InputError
+from boomsim.errors import ControllerExit, HardStop, InputError
+from boomsim.usercode import user_code
 from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, ES_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
                                         ES_LS, ES_NEWTON_MAX, ES_NOT_CONVERGED, ES_P_MAX, ES_P_MIN, E_PISTON, E_PORT, E_PORT_RELIEF_VOLUME,
                                         E_ANTICAV_VOLUME, E_INTEGRATION, ES_INTEGRATION, ES_PUMP, ES_PUMP_VOLUME,
@@ -368,10 +370,13 @@ class Simulation:
         #: asked where the loop returns to Python (every 0.5 s simulated, or every sample of a Python
         #: controller): True stops the run as "interrupted" there (the CLI's Ctrl-C, never mid-write)
         self.stop_requested = None
+        #: the run in progress (`start`), for the CLI's signal handlers
+        self.episode: Episode | None = None
 
     def run(self, progress: bool = False, wall_limit: float | None = None, sink=None, keep: bool = True) -> RunResult:
         """Run the scenario to its end, a divergence, Ctrl-C or, with `wall_limit` [s], that much wall time
-        (status "timeout"; checked every 0.5 s of simulated time).
+        (status "timeout"; checked every 0.5 s of simulated time, and in the main thread also by an alarm
+        `wall_grace(wall_limit)` later that stops a Python controller which has not returned).
 
         Memory does not grow with the run: the loop records into a buffer of at most `ROW_CAPACITY` rows,
         handed over every 0.5 s of simulated time (or sooner) to the summary's statistics, to `sink` (an
@@ -381,9 +386,12 @@ class Simulation:
         the sink and the result get the recording rate's rows, plus the last row of a run that stopped."""
         episode = self.start(sink=sink, keep=keep, progress=progress, wall_limit=wall_limit)
         try:
-            episode.advance()
+            with _wall_alarm(episode, wall_limit):
+                episode.advance()
         except KeyboardInterrupt:
             episode.stop("interrupted", f"interrupted by the user at t = {episode.k * self.scenario.run.dt:.4f} s")
+        except HardStop as exc:
+            episode.stop(exc.status, exc.message)
         finally:
             if self.after_loop is not None:
                 self.after_loop()
@@ -396,7 +404,8 @@ class Simulation:
         hold > 0 (the Gymnasium environment, `boomsim.envs`): the controller must be compiled; the loop
         pauses every `hold` control samples, after the sensors are read and before the kernel is called, so
         that the caller can change the kernel's state (the held action) first."""
-        return Episode(self, sink, keep, progress, wall_limit, hold)
+        self.episode = Episode(self, sink, keep, progress, wall_limit, hold)
+        return self.episode
 
     def _bad_command_message(self, t: float, volts: np.ndarray) -> str:
         i, c = (int(x) for x in np.argwhere(~np.isfinite(volts))[0])
@@ -414,7 +423,12 @@ class Episode:
         m, d, net = plant.model, plant.data, plant.net
         self.sim, self.sink, self.keep, self.wall_limit = sim, sink, keep, wall_limit
         ctrl = sim.controller
-        ctrl.reset(sim.info)
+        try:
+            with user_code():
+                ctrl.reset(sim.info)
+        except (Exception, SystemExit, ControllerExit) as exc:   # a user's reset(): before anything is written
+            raise InputError("control.controller", f"{getattr(ctrl, 'name', type(ctrl).__name__)!r} could not be "
+                             f"reset: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
         self.dt = dt = s.run.dt
         n = len(plant.names)
         self.n_steps = n_steps = int(round(s.run.duration / dt))
@@ -443,6 +457,8 @@ class Episode:
         self.compiled = compiled = hasattr(ctrl, "kernel")
         if hold and not compiled:
             raise ValueError("hold > 0 needs a controller with a compiled kernel")
+        if compiled:
+            _check_kernel(ctrl)
         kernel = ctrl.kernel if compiled else NO_KERNEL
         kstate = ctrl.kernel_state if compiled else np.zeros(0)
         kparams = ctrl.kernel_params if compiled else np.zeros(0)
@@ -480,6 +496,9 @@ class Episode:
         self.k_stop = min(chunk, n_steps)                # fixed boundaries, also for a Python controller
         self.wall0 = time.perf_counter()
 
+    #: True while a Python controller's step() runs: where boomsim's handlers may raise HardStop
+    in_user_code = False
+
     def command_target(self) -> np.ndarray:
         """Where this sample's commands go: the valves, or (with a computation delay) the delay line."""
         return self.cmds[self.counters[3]] if self.delay else self.volts
@@ -512,18 +531,23 @@ class Episode:
                 if self.compiled:                       # a held-action sample: the caller's turn
                     return True
                 try:                                    # a Python controller's sample (sensors are filled)
-                    ctrl.step(self.sensors.t, self.sensors, self.command_target())
-                    if self.tele_names:
-                        ctrl.telemetry(self.tele)
+                    with user_code(self):
+                        ctrl.step(self.sensors.t, self.sensors, self.command_target())
+                        if self.tele_names:
+                            ctrl.telemetry(self.tele)
+                except HardStop:                        # boomsim's own handlers: run() ends the run
+                    raise
                 except BaseException as exc:            # a user's controller: the run ends, its files are kept
                     if isinstance(exc, KeyboardInterrupt) and signal.getsignal(signal.SIGINT) is \
                             signal.default_int_handler:
                         raise                           # Python's own Ctrl-C: the user's (run() says so)
-                    # SystemExit, and a KeyboardInterrupt the controller raised itself (the CLI's Ctrl-C only
-                    # sets a flag), are the controller's failure like any exception
-                    self.stop("failed", f"controller {getattr(ctrl, 'name', type(ctrl).__name__)!r} raised at "
-                              f"t = {k * dt:.4f} s: {type(exc).__name__}: "
-                              f"{str(exc).splitlines()[0] if str(exc) else ''}")
+                    # SystemExit, os._exit and a KeyboardInterrupt the controller raised itself (the CLI's
+                    # Ctrl-C only sets a flag) are the controller's failure like any exception
+                    self.stop("failed", f"controller {getattr(ctrl, 'name', type(ctrl).__name__)!r} "
+                              f"{'called' if isinstance(exc, ControllerExit) else 'raised'} at "
+                              f"t = {k * dt:.4f} s: "
+                              + (str(exc) if isinstance(exc, ControllerExit) else f"{type(exc).__name__}: "
+                                 f"{str(exc).splitlines()[0] if str(exc) else ''}"))
             elif code == _CODE_NOISE:
                 self.noise[:] = sim.rng.standard_normal(self.noise.shape)
                 counters[2] = 0
@@ -591,6 +615,57 @@ class Episode:
 
 
 _WARN_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
+
+
+def wall_grace(wall_limit: float) -> float:
+    """Seconds past a wall-time limit before a run that has not come back is stopped harder: the alarm
+    (`Simulation.run`), then killing its worker (sweeps) or the process (`boomsim run --time-limit`)."""
+    return max(5.0, 0.05 * wall_limit)
+
+
+def _check_kernel(ctrl) -> None:
+    """A controller with a `kernel` attribute is run compiled: refuse what the compiled loop cannot call."""
+    from controllers.base import Kernel
+
+    name = getattr(ctrl, "name", type(ctrl).__name__)
+    if not isinstance(ctrl.kernel, Kernel):
+        raise InputError("control.controller", f"{name!r} has kernel = {type(ctrl.kernel).__name__}; allowed: a "
+                         "controllers.base.Kernel wrapping a numba cfunc, or no kernel attribute (a Python "
+                         "controller, docs/controllers.md)")
+    for attr in ("kernel_state", "kernel_params"):
+        a = getattr(ctrl, attr, None)
+        if not (isinstance(a, np.ndarray) and a.dtype == np.float64 and a.ndim == 1 and a.flags.c_contiguous):
+            raise InputError("control.controller", f"{name!r} has {attr} = {type(a).__name__}; allowed: a "
+                             "one-dimensional C-contiguous float64 numpy array")
+
+
+class _wall_alarm:
+    """SIGALRM `wall_grace` after the wall-time limit (main thread, POSIX): raises HardStop("timeout") if a
+    Python controller has not returned, else asks the loop to stop where it next returns to Python."""
+
+    def __init__(self, episode: Episode, wall_limit: float | None):
+        self.episode, self.wall_limit = episode, wall_limit
+        self.armed = (wall_limit is not None and hasattr(signal, "setitimer")
+                      and threading.current_thread() is threading.main_thread())
+        self.previous = None
+
+    def _fire(self, signum, frame):
+        ep = self.episode
+        msg = (f"stopped at the wall-time limit of {self.wall_limit:g} s at t = {ep.t:.4f} s: the controller "
+               f"had not returned {wall_grace(self.wall_limit):g} s past it")
+        if ep.in_user_code:
+            raise HardStop("timeout", msg)
+        ep.stop("timeout", msg)
+
+    def __enter__(self):
+        if self.armed:
+            self.previous = signal.signal(signal.SIGALRM, self._fire)
+            signal.setitimer(signal.ITIMER_REAL, self.wall_limit + wall_grace(self.wall_limit))
+
+    def __exit__(self, *exc):
+        if self.armed:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, self.previous)
 
 
 _CODE_END, _CODE_CHUNK, _CODE_CONTROL, _CODE_NOISE, _CODE_DIVERGED, _CODE_NAN, _CODE_BAD_COMMAND = range(7)

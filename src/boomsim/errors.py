@@ -12,3 +12,23 @@ class InputError(ValueError):
         self.where = where
         self.message = message
         super().__init__(f"{where}: {message}" if where else message)
+
+
+class HardStop(BaseException):
+    """Raised by boomsim's own signal handlers inside a user's controller code that has not returned (a
+    second Ctrl-C, a run past its wall-time limit): the run ends with `status` and its files are written.
+    A BaseException, so that the controller boundary's catch-all tells it from the controller's own."""
+
+    def __init__(self, status: str, message: str):
+        self.status = status
+        self.message = message
+        super().__init__(message)
+
+
+class ControllerExit(BaseException):
+    """`os._exit(code)` called by a user's controller while boomsim holds it (it would end the process
+    with no message and no files): a failed run instead."""
+
+    def __init__(self, code):
+        self.code = code
+        super().__init__(f"os._exit({code!r})")

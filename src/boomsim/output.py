@@ -151,6 +151,10 @@ class RunWriter:
                                                "units": "SI; the unit is the last part of each column name"})
             self._file = open(self.out / SIGNALS_PARTIAL, "wb")
             self._ipc = pyarrow.ipc.new_stream(self._file, self._schema)
+            # the schema is written with the first batch: an empty one now, so that a run killed before its
+            # first chunk still leaves a readable file (no rows)
+            self._ipc.write_batch(pa.record_batch([pa.array([], pa.float64())] * len(columns), schema=self._schema))
+            self._file.flush()
         if self.recording:
             from boomsim.recording import RecordingWriter      # rerun costs ~0.4 s of import: only when used
             self._rec = RecordingWriter(self.out / RECORDING_PARTIAL, self.scenario, self.plant, columns,
@@ -208,7 +212,10 @@ def read_signals(path: Path) -> dict[str, np.ndarray]:
         import pyarrow.ipc
         batches = []
         with pa.OSFile(str(path), "rb") as source:
-            reader = pyarrow.ipc.open_stream(source)
+            try:
+                reader = pyarrow.ipc.open_stream(source)
+            except pa.ArrowInvalid:
+                raise InputError(str(path), "holds no signals: the run was stopped before it wrote any") from None
             schema = reader.schema
             try:
                 for batch in reader:

@@ -34,14 +34,15 @@ friction x0.5-x3 over three friction fields).
 Each run is identified by a hash of its fully resolved scenario table (controller included), of the model
 files it reads, of boomsim's version and of the source code that computes it: a finished run is found by that id and not run again, and changing
 one axis value reruns only the runs it changes. Runs go to a `concurrent.futures.Executor`: a local process
-pool (default), an existing Dask cluster (`Client(address).get_executor()`), or this process (`workers = 0`);
-another backend needs only that interface.
+pool (default, `boomsim.workers.WorkerPool`), an existing Dask cluster (`boomsim.workers.DaskExecutor`), or
+this process (`workers = 0`). On the first two a run that overruns `time_limit` (plus its grace) whatever its
+controller does has its worker killed and replaced (status "timeout"), and a worker that dies fails only the
+run it held (status "crashed", run again on resume); the other runs go on.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
-from concurrent.futures.process import BrokenProcessPool
 import copy
 import functools
 import hashlib
@@ -67,7 +68,8 @@ from boomsim.params import check_value
 RANDOM_KINDS = ("uniform", "normal", "lognormal", "choice")
 GRID_KINDS = ("values", "linspace", "logspace", "range")
 AXIS_KINDS = GRID_KINDS + RANDOM_KINDS
-#: a run with this status is not run again on resume (timeout: only if the time limit was not raised)
+#: a run with this status is not run again on resume (timeout: only if the time limit was not raised); a
+#: "crashed" run (its worker process died under it: os-level kill, segfault) is run again
 FINAL_STATUS = ("completed", "diverged", "failed", "timeout")
 DEFAULT_BASELINES = ("4way-arc", "pid")
 MAX_RUNS = 1_000_000
@@ -616,6 +618,8 @@ def execute(task: dict) -> dict:
     startup = None
     if not _WORKER["reported"]:
         startup, _WORKER["reported"] = _WORKER["startup_s"], True
+    from boomsim.workers import start_clock
+    start_clock(task.get("clock_key"))           # the run's hard wall-time deadline counts from here
     t0 = time.perf_counter()
     try:
         from boomsim.cosim import Simulation
@@ -632,7 +636,7 @@ def execute(task: dict) -> dict:
             writer.close(None)
     except InputError as exc:
         summary = {"status": "failed", "message": str(exc)}
-    except Exception as exc:   # a run must never stop the sweep: its row says what happened
+    except (Exception, SystemExit) as exc:   # a run must never stop the sweep: its row says what happened
         summary = {"status": "failed", "message": f"{type(exc).__name__}: {exc}".splitlines()[0]}
     return {"run_id": task["run_id"], "summary": clean_json(summary), "worker": _worker_id(),
             "startup_s": startup, "run_wall_s": time.perf_counter() - t0}
@@ -667,6 +671,28 @@ class Backend:
     workers: int
     address: str = ""
 
+    def submit(self, task: dict) -> cf.Future:
+        """One run: on the local pool with a hard deadline (its worker is killed and replaced past it)."""
+        if self.kind in ("process-pool", "dask"):
+            from boomsim.cosim import wall_grace
+            limit = task["time_limit"]
+            return self.executor.submit(execute, task, deadline_s=limit + 2 * wall_grace(limit))
+        return self.executor.submit(execute, task)
+
+
+def lost_run(exc: BaseException, time_limit: float) -> dict:
+    """The summary of a run whose future failed: its worker died (status "crashed", retried on resume) or
+    overran its hard deadline (status "timeout"), or the backend lost it."""
+    from boomsim.workers import WorkerCrashed, WorkerOverran
+
+    if isinstance(exc, WorkerOverran):
+        return {"status": "timeout", "message": f"past the wall-time limit of {time_limit:g} s the run did not "
+                f"return: {exc} and replaced"}
+    if isinstance(exc, WorkerCrashed):
+        return {"status": "crashed", "message": f"its worker process {exc}"}
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return {"status": "crashed", "message": f"the backend lost the run: {type(exc).__name__}: {text}"}
+
 
 @contextmanager
 def open_backend(workers: int | None, scheduler: str | None):
@@ -693,28 +719,21 @@ def open_backend(workers: int | None, scheduler: str | None):
                     raise InputError("--scheduler", f"no worker joined the Dask scheduler at {scheduler!r} "
                                      "within 30 s; start one: dask worker ADDRESS --nthreads 1") from None
                 n = len(client.scheduler_info().get("workers", {}))
-            yield Backend(client.get_executor(pure=False), "dask", n, scheduler)
+            from boomsim.workers import DaskExecutor
+            yield Backend(DaskExecutor(client), "dask", n, scheduler)
         finally:
             client.close()
         return
     if workers == 0:
         yield Backend(InlineExecutor(), "inline", 1)
         return
-    import multiprocessing
+    from boomsim.workers import WorkerPool
     n = workers or os.cpu_count() or 1
-    # spawn: fresh interpreters, like a cluster's workers (fork would copy LLVM and MuJoCo state mid-flight)
-    pool = cf.ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"),
-                                  initializer=_ignore_sigint)
+    pool = WorkerPool(n, initializer=_ignore_sigint)
     try:
         yield Backend(pool, "process-pool", n)
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
-
-
-def _stop_local_workers() -> None:
-    import multiprocessing
-    for child in multiprocessing.active_children():
-        child.terminate()
 
 
 # ------------------------------------------------------------------------------------------------ the driver
@@ -785,6 +804,7 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
     interrupted = False
     wall0 = time.perf_counter()
     run_walls: list[float] = []
+    ran = 0                                   # runs this invocation gave a row (a lost run's too)
     bar = None
     unique_total = len({r.run_id for r in runs})
     if progress:
@@ -792,7 +812,9 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
         bar = tqdm(total=unique_total, initial=skipped, unit="run", disable=None, mininterval=0.5,
                    bar_format="{l_bar}{bar}| {n}/{total} runs [{elapsed}<{remaining}]{postfix}")
         bar.set_postfix_str(f"failures {failures}")
-    previous_term = signal.signal(signal.SIGTERM, _raise_interrupt) if _main_thread() else None
+    # both installed explicitly: a sweep started in the background inherits SIGINT ignored
+    previous = {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)} \
+        if _main_thread() else {}
     backend_info: dict = {}
     try:
         with open_backend(workers, scheduler) as backend:
@@ -807,44 +829,55 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
                         r = next(todo, None)
                         if r is None:
                             break
-                        inflight[backend.executor.submit(execute, _task(r, sweep, out))] = r
+                        inflight[backend.submit(_task(r, sweep, out))] = r
                     if not inflight:
                         break
-                    done, _ = cf.wait(list(inflight), return_when=cf.FIRST_COMPLETED)
+                    poll = getattr(backend.executor, "POLL_S", None)
+                    done, _ = cf.wait(list(inflight), timeout=poll, return_when=cf.FIRST_COMPLETED)
+                    if poll is not None:
+                        backend.executor.overdue()       # overrun runs fail their futures (seen next round)
                     for fut in done:
                         r = inflight.pop(fut)
-                        res = fut.result()                   # execute() never raises for a run's own failure
+                        try:
+                            res = fut.result()               # execute() never raises for a run's own failure
+                        except KeyboardInterrupt:
+                            raise
+                        except Exception as exc:             # ... but its worker can die under it
+                            res = {"summary": lost_run(exc, sweep.time_limit), "worker": None}
                         summary = res["summary"]
                         if summary.get("status") == "interrupted":
                             raise KeyboardInterrupt
                         summary["sweep"] = _sweep_meta(r, sweep, res)
-                        write_json(_run_dir(out, r) / "summary.json", summary)
-                        summaries[r.run_id] = summary
-                        run_walls.append(res["run_wall_s"])
-                        w = workers_seen.setdefault(res["worker"], {"worker": res["worker"], "runs": 0,
-                                                                    "startup_s": None})
-                        w["runs"] += 1
-                        if res["startup_s"] is not None:
-                            w["startup_s"] = res["startup_s"]
+                        with _INTERRUPTS.held():       # the summary file and the table's row, or neither
+                            write_json(_run_dir(out, r) / "summary.json", summary)
+                            summaries[r.run_id] = summary
+                        ran += 1
+                        if res["worker"] is not None:
+                            run_walls.append(res["run_wall_s"])
+                            w = workers_seen.setdefault(res["worker"], {"worker": res["worker"], "runs": 0,
+                                                                        "startup_s": None})
+                            w["runs"] += 1
+                            if res["startup_s"] is not None:
+                                w["startup_s"] = res["startup_s"]
                         failures += summary.get("status") != "completed"
                         if bar is not None:
                             bar.update(1)
                             bar.set_postfix_str(f"failures {failures}")
-            except (KeyboardInterrupt, BrokenProcessPool):
+            except KeyboardInterrupt:
                 interrupted = True
                 for fut in inflight:
                     fut.cancel()
                 if backend.kind == "process-pool":
-                    _stop_local_workers()
+                    backend.executor.kill()
     except KeyboardInterrupt:
         interrupted = True
     finally:
-        if previous_term is not None:
-            signal.signal(signal.SIGTERM, previous_term)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - wall0
-    timing = {"wall_s": wall, "validate_s": validate_s, "runs_executed": len(run_walls), "runs_skipped": skipped,
+    timing = {"wall_s": wall, "validate_s": validate_s, "runs_executed": ran, "runs_skipped": skipped,
               "run_wall_sum_s": float(sum(run_walls)),
               "run_wall_median_s": float(np.median(run_walls)) if run_walls else None,
               "run_wall_max_s": float(max(run_walls)) if run_walls else None,
@@ -859,7 +892,7 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
         for sig, old in held.items():
             signal.signal(sig, old)
     timing["results_s"] = time.perf_counter() - t_table     # (sweep.json has it from the next invocation on)
-    return SweepOutcome(runs, summaries, len(run_walls), skipped, interrupted, table_path, timing)
+    return SweepOutcome(runs, summaries, ran, skipped, interrupted, table_path, timing)
 
 
 def _main_thread() -> bool:
@@ -867,8 +900,33 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def _raise_interrupt(signum, frame):
-    raise KeyboardInterrupt
+class _DriverInterrupts:
+    """The driver's Ctrl-C and SIGTERM: a KeyboardInterrupt, except inside `held()`, after which it comes."""
+
+    def __init__(self):
+        self.holding = False
+        self.pending = False
+
+    def handler(self, signum, frame):
+        if self.holding:
+            self.pending = True
+            return
+        raise KeyboardInterrupt
+
+    @contextmanager
+    def held(self):
+        self.holding = True
+        try:
+            yield
+        finally:
+            self.holding = False
+        if self.pending:
+            self.pending = False
+            raise KeyboardInterrupt
+
+
+_INTERRUPTS = _DriverInterrupts()
+_raise_interrupt = _INTERRUPTS.handler
 
 
 def _task(r: RunSpec, sweep: Sweep, out: Path) -> dict:
@@ -879,7 +937,7 @@ def _task(r: RunSpec, sweep: Sweep, out: Path) -> dict:
 def _sweep_meta(r: RunSpec, sweep: Sweep, res: dict) -> dict:
     return {"name": sweep.name, "run_id": r.run_id, "sample": r.sample, "controller": r.controller,
             "values": r.values, "axes": r.axis_values, "time_limit_s": sweep.time_limit, "worker": res["worker"],
-            "run_wall_s": res["run_wall_s"]}
+            "run_wall_s": res.get("run_wall_s")}
 
 
 # ------------------------------------------------------------------------------------------------ the results

@@ -1,0 +1,86 @@
+"""boomsim.workers.WorkerPool on its own: results and exceptions come back, a worker that dies fails only its
+task, an overrun task has its worker killed, and each lost worker is replaced."""
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+
+from boomsim.workers import WorkerCrashed, WorkerOverran, WorkerPool, describe_exit, start_clock
+
+
+def square(x):
+    return x * x
+
+
+def fail(message):
+    raise ValueError(message)
+
+
+def die(code):
+    os._exit(code)
+
+
+def hang(seconds):
+    time.sleep(seconds)
+    return "woke"
+
+
+def clocked_hang(seconds):
+    start_clock()
+    return hang(seconds)
+
+
+def pid():
+    return os.getpid()
+
+
+@pytest.fixture
+def pool(monkeypatch):
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).parent))    # the workers import this module
+    p = WorkerPool(2)
+    yield p
+    p.shutdown(wait=True, cancel_futures=True)
+
+
+def test_results_exceptions_crashes_and_overruns(pool):
+    ok = [pool.submit(square, i) for i in range(6)]
+    bad = pool.submit(fail, "no")
+    dead = pool.submit(die, 7)
+    slow = pool.submit(clocked_hang, 600.0, deadline_s=1.0)
+    after = [pool.submit(square, i) for i in range(6, 10)]
+    assert [f.result(timeout=120) for f in ok + after] == [i * i for i in range(10)]
+    with pytest.raises(ValueError, match="no"):
+        bad.result(timeout=60)
+    with pytest.raises(WorkerCrashed, match="exited with code 7"):
+        dead.result(timeout=60)
+    with pytest.raises(WorkerOverran):
+        slow.result(timeout=120)                 # killed about 1 s after its clock started, not in 600 s
+    assert pool.replaced == 2                    # one for the dead worker, one for the killed
+
+
+def test_a_deadline_counts_from_start_clock_once_the_task_calls_it(pool):
+    # without start_clock the task has PREPARE_S more: a 2 s sleep under a 0.5 s deadline finishes
+    assert pool.submit(hang, 2.0, deadline_s=0.5).result(timeout=60) == "woke"
+
+
+def test_a_worker_killed_from_outside_fails_its_task_and_is_replaced(pool):
+    pids = {pool.submit(pid).result(timeout=60) for _ in range(8)}
+    fut = pool.submit(hang, 600.0)
+    time.sleep(1.0)
+    for p in pids:
+        try:
+            os.kill(p, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    with pytest.raises(WorkerCrashed, match="SIGKILL"):
+        fut.result(timeout=60)
+    assert pool.submit(square, 3).result(timeout=60) == 9
+
+
+def test_exit_descriptions():
+    assert describe_exit(3) == "exited with code 3"
+    assert describe_exit(-9) == "killed by signal 9 (SIGKILL)"
+    assert describe_exit(None) == "ended without an exit code"
