@@ -14,7 +14,6 @@ import sys
 from pathlib import Path
 
 from boomsim.errors import ControllerExit, InputError
-from boomsim.usercode import user_code
 from controllers.base import Controller, PlantInfo, SensorReadings
 from controllers.arc import ArcController, FourWayArc, Pid
 from controllers.scripted import ConstantValves, ScriptedValves
@@ -57,8 +56,7 @@ def make(name: str, params: dict, info: PlantInfo, task: dict | None = None) -> 
                          "scenario's trajectory declares it with the class attribute uses_task = True "
                          "(docs/controllers.md)")
     try:
-        with user_code():
-            return cls(params, info)
+        return cls(params, info)
     except InputError:
         raise
     except (Exception, SystemExit, ControllerExit) as exc:      # a user's constructor: its own words, one line
@@ -129,9 +127,9 @@ def _resolve(name: str) -> type:
                          f"got {name!r}; allowed: one of {', '.join(sorted(REGISTRY))}, 'package.module:Class' "
                          "or 'path/to/file.py:Class'")
     try:
-        with user_code():
-            obj = _import(module.strip())
+        obj = _import(module.strip())
     except (Exception, SystemExit, ControllerExit) as exc:      # ImportError, SyntaxError, sys.exit(), os._exit
+        # (ControllerExit: the engine holds os._exit while it imports and builds a user's controller)
         msg = str(exc).splitlines()[0] if str(exc) else ""
         raise InputError("control.controller", f"cannot import {module.strip()!r}: {type(exc).__name__}: {msg}") from None
     for part in attr.strip().split("."):

@@ -132,18 +132,42 @@ def test_a_folder_another_live_run_writes_is_refused(tmp_path, capsys):
 def test_a_rerun_replaces_the_earlier_runs_files_and_leaves_no_stale_one(tmp_path):
     out = tmp_path / "out"
     assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.2"]) == 0
-    (out / "figure.png").write_bytes(b"old")
+    assert main(["report", str(out)]) == 0                       # boomsim's figure.png of the earlier run
     assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--no-recording", "--set", "run.duration=0.1"]) == 0
     assert sorted(p.name for p in out.iterdir() if not p.name.startswith(".")) == ["signals.parquet", "summary.json"]
     assert len(read_signals(out / "signals.parquet")["time_s"]) == 101
 
 
-def test_a_failure_while_writing_leaves_no_finished_looking_run(tmp_path, monkeypatch, capsys):
-    """A disk that fills mid-run: one line, exit 1; no summary (the folder holds no finished run, and none of
-    the earlier run's files beside the new ones); the partial signals hold what was written."""
+@pytest.mark.parametrize("command", ["run", "report"])
+def test_a_users_own_files_in_the_output_folder_are_never_replaced(command, tmp_path, capsys):
+    """A file of a name boomsim writes that boomsim did not write (its marker lists its own): refused, kept."""
+    out = tmp_path / "out"
+    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.1"]) == 0
+    (out / "figure.png").write_bytes(b"the user's own")
+    args = {"run": ["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.1"],
+            "report": ["report", str(out)]}[command]
+    assert "was not written by boomsim" in assert_input_error(main(args), capsys, "")
+    assert (out / "figure.png").read_bytes() == b"the user's own"
+    (out / "figure.png").unlink()
+    (out / "figure.png").mkdir()                                  # a folder of that name: refused too
+    assert "is a folder" in assert_input_error(main(args), capsys, "")
+
+
+def test_a_user_folder_with_a_foreign_summary_is_refused_before_the_run(tmp_path, capsys):
+    (tmp_path / "summary.json").write_text('{"mine": 1}')
+    code = main(["run", str(OPEN), "--out", str(tmp_path), "--quiet", "--set", "run.duration=0.1"])
+    assert "summary.json was not written by boomsim" in assert_input_error(code, capsys, "--out")
+    assert (tmp_path / "summary.json").read_text() == '{"mine": 1}'
+    assert not (tmp_path / "signals.partial.arrow").exists()
+
+
+def test_a_failure_while_writing_leaves_the_earlier_run_whole(tmp_path, monkeypatch, capsys):
+    """A disk that fills mid-run: one line, exit 1; the earlier run's files are untouched (the new ones are
+    swapped in only once all are written); the partial signals hold what was written."""
     import boomsim.output
     out = tmp_path / "out"
     assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.2"]) == 0
+    before = {name: (out / name).read_bytes() for name in ("summary.json", "signals.parquet", "recording.rrd")}
     real_write, calls = boomsim.output.RunWriter.write, []
 
     def filling_disk(self, *chunk):
@@ -155,9 +179,25 @@ def test_a_failure_while_writing_leaves_no_finished_looking_run(tmp_path, monkey
     code = main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=3.0"])
     err = capsys.readouterr().err.strip()
     assert code == 1 and len(err.splitlines()) == 1 and "No space left on device" in err, err
-    names = {p.name for p in out.iterdir() if not p.name.startswith(".")}
-    assert "summary.json" not in names and "signals.parquet" not in names, names
+    assert {name: (out / name).read_bytes() for name in before} == before
     assert 0.5 <= read_signals(out / "signals.partial.arrow")["time_s"][-1] < 3.0
+
+
+def test_a_full_disk_while_the_files_are_finished_leaves_the_earlier_run_whole(tmp_path, monkeypatch, capsys):
+    import pyarrow.parquet
+    out = tmp_path / "out"
+    assert main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=0.2"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if not p.name.startswith(".")}
+
+    class FullDisk(pyarrow.parquet.ParquetWriter):
+        def write_table(self, *a, **k):
+            raise OSError(28, "No space left on device")
+    monkeypatch.setattr(pyarrow.parquet, "ParquetWriter", FullDisk)
+    code = main(["run", str(OPEN), "--out", str(out), "--quiet", "--set", "run.duration=1.0"])
+    err = capsys.readouterr().err.strip()
+    assert code == 1 and "No space left on device" in err and len(err.splitlines()) == 1, err
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.name in before} == before
+    assert not [p.name for p in out.iterdir() if p.name.endswith(".tmp")]
 
 
 def _start(args, tmp_path):
@@ -397,3 +437,42 @@ def test_an_interrupt_the_moment_the_handlers_are_in_is_an_interrupt(monkeypatch
     monkeypatch.setattr(cli, "_guarded", lands_on_entry)
     assert cli.main(["check", str(PAPER)]) == 1
     assert capsys.readouterr().err.strip() == "boomsim: interrupted before the run started; nothing written"
+
+
+def test_out_naming_a_file_is_bad_input_for_sweep_and_report(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'name = "s"\nscenario = "{PAPER}"\n[set]\n"run.duration" = 0.1\n')
+    assert "not a folder" in assert_input_error(main(["sweep", str(sweep), "--out", str(afile), "--workers", "0",
+                                                      "--quiet"]), capsys, "--out")
+    runs = [tmp_path / "a", tmp_path / "b"]
+    for r in runs:
+        assert main(["run", str(OPEN), "--out", str(r), "--quiet", "--no-recording", "--set", "run.duration=0.1"]) == 0
+    capsys.readouterr()
+    assert "not a folder" in assert_input_error(main(["report", *map(str, runs), "--out", str(afile)]), capsys, "--out")
+    assert afile.read_text() == "x"
+
+
+@pytest.mark.parametrize("errno, words", [(30, "Read-only file system"), (28, "No space left on device")])
+def test_a_file_system_that_refuses_writes_is_exit_1_with_one_line(errno, words, tmp_path, monkeypatch, capsys):
+    """sweep, report and sweep-report on a read-only mount or a full disk: a failed write (exit 1), not a
+    fault of boomsim's (exit 3)."""
+    import boomsim.output
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'name = "s"\nscenario = "{OPEN}"\n[set]\n"run.duration" = 0.1\n'
+                     '[axes.seed]\nkey = "run.seed"\nvalues = [0, 1]\n')          # an axis: a figure to draw
+    out = tmp_path / "out"
+    assert main(["sweep", str(sweep), "--out", str(out), "--workers", "0", "--quiet"]) == 0
+    assert main(["run", str(OPEN), "--out", str(tmp_path / "r"), "--quiet", "--set", "run.duration=0.1"]) == 0
+    capsys.readouterr()
+
+    def refuse(*a, **k):
+        raise OSError(errno, words, str(out / "x"))
+    monkeypatch.setattr(boomsim.output, "swap_in", refuse)
+    monkeypatch.setattr(boomsim.output, "mark", refuse)
+    for args in (["sweep", str(sweep), "--out", str(tmp_path / "new"), "--workers", "0", "--quiet"],
+                 ["report", str(tmp_path / "r")], ["sweep-report", str(out)]):
+        code = main(args)
+        err = capsys.readouterr().err.strip()
+        assert code == 1 and len(err.splitlines()) == 1 and words in err and "internal" not in err, (args, err)

@@ -365,3 +365,15 @@ def test_a_run_folder_counts_as_finished_only_for_its_own_run(tmp_path):
                                        (run.run_id, "interrupted", False), (run.run_id, "diverged", True)):
         (folder / "summary.json").write_text(json.dumps({"status": status, "sweep": {"run_id": recorded}}))
         assert (_finished(tmp_path / "out", run, sweep) is not None) == finished, (recorded, status)
+
+
+def test_a_sweep_folder_another_live_sweep_writes_is_refused(tmp_path, capsys):
+    from boomsim.output import OutputFolder
+
+    path = _sweep(tmp_path, SHORT)
+    out = tmp_path / "out"
+    with OutputFolder(out):                        # the first sweep, still running
+        code = main(["sweep", str(path), "--out", str(out), "--workers", "0", "--quiet"])
+        err = assert_input_error(code, capsys, "--out")
+    assert "another boomsim run is writing into this folder" in err
+    assert not (out / "results.parquet").exists()

@@ -264,6 +264,11 @@ def _guarded(fn, args) -> int:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         return 1
+    except OSError as exc:
+        # the file system, not boomsim (a read-only mount, a full disk): a failed write, one line
+        where = f"{exc.filename}: " if exc.filename else ""
+        print(f"boomsim: cannot write: {where}{exc.strerror or exc}", file=sys.stderr)
+        return 1
     except Exception as exc:
         if interrupts is not None and interrupts.raised:
             # the KeyboardInterrupt landed inside an extension's initialisation (`import mujoco`), which
@@ -344,13 +349,16 @@ def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _In
         sim.after_loop = interrupts.hold
         sim.stop_requested = lambda: interrupts.fired
         interrupts.running(sim, out, time_limit)
+        writer = None
         try:
             writer = RunWriter.for_simulation(out, sim, recording=recording)
             result = sim.run(progress=not quiet, sink=writer, keep=False, wall_limit=time_limit)   # memory flat
             paths = writer.close(result.summary)
         except OSError as exc:              # the disk, not the input: what was streamed stays readable
-            print(f"boomsim: cannot write the run's files in {out}: {exc.strerror or exc}; what was written so "
-                  f"far stays in its partial files (no summary.json)", file=sys.stderr)
+            if writer is not None:
+                writer.abort()
+            print(f"boomsim: cannot write the run's files in {out}: {exc.strerror or exc}; an earlier run's files "
+                  "there are untouched, and what this run wrote stays in its partial files", file=sys.stderr)
             return 1
     s = result.summary
     e = s["energy"]
@@ -405,7 +413,9 @@ def _compare(args) -> int:
                   file=sys.stderr)
             break
         args.interrupts.rearm()
-    _report(done, out)
+    written = [d for d in done if (d / "summary.json").is_file() and (d / "signals.parquet").is_file()]
+    if written:                             # runs whose files could not be written are not compared
+        _report(written, out)
     return code
 
 

@@ -349,7 +349,11 @@ class Simulation:
             self.n_rec = self.n_ctrl * auto_decimation(int(round(s.run.duration / dt)) // self.n_ctrl)
         self.n_vis = max(1, int(round(1.0 / (s.run.visual_rate * dt))))
         # the plant gets the valve block its controller drives (a bench has fixed orifices whatever drives it)
-        driver = controller if controller is not None or s.kind != "arm" else controllers.controller_class(s.controller)
+        if controller is None and s.kind == "arm":
+            with user_code():                            # importing a user's module runs its code
+                driver = controllers.controller_class(s.controller)
+        else:
+            driver = controller
         self.plant = Plant(s, valve_block_for(s, driver))
         if s.kind == "arm" and s.task:
             from controllers.task import task_blocks
@@ -360,7 +364,8 @@ class Simulation:
                 volts = [[1.0 if o else 0.0 for o in s.bench_open]]
                 controller = controllers.make("constant", {"volts": volts}, info)
             else:
-                controller = controllers.make(s.controller, s.controller_params, info, s.task)
+                with user_code():
+                    controller = controllers.make(s.controller, s.controller_params, info, s.task)
         self.controller = controller
         self.info = info
         self.rng = np.random.default_rng(s.run.seed)

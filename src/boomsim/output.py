@@ -27,19 +27,118 @@ def clean_json(obj):
     return obj
 
 
-def write_json(path: Path, obj) -> None:
+def write_json(path: Path, obj, where: str = "--out") -> None:
     """Write a JSON file (summary.json, sweep.json) through a temporary file: a reader sees the old file or
-    the new one, never half. NaN/inf become null; the folder is made if needed."""
+    the new one, never half. NaN/inf become null; the folder is made if needed. Only over a file boomsim
+    wrote (`claim`, InputError naming `where`); the folder's marker then lists it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(clean_json(obj), indent=2) + "\n")
-    os.replace(tmp, path)
+    claim(path.parent, [path.name], where)
+    tmp = temporary(path)
+    try:
+        tmp.write_text(json.dumps(clean_json(obj), indent=2) + "\n")
+        swap_in(path.parent, {path.name: tmp})
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
-#: every file a run may leave in its folder (report adds figure.png); an earlier run's are removed
+def save_figure(fig, path: Path, where: str = "--out", **savefig) -> Path:
+    """A matplotlib figure into `path` the way write_json writes (claimed, through a temporary file)."""
+    path = Path(path)
+    claim(path.parent, [path.name], where)
+    tmp = temporary(path)
+    try:
+        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **savefig)
+        swap_in(path.parent, {path.name: tmp})
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+#: every file a run may leave in its folder (report adds figure.png); an earlier run's are replaced
 RUN_FILES = ("signals.parquet", "recording.rrd", "summary.json", "figure.png")
 LOCK_NAME = ".boomsim.lock"
+#: in every folder boomsim writes into: the names of the files it wrote there (it replaces or removes only
+#: those, never a user's file of the same name)
+MARKER = ".boomsim-files.json"
+
+
+def owned_files(folder: Path) -> set[str]:
+    """The files of `folder` boomsim wrote (its marker). A folder an older boomsim wrote, without a marker,
+    is recognised by its own JSON: a run's summary.json, a sweep's sweep.json, a comparison.json."""
+    folder = Path(folder)
+    try:
+        data = json.loads((folder / MARKER).read_text())
+        return {str(n) for n in data.get("files", [])} if isinstance(data, dict) else set()
+    except (OSError, ValueError):
+        pass
+    owned: set[str] = set()
+    for name, keys, files in _LEGACY:
+        try:
+            data = json.loads((folder / name).read_text())
+        except (OSError, ValueError):
+            continue
+        first = data[0] if isinstance(data, list) and data else data
+        if isinstance(first, dict) and keys <= set(first):
+            owned |= set(files) | ({p.name for p in folder.glob("sweep_*.png")} if name == "sweep.json" else set())
+    return owned
+
+
+#: how a folder an older boomsim wrote (no marker) is recognised: its JSON file, keys of it, the files it owns
+_LEGACY = (("summary.json", {"status", "energy", "scenario"}, RUN_FILES),
+           ("sweep.json", {"runs_total", "executor", "timing"}, ("sweep.json", "results.parquet", "results.csv")),
+           ("comparison.json", {"controller", "supply_cp_J", "run"}, ("comparison.json", "comparison.png")))
+
+
+def claim(folder: Path, names, where: str = "--out") -> None:
+    """Refuse (InputError naming `where`) to write `names` into `folder` where a file or folder of such a
+    name is there that boomsim did not write."""
+    folder = Path(folder)
+    mine = owned_files(folder)
+    for name in names:
+        path = folder / name
+        if path.is_dir() and not path.is_symlink():
+            raise InputError(where, f"{path} is a folder; boomsim writes a file of that name there: choose "
+                             "another --out, or move the folder")
+        if (path.exists() or path.is_symlink()) and name not in mine:
+            raise InputError(where, f"{path} was not written by boomsim, which replaces only its own files: "
+                             "choose another --out, or move the file")
+
+
+def mark(folder: Path, add=(), remove=()) -> None:
+    """Record in the folder's marker that boomsim wrote `add` and no longer holds `remove`."""
+    folder = Path(folder)
+    names = (owned_files(folder) | set(add)) - set(remove)
+    tmp = temporary(folder / MARKER)
+    try:
+        tmp.write_text(json.dumps({"files": sorted(names)}) + "\n")
+        os.replace(tmp, folder / MARKER)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def swap_in(folder: Path, new: dict[str, Path], drop=()) -> None:
+    """Move each written temporary file `new[name]` over `folder/name`, and remove the boomsim files of
+    `drop` that this write does not replace (an earlier run's recording when this one has none): the old
+    files stay whole until everything new is written, so a failed write leaves the earlier results."""
+    folder = Path(folder)
+    mark(folder, add=new)                           # first: a kill mid-swap leaves nothing unclaimed
+    for name, tmp in new.items():
+        os.replace(tmp, folder / name)
+    mine = owned_files(folder)
+    gone = [n for n in drop if n not in new and n in mine]
+    for name in gone:
+        (folder / name).unlink(missing_ok=True)
+    mark(folder, remove=gone)
+
+
+def temporary(path: Path) -> Path:
+    """Where a file is written before it is swapped in (hidden, beside it: the same file system)."""
+    path = Path(path)
+    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
 
 
 class OutputFolder:
@@ -117,18 +216,23 @@ class RunWriter:
     """A run's files written while it runs (the CLI's sink for `Simulation.run`): memory flat in duration,
     and a killed run leaves files that hold everything up to the last chunk handed over.
 
-    At the start an earlier run's files in the folder are removed. During the run the signals stream to
+    At the start the folder is checked: a file there of a name boomsim writes that boomsim did not write
+    (`claim`) is refused. An earlier run's files stay until the end. During the run the signals stream to
     `signals.partial.arrow` (an Arrow IPC stream, readable up to its last whole batch: `read_signals`) and
-    the recording to `recording.partial.rrd`. `close(summary)` converts the signals to `signals.parquet` in
-    row groups of ROW_GROUP rows, renames the recording into place and writes `summary.json` last. Without
-    a summary (a sweep's worker: the driver writes it) only the signals and recording are finished."""
+    the recording to `recording.partial.rrd`. `close(summary)` converts the signals to a temporary parquet
+    file in row groups of ROW_GROUP rows, writes the summary beside it, and only then swaps the new files in
+    over the earlier run's (`swap_in`): a run that fails to write (a full disk) leaves the earlier results
+    whole. Without a summary (a sweep's worker: the driver writes it) only the signals and recording."""
 
     def __init__(self, out_dir: Path, scenario, plant, telemetry_shown=None, signals: bool = True,
                  recording: bool = True, mode_names=None):
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
-        for name in RUN_FILES + (SIGNALS_PARTIAL, RECORDING_PARTIAL):
+        partials = (SIGNALS_PARTIAL, RECORDING_PARTIAL)
+        claim(self.out, RUN_FILES + partials)
+        for name in partials:
             (self.out / name).unlink(missing_ok=True)
+        mark(self.out, add=[n for n, on in zip(partials, (signals, recording)) if on])
         self.signals, self.recording = signals, recording
         self.scenario, self.plant, self.telemetry_shown = scenario, plant, telemetry_shown
         self.mode_names = mode_names
@@ -169,14 +273,41 @@ class RunWriter:
             self._rec.write(rows, vis_t, vis_qpos, vis_sites)
 
     def close(self, summary: dict | None) -> dict[str, Path]:
+        paths: dict[str, Path] = {}
+        new: dict[str, Path] = {}
+        try:
+            return self._finish(summary, paths, new)
+        except BaseException:            # a full disk: the earlier run's files stay, the partial ones too
+            self.abort()
+            for name, tmp in new.items():
+                if tmp.name.startswith("."):
+                    tmp.unlink(missing_ok=True)
+            for name in ("signals.parquet", "summary.json"):
+                temporary(self.out / name).unlink(missing_ok=True)
+            raise
+
+    def abort(self) -> None:
+        """Close the streams without finishing the files (an error path): the partial files keep what
+        reached them, and no rerun stream is left for a finaliser to flush into a failing disk."""
+        if self._ipc is not None:
+            for f in (self._ipc.close, self._file.close):
+                try:
+                    f()
+                except Exception:            # noqa: BLE001  (the error being handled says what went wrong)
+                    pass
+            self._ipc = None
+        if self._rec is not None:
+            self._rec.abort()
+            self._rec = None
+
+    def _finish(self, summary, paths: dict, new: dict) -> dict[str, Path]:
         import pyarrow.ipc
 
-        paths: dict[str, Path] = {}
         if self._ipc is not None:
             self._ipc.close()
             self._file.close()
             partial, final = self.out / SIGNALS_PARTIAL, self.out / "signals.parquet"
-            tmp = final.with_name(f".{final.name}.{os.getpid()}.tmp")
+            tmp = temporary(final)
             with pa.OSFile(str(partial), "rb") as source:     # read, not mapped: mapped pages count as memory
                 reader = pyarrow.ipc.open_stream(source)
                 schema = reader.schema
@@ -192,16 +323,22 @@ class RunWriter:
                             pending, n = [], 0
                     if pending:
                         writer.write_table(pa.Table.from_batches(pending, schema))
-            os.replace(tmp, final)
-            partial.unlink()
+            new["signals.parquet"] = tmp
             paths["signals"] = final
         if self._rec is not None:
             self._rec.close()
-            os.replace(self.out / RECORDING_PARTIAL, self.out / "recording.rrd")
+            new["recording.rrd"] = self.out / RECORDING_PARTIAL
             paths["recording"] = self.out / "recording.rrd"
         if summary is not None:
+            tmp = temporary(self.out / "summary.json")
+            tmp.write_text(json.dumps(clean_json(summary), indent=2) + "\n")
+            new["summary.json"] = tmp
             paths["summary"] = self.out / "summary.json"
-            write_json(paths["summary"], summary)
+        # the earlier run's files go now, all but the summary of a sweep's run (its driver writes it)
+        swap_in(self.out, new, drop=[n for n in RUN_FILES if summary is not None or n != "summary.json"])
+        if self._ipc is not None:
+            (self.out / SIGNALS_PARTIAL).unlink(missing_ok=True)
+        mark(self.out, remove=(SIGNALS_PARTIAL, RECORDING_PARTIAL))
         return paths
 
 

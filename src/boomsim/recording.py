@@ -25,10 +25,16 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+import os
+
 import numpy as np
-import rerun as rr
-import rerun.blueprint as rrb
-import rerun.urdf
+
+# rerun's own log lines (a full disk: "Failed to write log stream ...") would follow boomsim's one-line
+# message; boomsim reports every failure of its own writes itself. A user's RUST_LOG is kept.
+os.environ.setdefault("RUST_LOG", "off")
+import rerun as rr  # noqa: E402
+import rerun.blueprint as rrb  # noqa: E402
+import rerun.urdf  # noqa: E402
 
 TIMELINE = "sim_time"
 
@@ -279,8 +285,27 @@ class RecordingWriter:
 
     def close(self) -> None:
         self._send()
-        self.rec.flush()
+        try:
+            self.rec.flush(timeout_sec=self.CLOSE_TIMEOUT_S)
+        except Exception as exc:       # rerun's file writer failed (a full disk) or hangs: the disk's error
+            self.abort()
+            raise OSError(f"the recording could not be written: {exc}") from None
         self.rec.disconnect()
+
+    #: seconds a recording's last flush may take before it counts as a failed write (rerun's file writer
+    #: can wait forever for a disk that is full)
+    CLOSE_TIMEOUT_S = 120.0
+
+    def abort(self) -> None:
+        """Drop the stream without waiting for its file (an error path: the file keeps what reached it)."""
+        try:
+            self.rec.flush(timeout_sec=0.0)
+        except Exception:              # noqa: BLE001  (already failing: nothing more to say)
+            pass
+        try:
+            self.rec.disconnect()
+        except Exception:              # noqa: BLE001
+            pass
 
 
 def write_recording(path: Path, result, application_id: str = "boomsim") -> None:

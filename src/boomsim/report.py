@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from boomsim.errors import InputError
-from boomsim.output import read_signals, write_json
+from boomsim.output import claim, read_signals, save_figure, write_json
 
 BASELINES = ("4way-arc", "pid")
 
@@ -75,6 +75,7 @@ def run_figure(run_dir: Path) -> Path:
     """Write run_dir/figure.png (module doc) and return its path."""
     plt = _pyplot()
     summary, sig = load_run(run_dir)
+    claim(run_dir, ["figure.png"], where=str(run_dir))         # before the drawing: a foreign file fails now
     joints = _moving_joints(summary, sig)
     t = sig["time_s"]
     fig, axes = plt.subplots(6, len(joints), figsize=(6.5 * len(joints), 13), sharex=True, squeeze=False)
@@ -114,14 +115,18 @@ def run_figure(run_dir: Path) -> Path:
     fig.suptitle(f"{summary['scenario']}: {summary.get('controller', '')}, payload {summary['payload_kg']:.1f} kg; "
                  f"supply {e['supply_cp_J']:.0f} J (LS {e['supply_ls_J']:.0f} J)", fontsize=11)
     fig.tight_layout()
-    path = Path(run_dir) / "figure.png"
-    fig.savefig(path, dpi=90)
+    path = save_figure(fig, Path(run_dir) / "figure.png", where=str(run_dir), dpi=90)
     plt.close(fig)
     return path
 
 
 def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
     """comparison.json and comparison.png over several runs (module doc)."""
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("--out", f"{out_dir} exists and is not a folder")
+    if out_dir.is_dir():
+        claim(out_dir, ["comparison.png", "comparison.json"])
     plt = _pyplot()
     rows = []
     for d in run_dirs:
@@ -177,12 +182,11 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
     for a in (ax_e, ax_err):
         a.grid(True, alpha=0.3)
     fig.tight_layout()
-    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_dir / "comparison.png", dpi=90)
+    save_figure(fig, out_dir / "comparison.png", dpi=90)
     plt.close(fig)
     clean = [{k: v for k, v in r.items() if not k.startswith("_")} for r in rows]
-    (out_dir / "comparison.json").write_text(json.dumps(clean, indent=2) + "\n")
+    write_json(out_dir / "comparison.json", clean)
     return {"runs": clean}
 
 
@@ -322,8 +326,7 @@ def sweep_figures(out_dir: Path) -> list[Path]:
         fig.legend(handles, labels, loc="lower center", ncol=max(1, len(labels)), fontsize=8, frameon=False)
         fig.suptitle(f"sweep {info.get('name', '')}: metrics against {axis['name']}", fontsize=10)
         fig.tight_layout(rect=(0, 0.05, 1, 1))                  # the legend below the panels, off the data
-        path = Path(out_dir) / f"sweep_{axis['name']}.png"
-        fig.savefig(path, dpi=90)
+        path = save_figure(fig, Path(out_dir) / f"sweep_{axis['name']}.png", dpi=90)
         plt.close(fig)
         paths.append(path)
     if any(a["random"] for a in info.get("axes", [])):
@@ -347,8 +350,7 @@ def sweep_figures(out_dir: Path) -> list[Path]:
         fig.suptitle(f"sweep {info.get('name', '')}: {n_samples} plant samples; box = quartiles, whiskers "
                      "5th-95th percentile", fontsize=10)
         fig.tight_layout()
-        path = Path(out_dir) / "sweep_distributions.png"
-        fig.savefig(path, dpi=90)
+        path = save_figure(fig, Path(out_dir) / "sweep_distributions.png", dpi=90)
         plt.close(fig)
         paths.append(path)
     return paths

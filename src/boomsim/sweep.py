@@ -62,7 +62,7 @@ from typing import Any
 import numpy as np
 
 from boomsim.errors import InputError
-from boomsim.output import write_json
+from boomsim.output import OutputFolder, claim, swap_in, temporary, write_json
 from boomsim.params import check_value
 
 RANDOM_KINDS = ("uniform", "normal", "lognormal", "choice")
@@ -624,8 +624,8 @@ def execute(task: dict) -> dict:
     try:
         from boomsim.cosim import Simulation
         from boomsim.scenario import scenario_from_table
-        sim = Simulation(scenario_from_table(copy.deepcopy(task["raw"]), source))
         writer = None
+        sim = Simulation(scenario_from_table(copy.deepcopy(task["raw"]), source))
         if task["signals"] or task["recording"]:       # streamed like a single run's (the driver writes the summary)
             from boomsim.output import RunWriter
             writer = RunWriter.for_simulation(Path(task["out_dir"]), sim, signals=task["signals"],
@@ -637,6 +637,8 @@ def execute(task: dict) -> dict:
     except InputError as exc:
         summary = {"status": "failed", "message": str(exc)}
     except (Exception, SystemExit) as exc:   # a run must never stop the sweep: its row says what happened
+        if writer is not None:
+            writer.abort()
         summary = {"status": "failed", "message": f"{type(exc).__name__}: {exc}".splitlines()[0]}
     return {"run_id": task["run_id"], "summary": clean_json(summary), "worker": _worker_id(),
             "startup_s": startup, "run_wall_s": time.perf_counter() - t0}
@@ -816,10 +818,14 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
     previous = {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGINT, signal.SIGTERM)} \
         if _main_thread() else {}
     backend_info: dict = {}
+    folder = None
     try:
         with open_backend(workers, scheduler) as backend:
             backend_info = {"kind": backend.kind, "workers": backend.workers, "address": backend.address}
-            out.mkdir(parents=True, exist_ok=True)       # only once there is somewhere to run
+            # only once there is somewhere to run; held for the sweep (two sweeps into one folder: the second
+            # is refused, as a second run into a run's folder is)
+            folder = OutputFolder(out).open()
+            claim(out, ["results.parquet", "results.csv", "sweep.json"])     # before a run, not after them all
             window = max(2, 2 * backend.workers)
             todo = iter(pending)
             inflight: dict[cf.Future, RunSpec] = {}
@@ -891,6 +897,8 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
     finally:
         for sig, old in held.items():
             signal.signal(sig, old)
+        if folder is not None:
+            folder.close()
     timing["results_s"] = time.perf_counter() - t_table     # (sweep.json has it from the next invocation on)
     return SweepOutcome(runs, summaries, ran, skipped, interrupted, table_path, timing)
 
@@ -1045,12 +1053,14 @@ def write_results(sweep: Sweep, runs: list[RunSpec], summaries: dict, out: Path,
             "metrics": list(sweep.metrics), "name": sweep.name}
     table = table.replace_schema_metadata({"boomsim.sweep": json.dumps(info)})
     path = out / "results.parquet"
-    tmp = out / f".results.parquet.{os.getpid()}.tmp"
-    pq.write_table(table, tmp, use_dictionary=False)
-    os.replace(tmp, path)
-    tmp = out / f".results.csv.{os.getpid()}.tmp"
-    pacsv.write_csv(table, tmp)
-    os.replace(tmp, out / "results.csv")
+    tmp_parquet, tmp_csv = temporary(path), temporary(out / "results.csv")
+    try:                                     # both written, then both swapped in
+        pq.write_table(table, tmp_parquet, use_dictionary=False)
+        pacsv.write_csv(table, tmp_csv)
+        swap_in(out, {"results.parquet": tmp_parquet, "results.csv": tmp_csv})
+    finally:
+        tmp_parquet.unlink(missing_ok=True)
+        tmp_csv.unlink(missing_ok=True)
     try:
         from boomsim.report import sweep_figures
         sweep_figures(out)

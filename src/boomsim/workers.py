@@ -204,19 +204,22 @@ class WorkerPool(cf.Executor):
                 fut = w.task[0]
                 w.task = None
                 fut.set_result(value) if kind == "ok" else fut.set_exception(value)
+        # a lost worker is replaced before its task's future fails: whoever waits on it finds the pool whole
         if dead:
             w.proc.join(timeout=5)
+            replacement = self._replace(w)
             if w.task is not None:
                 w.task[0].set_exception(WorkerCrashed(w.proc.exitcode))
-            return self._replace(w)
+            return replacement
         if w.task is not None and w.task[1] is not None:
             fut, deadline, t0, clocked = w.task
             elapsed = time.monotonic() - t0
             if elapsed > deadline + (0.0 if clocked else PREPARE_S):
                 w.proc.kill()
                 w.proc.join(timeout=5)
+                replacement = self._replace(w)
                 fut.set_exception(WorkerOverran(elapsed))
-                return self._replace(w)
+                return replacement
         return w
 
     def _replace(self, w: _Worker) -> _Worker | None:
