@@ -159,6 +159,14 @@ BAD_SWEEPS = [
      "axes.a.uniform"),
     ("controllers = [\"pv-arc\"]\nbaselines = [\"4way-arc\"]\n", "baselines"),
     ("baselines = [\"pid\"]\n", "baselines"),
+    # more runs than validation can hold, and draws past the cap
+    ("[axes.a]\nkey = \"plant.payload\"\nlinspace = { start = 0, stop = 1, num = 1000 }\n"
+     "[axes.b]\nkey = \"run.seed\"\nrange = { start = 0, stop = 1000 }\n", "axes: 1000000 plant samples"),
+    ("[axes.a]\nkey = \"plant.payload\"\nuniform = { low = 0, high = 1 }\nsamples = 1000000\n",
+     "axes.a.samples"),
+    # a figure of a column the table will not have (a typo)
+    ("[report]\nmetrics = [\"joints.boom.max_abs_eror_rad\"]\n", "report.metrics"),
+    ("[report]\nmetrics = [\"saving_vs.nobody.constant_pressure_percent\"]\n", "report.metrics"),
 ]
 
 

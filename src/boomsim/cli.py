@@ -430,10 +430,10 @@ def _sweep(args) -> int:
     out = _checked_out(args.out) or Path("runs") / sweep.name
     t0 = time.perf_counter()
     if args.limit is None:
-        runs = expand(sweep)                      # every run validated before any starts
+        runs = expand(sweep, progress=not args.quiet)      # every run validated before any starts
     else:                                         # only the runs --limit will start are built
         from boomsim.sweep import _finished, validate_runs
-        runs = expand(sweep, validate=False)
+        runs = expand(sweep, validate=False, progress=not args.quiet)
         validate_runs(sweep, [r for r in runs if _finished(out, r, sweep) is None][:args.limit])
     validated_in = time.perf_counter() - t0
     samples = len({r.sample for r in runs})

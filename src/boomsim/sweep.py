@@ -72,7 +72,8 @@ AXIS_KINDS = GRID_KINDS + RANDOM_KINDS
 #: "crashed" run (its worker process died under it: os-level kill, segfault) is run again
 FINAL_STATUS = ("completed", "diverged", "failed", "timeout")
 DEFAULT_BASELINES = ("4way-arc", "pid")
-MAX_RUNS = 1_000_000
+#: runs in one sweep file: each is validated (~25 ms) and held (~6 KB) before any starts (10^5: ~40 min)
+MAX_RUNS = 100_000
 
 
 @dataclass(frozen=True)
@@ -460,14 +461,29 @@ def single_threaded_blas():
     return threadpool_limits(limits=1)
 
 
-def expand(sweep: Sweep, validate: bool = True) -> list[RunSpec]:
+def expand(sweep: Sweep, validate: bool = True, progress: bool = False) -> list[RunSpec]:
     """Every run of the sweep, in order (plant samples in axis order, controllers innermost), each scenario
-    validated (and, with `validate`, its plant and controller built) before anything runs."""
+    validated (and, with `validate`, its plant and controller built, and the report's metrics checked)
+    before anything runs. With `progress`, a bar on stderr for sweeps of more than PROGRESS_RUNS runs."""
     with single_threaded_blas():
-        return _expand(sweep, validate)
+        runs = _expand(sweep, validate, progress)
+        if validate:
+            check_metrics(sweep, runs)
+        return runs
 
 
-def _expand(sweep: Sweep, validate: bool) -> list[RunSpec]:
+#: a sweep of more runs shows a progress bar while it is validated
+PROGRESS_RUNS = 500
+
+
+def _bar(total: int, progress: bool, what: str):
+    if not progress or total <= PROGRESS_RUNS:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, unit="run", desc=what, disable=None, mininterval=0.5, leave=False)
+
+
+def _expand(sweep: Sweep, validate: bool, progress: bool = False) -> list[RunSpec]:
     from boomsim.scenario import read_toml, set_value
 
     base_raw = read_toml(sweep.scenario_path, "scenario")
@@ -485,10 +501,14 @@ def _expand(sweep: Sweep, validate: bool) -> list[RunSpec]:
     group_rows = [[{n: by_name[n].values[i] for n in g} for i in range(len(by_name[g[0]].values))]
                   for g in sweep.groups]
     n_samples = math.prod(len(r) for r in group_rows) if group_rows else 1
-    if n_samples * len(controllers) > MAX_RUNS:
-        raise InputError("axes", f"{n_samples * len(controllers)} runs; allowed: at most {MAX_RUNS}")
+    n_runs = n_samples * len(controllers)
+    if n_runs > MAX_RUNS:
+        raise InputError("axes", f"{n_samples} plant samples x {len(controllers)} controllers = {n_runs} runs; "
+                         f"allowed: at most {MAX_RUNS} in one sweep file (every run is validated, and held in "
+                         f"memory, before any starts): split it into several sweep files")
     runs: list[RunSpec] = []
     built: dict[str, Any] = {}
+    bar = _bar(n_runs, progress, "validating")
     for sample, combo in enumerate(itertools.product(*group_rows) if group_rows else [()]):
         axis_values = {k: v for part in combo for k, v in part.items()}
         values = {}
@@ -509,7 +529,41 @@ def _expand(sweep: Sweep, validate: bool) -> list[RunSpec]:
                 _build(scenario, where)
                 built[spec.run_id] = True
             runs.append(spec)
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
     return runs
+
+
+def check_metrics(sweep: Sweep, runs: list[RunSpec]) -> None:
+    """Refuse a report.metrics entry the results table will not have: the columns of a two-step run of each
+    controller's first run, its savings against the baselines, its axes and the keys they set."""
+    if not sweep.metrics or not runs:
+        return
+    from boomsim.cosim import Simulation
+    from boomsim.scenario import scenario_from_table, set_value
+
+    known: set[str] = set()
+    for r in {r.controller: r for r in reversed(runs)}.values():
+        raw = copy.deepcopy(r.raw)
+        dt = raw.get("run", {}).get("dt", 1e-3)
+        set_value(raw, "run.duration", 2 * dt if isinstance(dt, (int, float)) and dt > 0 else 2e-3, "report")
+        summary = Simulation(scenario_from_table(raw, sweep.scenario_path)).run().summary
+        numbers: dict = {}
+        _flatten(summary, "", numbers)
+        known |= {k for k, v in numbers.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
+        known |= {f"axis.{n}" for n in r.axis_values} | set(r.values)
+    for b in baselines_of(sweep, sweep.controllers or [r.controller for r in runs]):
+        known |= {f"saving_vs.{b}.{kind}_percent" for kind in ("constant_pressure", "load_sensing")}
+    for m in sweep.metrics:
+        if m not in known:
+            import difflib
+            near = difflib.get_close_matches(m, sorted(known), n=3, cutoff=0.5)
+            raise InputError("report.metrics", f"{m!r} is not a column of the results table; "
+                             + (f"did you mean {', '.join(map(repr, near))}? " if near else "")
+                             + "allowed: numeric summary keys, e.g. 'joints.boom.max_abs_error_rad', "
+                             "'energy.supply_cp_J', 'saving_vs.<baseline>.constant_pressure_percent'")
 
 
 def _build(scenario, where: str) -> None:
@@ -527,6 +581,7 @@ def validate_runs(sweep: Sweep, runs: list[RunSpec]) -> None:
         for spec in {r.run_id: r for r in runs}.values():
             where = _describe(spec.sample, spec.controller, spec.axis_values)
             _build(_validated(spec.raw, sweep.scenario_path, where), where)
+        check_metrics(sweep, runs)
 
 
 class UncertaintySet:
