@@ -164,10 +164,10 @@ def test_divergence_and_end_stops_terminate_with_a_summary():
     env = gym.make("BoomSim-v0", scenario=PAPER)
     env.reset(seed=1)
     act = np.full(env.action_space.shape, -1.0)
-    act[0, 3] = math.nan                                      # a NaN command: the run ends as diverged
+    env.unwrapped.sim.plant.net.p[2] = 1e10                 # the boom's head far past divergence_pressure
     *_, terminated, truncated, info = env.step(act)
     assert terminated and not truncated
-    assert info["summary"]["status"] == "diverged" and "valve 4" in info["summary"]["message"]
+    assert info["summary"]["status"] == "diverged" and "boom head pressure" in info["summary"]["message"]
     env.reset(seed=1)
     act = np.full(env.action_space.shape, -1.0)
     act[0, 1] = act[0, 4] = 1.0                               # valves 2 and 5 wide open: the boom extends
@@ -261,3 +261,23 @@ def test_the_demo_prints_a_random_policy_beside_the_arc(capsys):
     assert arc_err < 0.005 < 0.1 < random_err                 # measured: 0.0012 and 0.42 rad
     random_ret, arc_ret = (float(x) for x in rows["return"])
     assert arc_ret > 10 * random_ret                          # both negative: the ARC's is 390 times smaller
+
+
+def test_bad_options_preview_and_non_finite_actions_are_refused_naming_them():
+    from boomsim.errors import InputError
+    with pytest.raises(InputError, match="^preview: .* from 1 to 1000"):
+        gym.make("BoomSim-v0", scenario=str(PAPER), preview=10**7)
+    env = gym.make("BoomSim-v0", scenario=str(PAPER)).unwrapped      # the env itself, not gymnasium's checker
+    for options, field in (({"overrides": "str"}, "options.overrides"), ({"randomize": "yes"}, "options.randomize"),
+                           ("overrides", "options")):
+        with pytest.raises(InputError, match=f"^{field}: "):
+            env.reset(options=options)
+    env.reset(seed=1)
+    for bad in (np.inf, -np.inf, np.nan):
+        action = np.zeros(env.action_space.shape)
+        action.flat[0] = bad
+        with pytest.raises(InputError, match="^action: .*finite"):
+            env.step(action)
+    obs, *_ = env.step(np.full(env.action_space.shape, 1e12))       # finite: clipped, the episode goes on
+    assert np.all(np.isfinite(obs))
+    env.close()

@@ -476,3 +476,31 @@ def test_a_file_system_that_refuses_writes_is_exit_1_with_one_line(errno, words,
         code = main(args)
         err = capsys.readouterr().err.strip()
         assert code == 1 and len(err.splitlines()) == 1 and words in err and "internal" not in err, (args, err)
+
+
+def test_files_and_values_no_field_takes_are_bad_input_naming_them(tmp_path, capsys):
+    deep = tmp_path / "deep.toml"
+    deep.write_text("x = " + "[" * 5000 + "]" * 5000 + "\n")
+    long_name = "n" * 300
+    cases = [
+        (["check", str(PAPER), "--set", "run.duration=" + "1" * 100000], "--set run.duration", "more digits"),
+        (["check", str(PAPER), "--set", "a." * 3000 + "b=1"], "--set", "at most 12"),
+        (["check", str(deep)], str(deep), "nested too deeply"),
+        (["check", str(SCENARIOS)], "scenario", "is a folder"),
+        (["check", str(PAPER), "--set", f'name="{long_name}"'], "name", "1 to 100 characters"),
+        (["run", str(PAPER), "--out", str(tmp_path / "o"), "--quiet", "--set", "run.duration=0.1", "--set",
+          'control.controller="user_controllers:DuplicateTelemetry"'], "control.controller", "more than once"),
+    ]
+    for args, field, words in cases:
+        assert words in assert_input_error(main(args), capsys, field), args[:3]
+
+
+def test_a_byte_order_mark_and_a_table_in_set_are_read_as_meant(tmp_path, capsys):
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf" + PAPER.read_bytes())
+    assert main(["check", str(bom)]) == 0
+    from boomsim.scenario import load_scenario
+    s = load_scenario(PAPER, ["run={duration=0.5}"])              # merged into [run], not replacing it
+    base = load_scenario(PAPER)
+    assert s.run.duration == 0.5 and (s.run.dt, s.run.seed, s.run.control_rate) == (
+        base.run.dt, base.run.seed, base.run.control_rate)

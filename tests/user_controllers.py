@@ -155,3 +155,12 @@ class NoneKernel(_Base):
 
     def step(self, t, sensors, volts):
         volts[:] = 0.0
+
+
+class DuplicateTelemetry(_Base):
+    """Names one telemetry signal twice (two columns of one name: an unreadable signals table)."""
+
+    telemetry_names = ("boom.x", "boom.x")
+
+    def step(self, t, sensors, volts):
+        volts[:] = 0.0

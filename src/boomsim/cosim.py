@@ -437,7 +437,7 @@ class Episode:
         self.dt = dt = s.run.dt
         n = len(plant.names)
         self.n_steps = n_steps = int(round(s.run.duration / dt))
-        self.tele_names = tele_names = tuple(getattr(ctrl, "telemetry_names", ()))
+        self.tele_names = tele_names = _telemetry_names(ctrl)
         self.columns = columns = signal_names(plant.names, tele_names)
         n_row = math.gcd(sim.n_ctrl, sim.n_rec)        # the statistics' row period, in plant steps
         self.decimate = sim.n_rec // n_row               # recording rows: every decimate-th row
@@ -626,6 +626,21 @@ def wall_grace(wall_limit: float) -> float:
     """Seconds past a wall-time limit before a run that has not come back is stopped harder: the alarm
     (`Simulation.run`), then killing its worker (sweeps) or the process (`boomsim run --time-limit`)."""
     return max(5.0, 0.05 * wall_limit)
+
+
+def _telemetry_names(ctrl) -> tuple[str, ...]:
+    """A controller's telemetry_names, refused when the signal table could not hold them (one column each)."""
+    names = getattr(ctrl, "telemetry_names", ())
+    who = getattr(ctrl, "name", type(ctrl).__name__)
+    if isinstance(names, str) or not all(isinstance(n, str) and n.strip() for n in names):
+        raise InputError("control.controller", f"{who!r} has telemetry_names = {names!r}; allowed: a tuple of "
+                         "non-empty strings")
+    names = tuple(names)
+    dups = sorted({n for n in names if names.count(n) > 1})
+    if dups:
+        raise InputError("control.controller", f"{who!r} names telemetry {', '.join(map(repr, dups))} more than "
+                         "once; each name is one column of signals.parquet")
+    return names
 
 
 def _check_kernel(ctrl) -> None:

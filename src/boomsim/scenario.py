@@ -137,6 +137,8 @@ class Scenario:
 
 def read_toml(path: Path, where: str) -> dict:
     path = Path(path)
+    if path.is_dir():
+        raise InputError(where, f"{path} is a folder; expected a .toml file, e.g. {path / 'paper_boom_50lb.toml'}")
     if not path.is_file():
         raise InputError(where, f"file not found: {path}")
     try:
@@ -145,15 +147,25 @@ def read_toml(path: Path, where: str) -> dict:
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(path), f"not valid TOML: {exc}") from None
     except UnicodeDecodeError:
-        raise InputError(str(path), "not a text file") from None
+        raise InputError(str(path), "not a text file (TOML is UTF-8)") from None
+    except (RecursionError, ValueError) as exc:
+        raise InputError(str(path), f"cannot be read as a scenario: {_too_much(exc)}") from None
     except OSError as exc:
         raise InputError(str(path), f"cannot read the file: {exc.strerror or exc}") from None
 
 
+def _too_much(exc: BaseException) -> str:
+    """What tomllib's RecursionError or ValueError (an integer of more than 4300 digits) means to a user."""
+    if isinstance(exc, RecursionError):
+        return "tables or arrays nested too deeply"
+    return "a number with more digits than any field takes" if "digits" in str(exc) else str(exc).splitlines()[0]
+
+
 @functools.lru_cache(maxsize=64)
 def _parsed(path: str, mtime_ns: int, size: int) -> dict:
-    # keyed by the file's stamp: a sweep reads the model's hydraulics file once per run (400 parses, 4 s)
-    return tomllib.loads(Path(path).read_text())
+    # keyed by the file's stamp: a sweep reads the model's hydraulics file once per run (400 parses, 4 s);
+    # utf-8-sig: a byte-order mark some editors write is not part of the TOML
+    return tomllib.loads(Path(path).read_text(encoding="utf-8-sig"))
 
 
 def apply_override(raw: dict, assignment: str) -> None:
@@ -165,21 +177,32 @@ def apply_override(raw: dict, assignment: str) -> None:
         value = tomllib.loads(f"v = {text.strip()}")["v"]
     except tomllib.TOMLDecodeError:
         value = text.strip()
+    except (RecursionError, ValueError) as exc:
+        raise InputError(f"--set {key.strip()[:60]}", f"cannot be read: {_too_much(exc)}") from None
     set_value(raw, key.strip(), value, "--set")
+
+
+#: the deepest dotted key of any scenario field is 5 parts (`control.<controller>.<table>.<field>...`)
+MAX_KEY_PARTS = 12
 
 
 def set_value(raw: dict, key: str, value: Any, where: str) -> None:
     """Set the field at a dotted key (`hydraulics.valves.v3.rated_flow`) of a raw scenario table, creating
-    the tables on the way (the value is validated later with the rest of the scenario)."""
+    the tables on the way (the value is validated later with the rest of the scenario). A table set onto a
+    table is merged into it field by field (`--set 'run={duration=0.5}'` keeps the run's other fields)."""
     parts = [p for p in key.split(".") if p]
     if not parts:
         raise InputError(where, f"got {key!r}; the key is empty")
+    if len(parts) > MAX_KEY_PARTS:
+        raise InputError(f"{where} {key[:60]}...", f"a key of {len(parts)} parts; allowed: at most "
+                         f"{MAX_KEY_PARTS} (no scenario field is deeper)")
     node = raw
     for p in parts[:-1]:
         node = node.setdefault(p, {})
         if not isinstance(node, dict):
             raise InputError(f"{where} {key}", f"{p!r} is not a table")
-    node[parts[-1]] = value
+    old = node.get(parts[-1])
+    node[parts[-1]] = merge(old, value) if isinstance(old, dict) and isinstance(value, dict) else value
 
 
 def merge(base: dict, over: dict) -> dict:
@@ -283,6 +306,10 @@ def load_scenario(path: str | Path, overrides: list[str] | tuple[str, ...] = ())
     return scenario_from_table(raw, path)
 
 
+#: characters in a scenario's or a sweep's name: it names folders (runs/<name>/compare/<controller>/...)
+MAX_NAME = 100
+
+
 def scenario_from_table(raw: dict, source: Path) -> Scenario:
     from controllers import REGISTRY
     top = {"name", "description", "kind", "run", "plant", "hydraulics", "sensors", "control", "task", "bench"}
@@ -290,8 +317,9 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
     if "name" not in raw:
         raise InputError("name", "missing; required: a string")
     name = check_value(raw["name"], {}, "name", str)
-    if not name.strip() or name in (".", "..") or any(c in name for c in "/\\\0"):
-        raise InputError("name", f"got {name!r}; allowed: a folder name (it names runs/<name>), without "
+    if not name.strip() or name in (".", "..") or any(c in name for c in "/\\\0") or len(name) > MAX_NAME:
+        raise InputError("name", f"got {name[:60]!r}{'...' if len(name) > 60 else ''} ({len(name)} characters); "
+                         f"allowed: a folder name (it names runs/<name>) of 1 to {MAX_NAME} characters, without "
                          "separators")
     description = check_value(raw.get("description", ""), {}, "description", str)
     kind = check_value(raw.get("kind", "arm"), {"choices": SCENARIO_KINDS}, "kind")

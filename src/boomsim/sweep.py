@@ -287,8 +287,11 @@ def load_sweep(path: str | Path) -> Sweep:
         if k not in raw:
             raise InputError(k, "missing; required: a string")
     name = check_value(raw["name"], {}, "name", str)
-    if not name.strip() or name != name.strip() or name in (".", "..") or any(c in name for c in "/\\\0"):
-        raise InputError("name", f"got {name!r}; allowed: a folder name (no separators)")
+    from boomsim.scenario import MAX_NAME
+    if (not name.strip() or name != name.strip() or name in (".", "..") or any(c in name for c in "/\\\0")
+            or len(name) > MAX_NAME):
+        raise InputError("name", f"got {name[:60]!r}{'...' if len(name) > 60 else ''}; allowed: a folder name of 1 "
+                         f"to {MAX_NAME} characters (no separators)")
     description = check_value(raw.get("description", ""), {}, "description", str)
     scenario_path = (path.parent / check_value(raw["scenario"], {}, "scenario", str)).resolve()
     if not scenario_path.is_file():

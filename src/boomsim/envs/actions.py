@@ -20,7 +20,7 @@ Action kinds (per *active* joint, in the scenario's cylinder order; passive join
                 each mapped at every control sample through the nominal pressure-compensated inverse valve
                 map (eq. 4 inverted, `controllers.valve_model.flow_to_volts`) at the sensed pressures.
 
-Out-of-range actions are clipped; a NaN action gives NaN commands, which end the run as "diverged".
+Out-of-range actions are clipped; `BoomSimEnv.step` refuses NaN and infinite ones (InputError "action").
 Telemetry: each joint's reference angle `<joint>.q_ref_rad` (NaN for passive joints), the reference the
 ARC stack follows (`controllers.task`), so the summary's tracking metrics are the same as `boomsim run`'s.
 """

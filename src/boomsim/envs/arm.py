@@ -35,8 +35,9 @@ Defaults: error_weight = 1e4 1/(rad s), energy_weight = 0.01 1/J; pv-arc on the 
 (cumulative), "t"; the last step's `info` also has the episode's "summary", the same `summary.json` as
 `boomsim run` writes.
 
-terminated: the run diverged (NaN, pressure past `fluid.divergence_pressure`, NaN action) or, with
-`terminate_at_end_stop`, a cylinder ran past its stroke (a hard end-stop hit). truncated: the scenario's
+terminated: the run diverged (a NaN state, pressure past `fluid.divergence_pressure`) or, with
+`terminate_at_end_stop`, a cylinder ran past its stroke (a hard end-stop hit). An action that is not
+finite is refused (InputError "action"); a finite one out of range is clipped. truncated: the scenario's
 `run.duration` was reached.
 
 reset(seed=s) is deterministic: the episode's `run.seed` (sensor noise) is s, so the env with the scenario's
@@ -67,6 +68,10 @@ from boomsim.scenario import read_toml, scenario_from_table, set_value
 ENERGY_KINDS = {"cp": ES_PUMP, "ls": ES_LS}
 
 
+#: reference samples per active joint in an observation (each one T ahead of the last)
+MAX_PREVIEW = 1000
+
+
 class BoomSimEnv(gym.Env):
     """The arm of a boomsim scenario file as a Gymnasium environment (module doc)."""
 
@@ -87,9 +92,9 @@ class BoomSimEnv(gym.Env):
             raise InputError("action", f"got {action!r}; allowed: {', '.join(ACTION_KINDS)}")
         if energy not in ENERGY_KINDS:
             raise InputError("energy", f"got {energy!r}; allowed: {', '.join(ENERGY_KINDS)}")
-        for name, value, lo in (("preview", preview, 1), ("action_repeat", action_repeat, 1)):
-            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < lo):
-                raise InputError(name, f"got {value!r}; allowed: a whole number >= {lo}")
+        for name, value, lo, hi in (("preview", preview, 1, MAX_PREVIEW), ("action_repeat", action_repeat, 1, 10**6)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi):
+                raise InputError(name, f"got {value!r}; allowed: a whole number from {lo} to {hi}")
         for name, value in (("error_weight", error_weight), ("energy_weight", energy_weight),
                             ("flow_deadzone", flow_deadzone)):
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value < float("inf"):
@@ -156,15 +161,23 @@ class BoomSimEnv(gym.Env):
             seed_run = seed if seed is not None else int(self.np_random.integers(2**63 - 1))
         self._first_reset = False
         self._end_episode("interrupted", "reset before the episode ended")
+        if options is not None and not isinstance(options, dict):
+            raise InputError("options", f"got {type(options).__name__}; allowed: a dict with overrides, randomize")
         options = dict(options or {})
         unknown = set(options) - {"overrides", "randomize"}
         if unknown:
             raise InputError(f"options.{sorted(unknown)[0]}", "unknown option; allowed: overrides, randomize")
+        overrides = options.get("overrides") or {}
+        if not isinstance(overrides, dict) or not all(isinstance(k, str) for k in overrides):
+            raise InputError("options.overrides", f"got {overrides!r:.60}; allowed: a dict of dotted scenario "
+                             "keys to values, e.g. {\"plant.payload\": 10.0}")
+        if not isinstance(options.get("randomize", True), bool):
+            raise InputError("options.randomize", f"got {options['randomize']!r}; allowed: true or false")
         raw = copy.deepcopy(self._raw)
         if self.uncertainty is not None and options.get("randomize", True):
             for key, value in self.uncertainty.draw(self.np_random, self.base, self._raw).items():
                 set_value(raw, key, value, f"uncertainty {key}")
-        for key, value in (options.get("overrides") or {}).items():
+        for key, value in overrides.items():
             set_value(raw, key, value, f"options.overrides[{key!r}]")
         set_value(raw, "run.seed", int(seed_run), "reset(seed)")
         scenario = self._scenario(raw)
@@ -201,7 +214,14 @@ class BoomSimEnv(gym.Env):
         ep = self.episode
         if ep is None or ep.status is not None:
             raise RuntimeError("step() on an ended episode: call reset() first")
-        a = np.asarray(action, dtype=np.float64).reshape(len(self.active), self._action_width)
+        try:
+            a = np.asarray(action, dtype=np.float64).reshape(len(self.active), self._action_width)
+        except (TypeError, ValueError):
+            raise InputError("action", f"expected {len(self.active) * self._action_width} numbers "
+                             f"(the action space {self.action_space.shape}), got {np.shape(action)}") from None
+        if not np.all(np.isfinite(a)):
+            raise InputError("action", f"got {a.ravel().tolist()}; allowed: finite numbers (out-of-range ones are "
+                             "clipped to the action space; NaN and infinities are refused)")
         self._action_state[:, :self._action_width] = a
         ep.advance()
         e_total = float(self._energy[self.energy_index])
