@@ -118,6 +118,10 @@ def _import(module: str):
         return importlib.import_module(module)
 
 
+#: the users' controller modules imported by this process (import path or file -> its file): their code ran
+USER_MODULES: dict[str, str] = {}
+
+
 def _resolve(name: str) -> type:
     if name in REGISTRY:
         return REGISTRY[name]
@@ -127,7 +131,8 @@ def _resolve(name: str) -> type:
                          f"got {name!r}; allowed: one of {', '.join(sorted(REGISTRY))}, 'package.module:Class' "
                          "or 'path/to/file.py:Class'")
     try:
-        obj = _import(module.strip())
+        mod = obj = _import(module.strip())
+        USER_MODULES[module.strip()] = getattr(mod, "__file__", None) or module.strip()
     except (Exception, SystemExit, ControllerExit) as exc:      # ImportError, SyntaxError, sys.exit(), os._exit
         # (ControllerExit: the engine holds os._exit while it imports and builds a user's controller)
         msg = str(exc).splitlines()[0] if str(exc) else ""

@@ -504,3 +504,20 @@ def test_a_byte_order_mark_and_a_table_in_set_are_read_as_meant(tmp_path, capsys
     base = load_scenario(PAPER)
     assert s.run.duration == 0.5 and (s.run.dt, s.run.seed, s.run.control_rate) == (
         base.run.dt, base.run.seed, base.run.control_rate)
+
+
+def test_check_and_dry_run_say_whether_they_ran_user_code(tmp_path, capsys, monkeypatch):
+    import controllers
+    monkeypatch.setattr(controllers, "USER_MODULES", {})
+    assert main(["check", str(PAPER)]) == 0
+    assert capsys.readouterr().out.strip().splitlines()[-1] == "user code: none imported (only boomsim's own controllers)"
+    mine = tmp_path / "mine.py"
+    mine.write_text("class C:\n    uses_task = True\n    def __init__(self, p, i): pass\n"
+                    "    def reset(self, info): pass\n    def step(self, t, s, v): v[:] = 0.0\n")
+    sweep = tmp_path / "s.toml"
+    sweep.write_text(f'name = "s"\nscenario = "{PAPER}"\ncontrollers = ["pv-arc", "{mine}:C"]\n')
+    for args in (["check", str(PAPER), "--set", f'control.controller="{mine}:C"'],
+                 ["sweep", str(sweep), "--dry-run", "--out", str(tmp_path / "o")]):
+        monkeypatch.setattr(controllers, "USER_MODULES", {})
+        assert main(args) == 0
+        assert f"user code: imported and ran {mine}" in capsys.readouterr().out

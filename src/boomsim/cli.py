@@ -11,7 +11,9 @@
 Exit status: 0 completed (a sweep: every run has its row, whatever its status); 1 the run diverged or was
 interrupted (its files are still written; a sweep: interrupted, the finished runs are kept);
 2 bad input (one line on stderr naming the field and the allowed values); 3 a fault of boomsim's own (one
-line; BOOMSIM_DEBUG=1 shows the traceback, BOOMSIM_DEBUG=0 or unset does not).
+line; BOOMSIM_DEBUG=1 shows the traceback, BOOMSIM_DEBUG=0 or unset does not). A run whose controller holds
+the process in compiled code past a second interrupt or its --time-limit is killed by boomsim's watcher
+(status 137, one line; the streamed signals stay in signals.partial.arrow).
 """
 
 from __future__ import annotations
@@ -307,6 +309,15 @@ def controller_folders(names: list[str], instances) -> list[str]:
     return out
 
 
+def _user_code_line() -> str:
+    """Whether validating imported (so ran) a user's controller module: a scenario naming one is code."""
+    import controllers
+
+    if not controllers.USER_MODULES:
+        return "user code: none imported (only boomsim's own controllers)"
+    return "user code: imported and ran " + ", ".join(sorted(set(controllers.USER_MODULES.values())))
+
+
 def _time_limit(args) -> float | None:
     import math
 
@@ -334,6 +345,7 @@ def _dispatch(args) -> int:
     sim = Simulation(scenario)          # builds the plant and controller: every input error surfaces here
     if args.command == "check":
         print(f"{scenario.name}: ok ({scenario.kind}, {scenario.run.duration:g} s, controller {scenario.controller})")
+        print(_user_code_line())
         return 0
     out = _checked_out(args.out) or Path("runs") / scenario.name
     return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts, _time_limit(args))
@@ -444,6 +456,7 @@ def _sweep(args) -> int:
         from boomsim.sweep import _finished
         done = sum(_finished(out, r, sweep) is not None for r in runs)
         print(f"{done} finished in {out}, {len(runs) - done} to run")
+        print(_user_code_line())
         for r in runs[:10]:
             vals = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v!r}"
                              for k, v in r.axis_values.items())
