@@ -327,10 +327,10 @@ range = { start = 0, stop = 16 }
     out = tmp_path / "out"
     cmd = [sys.executable, "-m", "boomsim.cli", "sweep", str(path), "--out", str(out), "--workers", "1", "--quiet"]
     # a terminal's Ctrl-C goes to the whole process group: the driver and its worker. The sweep starts with
-    # SIGINT at its default, as from a terminal: launched as a background job of a non-interactive shell, the
-    # test inherits SIGINT ignored, its child too, and the sweep then ran to its end (exit 0, measured)
+    # SIGINT ignored, as a background job of a script leaves it: the sweep installs its handler itself (it
+    # used to inherit the ignore and run to its end, exit 0)
     proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+                            start_new_session=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
     deadline = time.monotonic() + 120
     while len(list(out.glob("runs/*/summary.json"))) < 3 and time.monotonic() < deadline and proc.poll() is None:
         time.sleep(0.05)

@@ -86,6 +86,18 @@ def test_a_second_ctrl_c_stops_a_controller_that_the_first_could_not(tmp_path):
 
 
 @pytest.mark.slow
+def test_a_controller_killing_its_process_leaves_a_readable_partial_signals_file(tmp_path):
+    """Nothing catches SIGKILL; killed before its first chunk (at t = 0.2 s of 0.5 s), the run's partial
+    signals still open: the columns, no rows (the file was 0 bytes and unreadable)."""
+    out = tmp_path / "out"
+    proc = _cli(_run_args(out, "Killing"))
+    proc.communicate(timeout=600)
+    assert proc.returncode == -signal.SIGKILL
+    signals = read_signals(out / "signals.partial.arrow")
+    assert "boom.p_head_Pa" in signals and signals["time_s"].size == 0
+
+
+@pytest.mark.slow
 def test_a_controller_spinning_in_compiled_code_is_killed_by_the_watchdog(tmp_path):
     """No Python runs in the process (the spin holds the interpreter lock): the watcher process ends it."""
     out = tmp_path / "out"
@@ -118,12 +130,14 @@ def test_the_local_pool_survives_dead_hung_and_exiting_runs(tmp_path, monkeypatc
     monkeypatch.syspath_prepend(str(TESTS))
     monkeypatch.setenv("PYTHONPATH", str(TESTS))     # the spawned workers import the controllers too
     names = ["pv-arc", "user_controllers:Killing", "user_controllers:Spinning", "user_controllers:Sleeping",
-             "user_controllers:OsExiting"]
+             "user_controllers:OsExiting", "user_controllers:Exiting", "user_controllers:Interrupting"]
     sweep = load_sweep(_crash_sweep(tmp_path, names, 0.5))
     out = tmp_path / "out"
     outcome = run_sweep(sweep, out, workers=2, progress=False)
-    assert not outcome.interrupted and outcome.ran == 5
+    assert not outcome.interrupted and outcome.ran == 7
     rows = _rows(out)
+    for name, what in (("Exiting", "SystemExit"), ("Interrupting", "KeyboardInterrupt")):
+        assert rows[f"user_controllers:{name}"][0] == "failed" and what in rows[f"user_controllers:{name}"][1]
     assert rows["pv-arc"][0] == "completed"
     assert rows["user_controllers:Killing"] == ("crashed", "its worker process killed by signal 9 (SIGKILL)")
     assert rows["user_controllers:Spinning"][0] == "timeout" and "its worker was stopped" in rows[
@@ -133,7 +147,7 @@ def test_the_local_pool_survives_dead_hung_and_exiting_runs(tmp_path, monkeypatc
     assert rows["user_controllers:OsExiting"][0] == "failed" and "os._exit(3)" in rows[
         "user_controllers:OsExiting"][1]
     again = run_sweep(sweep, out, workers=2, progress=False)       # only the crashed run is run again
-    assert (again.ran, again.skipped) == (1, 4)
+    assert (again.ran, again.skipped) == (1, 6)
 
 
 @pytest.mark.slow
@@ -142,14 +156,19 @@ def test_a_dask_sweep_survives_a_worker_killed_by_its_run_and_a_hung_run(tmp_pat
 
     monkeypatch.syspath_prepend(str(TESTS))
     monkeypatch.setenv("PYTHONPATH", str(TESTS))
-    sweep = load_sweep(_crash_sweep(tmp_path, ["pv-arc", "user_controllers:Killing", "user_controllers:Sleeping"],
-                                    0.5))
+    names = ["pv-arc", "user_controllers:Killing", "user_controllers:Sleeping", "user_controllers:Exiting",
+             "user_controllers:Interrupting", "user_controllers:OsExiting"]
+    sweep = load_sweep(_crash_sweep(tmp_path, names, 0.5))
     out = tmp_path / "out"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       silence_logs=50) as cluster:
         outcome = run_sweep(sweep, out, scheduler=cluster.scheduler_address, progress=False)
-    assert not outcome.interrupted and outcome.ran == 3
+    assert not outcome.interrupted and outcome.ran == 6
     rows = _rows(out)
+    for name, what in (("Exiting", "SystemExit"), ("Interrupting", "KeyboardInterrupt")):
+        assert rows[f"user_controllers:{name}"][0] == "failed" and what in rows[f"user_controllers:{name}"][1]
+    # a Dask task runs in a worker thread, where os._exit cannot be held: the worker dies, the run is crashed
+    assert rows["user_controllers:OsExiting"][0] == "crashed"
     assert rows["pv-arc"][0] == "completed"
     assert rows["user_controllers:Killing"][0] == "crashed" and "left the cluster" in rows[
         "user_controllers:Killing"][1]

@@ -543,8 +543,8 @@ class Episode:
                 except HardStop:                        # boomsim's own handlers: run() ends the run
                     raise
                 except BaseException as exc:            # a user's controller: the run ends, its files are kept
-                    if isinstance(exc, KeyboardInterrupt) and signal.getsignal(signal.SIGINT) is \
-                            signal.default_int_handler:
+                    if (isinstance(exc, KeyboardInterrupt) and threading.current_thread() is threading.main_thread()
+                            and signal.getsignal(signal.SIGINT) is signal.default_int_handler):
                         raise                           # Python's own Ctrl-C: the user's (run() says so)
                     # SystemExit, os._exit and a KeyboardInterrupt the controller raised itself (the CLI's
                     # Ctrl-C only sets a flag) are the controller's failure like any exception

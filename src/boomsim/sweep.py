@@ -880,6 +880,8 @@ def run_sweep(sweep: Sweep, out: Path, workers: int | None = None, scheduler: st
     try:
         with open_backend(workers, scheduler) as backend:
             backend_info = {"kind": backend.kind, "workers": backend.workers, "address": backend.address}
+            if backend.kind == "inline":     # this process is the worker: each sweep records its start-up
+                _WORKER["reported"] = False
             # only once there is somewhere to run; held for the sweep (two sweeps into one folder: the second
             # is refused, as a second run into a run's folder is)
             folder = OutputFolder(out).open()
