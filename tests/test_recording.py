@@ -81,8 +81,9 @@ def test_every_3d_entity_reaches_the_urdf_root_and_the_boom_tab_is_open(tmp_path
             seen.add(frame)
             frame = edges[frame]
     tabs, active = _tabs(_blueprint(path))
-    assert set(tabs) == {"swing", "boom", "stick"} and active == "boom"
-    assert {"/boom/mode", "/boom/force", "/boom/estimates/beta_Pa"} <= set(tabs["boom"])
+    assert set(tabs) == {"swing", "boom", "boom controller", "stick"} and active == "boom"
+    assert {"/boom/mode/index", "/boom/force", "/boom/pressure", "/boom/flow"} <= set(tabs["boom"])
+    assert {"/boom/estimates/beta_Pa", "/boom/mode"} <= set(tabs["boom controller"])      # a tab of their own
     # the paper's swing and stick are passive: the plant's panels, no empty controller panels
     assert not any(o.startswith(("/swing/mode", "/swing/force", "/swing/estimates")) for o in tabs["swing"])
     assert "/swing/pressure" in tabs["swing"] and not any(e.startswith("/swing/estimates") for e in comps)
@@ -95,7 +96,7 @@ def test_the_camera_frames_the_whole_workspace(tmp_path):
     comps, _, _ = _data(path)
     # the boom pivot (0.15, 0, 0.85) is the centre; the arm reaches ~2.5 m from it: the eye stands outside
     assert np.allclose(target, [0.15, 0.0, 0.85], atol=0.05)
-    assert 4.0 < np.linalg.norm(position - target) < 8.0 and position[1] < 0.0 and position[2] > target[2]
+    assert 3.0 < np.linalg.norm(position - target) < 8.0 and position[1] < 0.0 and position[2] > target[2]
 
 
 @pytest.mark.parametrize("controller,absent,present", [
@@ -156,3 +157,37 @@ def test_each_mode_entered_is_named_in_a_text_log_beside_its_index(tmp_path):
     bp = _blueprint(out / "recording.rrd")
     assert any(v.get("class_identifier") == ["TextLog"] and v.get("space_origin") == ["/swing/mode/log"]
                for v in bp.values())
+
+
+def _scalars(path: Path, entity: str) -> np.ndarray:
+    rows = []
+    for chunk in rerun.chunk.RrdReader(path).stream():
+        rb = chunk.to_record_batch()
+        if chunk.entity_path == entity and "Scalars:scalars" in rb.schema.names:
+            rows += rb.column("Scalars:scalars").to_pylist()
+    return np.array(rows, dtype=float)
+
+
+def test_the_viewer_shows_mpa_and_l_per_min_and_each_mode_by_name(tmp_path):
+    """signals.parquet stays SI; the recording's pressures are MPa and flows L/min (one quantity per panel),
+    and the mode is one series per mode name at the height of its index."""
+    from boomsim.output import read_signals
+    path = _record(tmp_path, "paper_boom_50lb", "run.duration=1.0", "run.record_rate=100.0")
+    sig = read_signals(path.parent / "signals.parquet")
+    p = _scalars(path, "/boom/pressure")
+    assert np.allclose(p[:, 0], sig["boom.p_head_Pa"] * 1e-6, rtol=0, atol=1e-12)
+    q = _scalars(path, "/boom/flow")
+    assert np.allclose(q[:, 0], sig["boom.q_head_m3_s"] * 6e4, rtol=0, atol=1e-12)
+    modes = _scalars(path, "/boom/mode/index")
+    names = _series_names(path, "/boom/mode/index")
+    assert names[0].startswith("0: ") and modes.shape == (len(sig["time_s"]), len(names))
+    for row, m in zip(modes, sig["ctrl.boom.mode"]):
+        assert np.count_nonzero(np.isfinite(row)) == 1 and row[int(m)] == m
+    views = {v["space_origin"][0]: v["display_name"][0] for v in _blueprint(path).values()
+             if "space_origin" in v and "display_name" in v}
+    assert views["/boom/pressure"].endswith("[MPa]") and views["/boom/flow"].endswith("[L/min]")
+    assert views["/supply/pressure"].endswith("[MPa]") and views["/supply/flow"].endswith("[L/min]")
+    spool = _record(tmp_path / "spool", "paper_boom_50lb", 'control.controller="pid"')
+    tabs, _ = _tabs(_blueprint(spool))
+    assert "/boom/valve_command" in tabs["boom"] and "/boom/valve_opening" not in tabs["boom"]
+    assert tabs["boom controller"] == ["/boom/mode"]          # a PID: its hold flag, no estimates

@@ -12,10 +12,13 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
                                  naming each mode as it is entered), hold and loop-gain scale, force
                                  command and measured force,
                                  parameter estimates (known telemetry names; any other under /controller)
-    /<joint>/pressure            P1 head, P2 rod [Pa] (and the off-side reference)
+    /<joint>/pressure            P1 head, P2 rod [MPa] (and the off-side reference)
     /<joint>/valve_opening       x_v1..x_v5 [fraction] (a four-way spool: its four edges)
     /<joint>/valve_command       u_v1..u_v5 [V] (a four-way spool: its signed command)
-    /<joint>/flow                Q1, Q2 [m^3/s]
+    /<joint>/flow                Q1, Q2 [L/min]
+    /<joint>/mode/index          one series per working mode, at the height of its index while it holds
+
+Pressures are shown in MPa and flows in L/min (VIEW_UNITS); signals.parquet keeps SI units.
     /supply/pressure, /supply/flow, /power, /energy
     /controller/<name>           controller telemetry (mode, estimates)
 """
@@ -37,6 +40,14 @@ import rerun.blueprint as rrb  # noqa: E402
 import rerun.urdf  # noqa: E402
 
 TIMELINE = "sim_time"
+
+#: what the viewer shows of a signal whose column ends so (signals.parquet stays SI): scale, unit
+VIEW_UNITS = (("_Pa", 1e-6, "MPa"), ("_m3_s", 6e4, "L/min"))
+
+
+def view_scale(column: str) -> float:
+    """The factor from a signal's SI column to the unit the recording shows it in (VIEW_UNITS)."""
+    return next((k for suffix, k, _ in VIEW_UNITS if column.endswith(suffix)), 1.0)
 
 _GROUPS = (
     ("angle", ("q_rad",), ("q",)),
@@ -73,7 +84,7 @@ _TELEMETRY_ROUTES = {
     "payload_hat_kg": ("estimates/payload_kg", "payload estimate [kg]"),
     "torque_hat_Nm": ("estimates/torque_Nm", "lumped torque estimate [N m]"),
     "coulomb_friction_hat_N": ("estimates/coulomb_friction_N", "Coulomb friction estimate [N]"),
-    "beta_hat_Pa": ("estimates/beta_Pa", "bulk modulus estimate [Pa]"),
+    "beta_hat_Pa": ("estimates/beta_Pa", "bulk modulus estimate [MPa]"),
     **{f"flow_gain_v{k}": (f"estimates/flow_gain/v{k}", f"valve {k} flow gain (plant / nominal)") for k in range(1, 6)},
     "deadband_shift_V": ("estimates/deadband_shift_V", "deadband shift from the datasheet's [V]"),
     "opening_shape": ("estimates/opening_shape", "opening-curve shape c (0: linear)"),
@@ -108,51 +119,63 @@ def workspace(plant) -> tuple[np.ndarray, float]:
 
 
 def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | None = None,
-              camera: tuple[np.ndarray, float] | None = None) -> rrb.Blueprint:
+              camera: tuple[np.ndarray, float] | None = None, spool: bool = False) -> rrb.Blueprint:
     """The default layout: the arm in 3D (the camera framing `camera` = (centre, radius) from the side)
-    beside one tab per joint, `active` open, with only the panels of what the run recorded."""
-    per_joint = []
+    beside one tab per joint, `active` open, with only the panels of what the run recorded, one quantity
+    per panel (pressures in MPa, flows in L/min), and the controller's estimates (and hold and gain scale) in a tab of their own, "<joint> controller"."""
+    tabs_in = []
+    active_index = 0
     for c in cylinders:
         mine = {t.partition(".")[2] for t in telemetry if t.startswith(f"{c}.")}
         views = [rrb.TimeSeriesView(origin=f"/{c}/angle", name=f"{c}: angle [rad]")]
-        if "mode" in mine or "holding" in mine:
-            mode_view = rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: working mode, hold, loop gain")
-            # the index alone says little: the modes entered, by name, beside it
-            # (time and text only: entity and level say nothing here)
+        if "mode" in mine:
+            # each mode a series of its own, named in the legend, at the height of its index; beside it the
+            # modes entered, by name (time and text only: entity and level say nothing here)
+            mode_view = rrb.TimeSeriesView(origin=f"/{c}/mode/index", name=f"{c}: working mode")
             log = rrb.TextLogView(origin=f"/{c}/mode/log", name=f"{c}: modes entered", columns=rrb.archetypes.TextLogColumns(
                 text_log_columns=[rrb.components.TextLogColumn(kind, visible=kind == "Body")
                                   for kind in ("EntityPath", "LogLevel", "Body")]))
-            views.append(rrb.Horizontal(mode_view, log, column_shares=[2, 1]) if "mode" in mine else mode_view)
+            views.append(rrb.Horizontal(mode_view, log, column_shares=[2, 1]))
         if "force_cmd_N" in mine:
             views.append(rrb.TimeSeriesView(origin=f"/{c}/force", name=f"{c}: cylinder force [N]"))
-        views += [rrb.TimeSeriesView(origin=f"/{c}/pressure", name=f"{c}: pressures [Pa]"),
-                  rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: valve openings")]
+        views.append(rrb.TimeSeriesView(origin=f"/{c}/pressure", name=f"{c}: chamber pressures [MPa]"))
+        if spool:                            # one signed command says what a spool does; its edges follow it
+            views.append(rrb.TimeSeriesView(origin=f"/{c}/valve_command", name=f"{c}: spool command [V]"))
+        else:
+            views.append(rrb.TimeSeriesView(origin=f"/{c}/valve_opening", name=f"{c}: cartridge openings [1]"))
+        views.append(rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: chamber flows [L/min]"))
+        if c == active:
+            active_index = len(tabs_in)
+        tabs_in.append(rrb.Vertical(*views, name=c))
         # one panel per estimate, where its route puts it (the five flow gains share estimates/flow_gain)
         estimates = [rrb.TimeSeriesView(origin=f"/{c}/" + "/".join(_TELEMETRY_ROUTES[key][0].split("/")[:2]),
-                                        name=label) for key, label in (
-            ("payload_hat_kg", "payload [kg]"), ("torque_hat_Nm", "torque [N m]"),
-            ("coulomb_friction_hat_N", "Coulomb friction [N]"), ("beta_hat_Pa", "beta [Pa]"),
-            ("flow_gain_v1", "flow gains [1]"), ("deadband_shift_V", "deadband shift [V]"),
-            ("opening_shape", "curve shape c [1]")) if key in mine]
-        if estimates:
-            views.append(rrb.Horizontal(*estimates))
-        views.append(rrb.TimeSeriesView(origin=f"/{c}/flow", name=f"{c}: flows [m^3/s]"))
-        per_joint.append(rrb.Vertical(*views, name=c))
-    tabs = rrb.Tabs(*per_joint, active_tab=list(cylinders).index(active) if active in cylinders else 0)
+                                        name=f"{c}: {label}") for key, label in (
+            ("payload_hat_kg", "payload [kg]"), ("torque_hat_Nm", "lumped torque [N m]"),
+            ("coulomb_friction_hat_N", "Coulomb friction [N]"), ("beta_hat_Pa", "bulk modulus [MPa]"),
+            ("flow_gain_v1", "flow gains, plant / nominal [1]"), ("deadband_shift_V", "deadband shift [V]"),
+            ("opening_shape", "opening-curve shape c [1]")) if key in mine]
+        if "holding" in mine or "loop_gain_scale" in mine:
+            estimates.append(rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: in-position hold, loop gain scale [1]",
+                                                contents=[f"/{c}/mode/holding", f"/{c}/mode/loop_gain_scale"]))
+        if estimates:                        # the controller's inner state: a tab of its own
+            tabs_in.append(rrb.Grid(*estimates, grid_columns=2, name=f"{c} controller"))
+    tabs = rrb.Tabs(*tabs_in, active_tab=active_index)
     right = rrb.Vertical(
         tabs,
-        rrb.Horizontal(rrb.TimeSeriesView(origin="/supply", name="supply"),
-                       rrb.TimeSeriesView(origin="/power", name="power [W]"),
+        rrb.Horizontal(rrb.TimeSeriesView(origin="/supply/pressure", name="supply pressure [MPa]"),
+                       rrb.TimeSeriesView(origin="/supply/flow", name="supply flows [L/min]"),
+                       rrb.TimeSeriesView(origin="/power", name="supply power [W]"),
                        rrb.TimeSeriesView(origin="/energy", name="energy [J]")),
         row_shares=[3, 1])
     eye = None
     if camera is not None:
         centre, radius = camera
-        # from the front, to the side the boom and stick swing in (the x-z plane), a little above; far enough
-        # that the whole sphere fits the view's ~60 degree field
+        # from the front, to the side the boom and stick swing in (the x-z plane), a little above. The sphere
+        # bounds every pose (2 radii would fit all of it in the ~60 degree field); at 1.4 radii the arm of
+        # one pose fills the panel (the screenshot at 1600x1000 in docs/recordings.md)
         direction = np.array([0.45, -1.0, 0.35])
         direction /= np.linalg.norm(direction)
-        eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=(centre + 2.0 * radius * direction).tolist(),
+        eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=(centre + 1.4 * radius * direction).tolist(),
                                 look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0])
     left = rrb.Spatial3DView(origin="/", name="arm", contents=["/**", "- /supply/**", "- /power/**"],
                              eye_controls=eye)
@@ -177,8 +200,9 @@ class RecordingWriter:
         self.telemetry = [t for t in recorded if telemetry_shown is None or t in set(telemetry_shown)]
         rec = self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-seed{scenario.run.seed}")
         camera = workspace(plant) if scenario.urdf is not None else None
+        spool = getattr(plant, "valve_block", "programmable") == "four_way_spool"
         rec.save(str(path), default_blueprint=blueprint(plant.names, scenario.urdf is not None, self.telemetry,
-                                                        moving_joints(scenario)[0], camera))
+                                                        moving_joints(scenario)[0], camera, spool=spool))
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         # every time series: its entity path and column indices, and the series names logged once
         self.series = []
@@ -190,13 +214,22 @@ class RecordingWriter:
             self._series(path_, cols, names)
         for tel in self.telemetry:
             head, _, tail = tel.partition(".")
+            if head in plant.names and tail == "mode" and mode_names:
+                continue                     # below: a series per mode
             if head in plant.names and tail in _TELEMETRY_ROUTES:
                 sub, label = _TELEMETRY_ROUTES[tail]
                 path_ = f"{head}/{sub}"
             else:
                 path_, label = (f"controller/{head}/{tail}" if tail else f"controller/{head}"), (tail or head)
             self._series(path_, (f"ctrl.{tel}",), (label,))
-        # each joint's mode column, for a text line per mode entered (the index is in the series above)
+        for c in plant.names:
+            if mode_names and f"{c}.mode" in self.telemetry and f"ctrl.{c}.mode" in self.columns:
+                # the mode as one series per mode, at the height of its index while it is the mode (NaN, a
+                # gap, elsewhere): the legend names them
+                names = [f"{k}: {n}" for k, n in enumerate(mode_names)]
+                self.rec.log(f"{c}/mode/index", rr.SeriesLines(names=names), static=True)
+                self.series.append((f"{c}/mode/index", [self.columns.index(f"ctrl.{c}.mode")], len(mode_names)))
+        # each joint's mode column, for a text line per mode entered and a series per mode (by name)
         self.mode_names = tuple(mode_names) if mode_names else ()
         self.mode_logs = [[c, self.columns.index(f"ctrl.{c}.mode"), None] for c in plant.names
                           if self.mode_names and f"{c}.mode" in self.telemetry and f"ctrl.{c}.mode" in self.columns]
@@ -223,7 +256,8 @@ class RecordingWriter:
         present = [(c, n) for c, n in zip(cols, names) if c in self.columns]
         if present:
             self.rec.log(path, rr.SeriesLines(names=[n for _, n in present]), static=True)
-            self.series.append((path, [self.columns.index(c) for c, _ in present]))
+            self.series.append((path, [self.columns.index(c) for c, _ in present],
+                                np.array([view_scale(c) for c, _ in present])))
 
     def write(self, rows: np.ndarray, vis_t: np.ndarray, vis_qpos: np.ndarray, vis_sites: np.ndarray) -> None:
         """Gather a chunk; send what was gathered once it reaches BATCH_ROWS (memory: a few MB)."""
@@ -244,8 +278,13 @@ class RecordingWriter:
         rec, plant = self.rec, self.plant
         if len(rows):
             index = [rr.TimeColumn(TIMELINE, duration=rows[:, 0])]
-            for path, idx in self.series:
-                rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=rows[:, idx]))
+            for path, idx, scale in self.series:
+                if isinstance(scale, int):          # a mode column, spread over one series per mode
+                    mode = rows[:, idx[0]]
+                    values = np.where(mode[:, None] == np.arange(scale), np.arange(scale, dtype=float), np.nan)
+                else:
+                    values = rows[:, idx] * scale
+                rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=values))
             for entry in self.mode_logs:
                 self._send_modes(entry, rows)
         if len(vis_t):
