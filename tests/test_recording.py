@@ -94,8 +94,14 @@ def test_the_camera_frames_the_whole_workspace(tmp_path):
     eye = next(v for v in _blueprint(path).values() if "position" in v and "look_target" in v)
     position, target = np.array(eye["position"]).reshape(3), np.array(eye["look_target"]).reshape(3)
     comps, _, _ = _data(path)
-    # the boom pivot (0.15, 0, 0.85) is the centre; the arm reaches ~2.5 m from it: the eye stands outside
-    assert np.allclose(target, [0.15, 0.0, 0.85], atol=0.05)
+    # the eye looks at the middle of the arm at its start pose: out from the boom pivot (0.15, 0, 0.85)
+    # towards the payload (x 1.2 m); the arm reaches ~2.5 m from the pivot: the eye stands outside that
+    from boomsim.cosim import Simulation
+    from boomsim.scenario import load_scenario
+    d = Simulation(load_scenario(SCENARIOS / "paper_boom_50lb.toml")).plant.data
+    bodies = np.array(d.xpos[1:])
+    assert np.allclose(target, (bodies.min(axis=0) + bodies.max(axis=0)) / 2, atol=1e-6)
+    assert 0.3 < target[0] < 1.2
     assert 3.0 < np.linalg.norm(position - target) < 8.0 and position[1] < 0.0 and position[2] > target[2]
 
 

@@ -105,17 +105,21 @@ def moving_joints(scenario) -> list[str]:
 
 
 def workspace(plant) -> tuple[np.ndarray, float]:
-    """A sphere that holds the arm in any pose: centred on the first moving link's pivot, with the radius the
-    chain can reach from it (the sum of the link offsets to the farthest body, a bound for every angle)."""
+    """Where the camera looks and how far the arm reaches: the centre of the arm's bodies at the start pose
+    (the arm reaches out from its pivot: looking at the pivot put half the view on empty floor), and the
+    radius the chain can reach from the first moving link's pivot (the sum of the link offsets to the
+    farthest body, a bound for every angle)."""
     m = plant.model
     chain = np.zeros(m.nbody)
     for b in range(1, m.nbody):                          # bodies are stored parents first
         chain[b] = chain[m.body_parentid[b]] + float(np.linalg.norm(m.body_pos[b]))
     pivot_body = m.jnt_bodyid[m.joint(plant.pm.joints[1 if len(plant.pm.joints) > 1 else 0]).id]
     data = plant.data
-    centre = np.array(data.xpos[pivot_body]) if np.any(data.xpos[pivot_body]) else np.array(m.body_pos[pivot_body])
     reach = float(max(chain[b] - chain[pivot_body] for b in range(m.nbody))) + 0.3
-    return centre, reach
+    if not np.any(data.xpos[pivot_body]):               # no pose computed yet: the pivot from the model
+        return np.array(m.body_pos[pivot_body]), reach
+    bodies = np.array(data.xpos[1:])
+    return (bodies.min(axis=0) + bodies.max(axis=0)) / 2.0, reach
 
 
 def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | None = None,
