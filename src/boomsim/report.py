@@ -161,24 +161,37 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
             summary = json.loads(path.read_text())
             summary["energy"]["saving_percent"] = r["saving_percent"]
             write_json(path, summary)
-    fig, (ax_e, ax_err) = plt.subplots(1, 2, figsize=(13, 4.5))
+    fig, (ax_e, ax_err) = plt.subplots(1, 2, figsize=(14, 5.5))
     # the accuracy each energy was bought at, and on which valve, under its bar
     valve = {"programmable": "programmable valve", "four_way_spool": "four-way spool"}
     labels = [f"{r['controller']}, {r['payload_kg']:.0f} kg\n{valve.get(r['valve_block'], r['valve_block'])}\n"
               + ", ".join(f"{j} {e:.4f} rad" for j, e in r["max_abs_error_rad"].items() if e is not None)
               for r in rows]
     x = np.arange(len(rows))
-    ax_e.bar(x - 0.2, [r["supply_cp_J"] / 1e3 for r in rows], 0.4, label="constant pressure")
-    ax_e.bar(x + 0.2, [r["supply_ls_J"] / 1e3 for r in rows], 0.4, label="load sensing")
+    # one colour per controller, the same as in every other figure; the supply price by the fill
+    seen = list(dict.fromkeys(r["controller"] for r in rows))
+    colours = [controller_style(r["controller"], seen)["color"] for r in rows]
+    ax_e.bar(x - 0.2, [r["supply_cp_J"] / 1e3 for r in rows], 0.4, color=colours, label="constant pressure")
+    ax_e.bar(x + 0.2, [r["supply_ls_J"] / 1e3 for r in rows], 0.4, color=colours, alpha=0.45, hatch="//",
+             edgecolor="white", label="load sensing")
     ax_e.set_xticks(x, labels, fontsize=8)
     ax_e.set_ylabel("supply energy over the run [kJ]")
-    ax_e.legend()
+    from matplotlib.patches import Patch           # the fill says the price, whatever the controller's colour
+    ax_e.legend(handles=[Patch(facecolor="0.35", label="constant pressure"),
+                         Patch(facecolor="0.35", alpha=0.45, hatch="//", edgecolor="white", label="load sensing")],
+                loc="upper left", bbox_to_anchor=(0.0, -0.22), ncol=2, fontsize=8, frameon=False)
+    dashes = ("-", "--", ":", "-.")
     for r in rows:
-        for j, e in r["_err"].items():
-            ax_err.plot(r["_t"], e, label=f"{r['controller']} {j}")
+        style = controller_style(r["controller"], seen)
+        for k, (j, e) in enumerate(r["_err"].items()):
+            # markers every few hundred samples: lines that coincide stay visible
+            ax_err.plot(r["_t"], e, color=style["color"], linestyle=dashes[k % len(dashes)], marker=style["marker"],
+                        markevery=max(1, len(e) // 12), markersize=4, linewidth=1.2,
+                        label=f"{r['controller']}, {j}")
     ax_err.set_xlabel("time [s]")
-    ax_err.set_ylabel("tracking error [rad]")
-    ax_err.legend(fontsize=8)
+    ax_err.set_ylabel("tracking error, actual - reference [rad]")
+    if ax_err.get_legend_handles_labels()[0]:
+        ax_err.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, frameon=False)   # off the data
     for a in (ax_e, ax_err):
         a.grid(True, alpha=0.3)
     fig.tight_layout()
