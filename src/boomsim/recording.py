@@ -162,7 +162,10 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
             estimates.append(rrb.TimeSeriesView(origin=f"/{c}/mode", name=f"{c}: in-position hold, loop gain scale [1]",
                                                 contents=[f"/{c}/mode/holding", f"/{c}/mode/loop_gain_scale"]))
         if estimates:                        # the controller's inner state: a tab of its own
-            tabs_in.append(rrb.Grid(*estimates, grid_columns=2, name=f"{c} controller"))
+            # rows of two, not rrb.Grid: clicked, a Grid tab of 8 panels was still empty 3 s later and full at
+            # 12 s, the same panels in rows full at 3 s (headless viewer, software rasterizer)
+            rows = [rrb.Horizontal(*estimates[i:i + 2]) for i in range(0, len(estimates), 2)]
+            tabs_in.append(rrb.Vertical(*rows, name=f"{c} controller"))
     tabs = rrb.Tabs(*tabs_in, active_tab=active_index)
     right = rrb.Vertical(
         tabs,
