@@ -13,7 +13,7 @@ import importlib.util
 import sys
 from pathlib import Path
 
-from boomsim.errors import ControllerExit, InputError
+from boomsim.errors import ControllerExit, InputError, describe
 from controllers.base import Controller, PlantInfo, SensorReadings
 from controllers.arc import ArcController, FourWayArc, Pid
 from controllers.scripted import ConstantValves, ScriptedValves
@@ -60,8 +60,7 @@ def make(name: str, params: dict, info: PlantInfo, task: dict | None = None) -> 
     except InputError:
         raise
     except (Exception, SystemExit, ControllerExit) as exc:      # a user's constructor: its own words, one line
-        raise InputError("control.controller", f"{name!r} could not be built: "
-                         f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+        raise InputError("control.controller", f"{name!r} could not be built: {describe(exc)}") from None
 
 
 def controller_class(name: str) -> type:
@@ -135,8 +134,7 @@ def _resolve(name: str) -> type:
         USER_MODULES[module.strip()] = getattr(mod, "__file__", None) or module.strip()
     except (Exception, SystemExit, ControllerExit) as exc:      # ImportError, SyntaxError, sys.exit(), os._exit
         # (ControllerExit: the engine holds os._exit while it imports and builds a user's controller)
-        msg = str(exc).splitlines()[0] if str(exc) else ""
-        raise InputError("control.controller", f"cannot import {module.strip()!r}: {type(exc).__name__}: {msg}") from None
+        raise InputError("control.controller", f"cannot import {module.strip()!r}: {describe(exc)}") from None
     for part in attr.strip().split("."):
         if not hasattr(obj, part):
             raise InputError("control.controller", f"cannot import {name!r}: {module.strip()!r} has no {part!r}")

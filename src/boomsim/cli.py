@@ -25,7 +25,7 @@ import sys
 import time
 from pathlib import Path
 
-from boomsim.errors import InputError
+from boomsim.errors import InputError, describe
 
 
 class _EmptyPath(Path().__class__):
@@ -279,9 +279,8 @@ def _guarded(fn, args) -> int:
         # a fault of boomsim's, not of the input: one line (BOOMSIM_DEBUG=1 shows the traceback), exit 3
         if debug_enabled():
             raise
-        detail = str(exc).splitlines()[0] if str(exc) else ""
-        print(f"boomsim: internal error: {type(exc).__name__}: {detail} (please report it; BOOMSIM_DEBUG=1 shows "
-              "the traceback)", file=sys.stderr)
+        print(f"boomsim: internal error: {describe(exc)} (please report it; BOOMSIM_DEBUG=1 shows the "
+              "traceback)", file=sys.stderr)
         return 3
 
 
@@ -318,10 +317,9 @@ def _user_code_line() -> str:
     return "user code: imported and ran " + ", ".join(sorted(set(controllers.USER_MODULES.values())))
 
 
-def _time_limit(args) -> float | None:
+def _checked_time_limit(limit: float | None) -> float | None:
     import math
 
-    limit = args.time_limit
     if limit is not None and not (math.isfinite(limit) and limit > 0):
         raise InputError("--time-limit", f"got {limit:g}; allowed: seconds of wall time > 0")
     return limit
@@ -332,6 +330,7 @@ def _dispatch(args) -> int:
     from boomsim.scenario import load_scenario
 
     _checked_out(getattr(args, "out", None))      # before anything is built or run
+    _checked_time_limit(getattr(args, "time_limit", None))
     if args.command == "report":
         return _report(args.runs, _checked_out(args.out))
     if args.command == "compare":
@@ -348,7 +347,7 @@ def _dispatch(args) -> int:
         print(_user_code_line())
         return 0
     out = _checked_out(args.out) or Path("runs") / scenario.name
-    return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts, _time_limit(args))
+    return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts, args.time_limit)
 
 
 def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _Interrupts,
@@ -418,7 +417,7 @@ def _compare(args) -> int:
     code, done = 0, []
     for name, folder, sim in zip(names, folders, sims):
         code = max(code, _run_and_write(sim, out / folder, args.quiet, not args.no_recording, args.interrupts,
-                                        _time_limit(args)))
+                                        args.time_limit))
         done.append(out / folder)
         if args.interrupts.fired:           # interrupted: the runs not started are not started
             print(f"boomsim: compare stopped after {name}; not run: {', '.join(names[len(done):]) or 'none'}",

@@ -33,7 +33,7 @@ import numpy as np
 from numba import njit
 
 import controllers
-from boomsim.errors import ControllerExit, HardStop, InputError
+from boomsim.errors import ControllerExit, HardStop, InputError, describe
 from boomsim.usercode import user_code
 from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, ES_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
                                         ES_LS, ES_NEWTON_MAX, ES_NOT_CONVERGED, ES_P_MAX, ES_P_MIN, E_PISTON, E_PORT, E_PORT_RELIEF_VOLUME,
@@ -254,11 +254,7 @@ class Plant:
         past an end stop starts on the stop's spring: 27 MPa against a 9 MPa relief, measured)."""
         m, s = self.model, self.scenario
         for j, adr in zip(self.pm.joints, self.pm.qpos_adr):
-            jid = m.joint(j).id
-            lo, hi = m.jnt_range[jid]
-            if m.jnt_limited[jid] and not lo <= d.qpos[adr] <= hi:
-                raise InputError(f"plant.initial.q.{j}", f"got {d.qpos[adr]:g} rad; allowed: within the URDF's "
-                                 f"limits [{lo:g}, {hi:g}] rad")
+            self._check_in_limits(j, d.qpos[adr], f"plant.initial.q.{j}")
         mujoco.mj_kinematics(m, d)
         mujoco.mj_tendon(m, d)
         for i, c in enumerate(self.names):
@@ -273,15 +269,16 @@ class Plant:
     def check_reference(self, blocks) -> None:
         """Every trajectory target inside its joint's URDF limits (`controllers.task.task_blocks` rows)."""
         from controllers.arc_kernel import J_NSEG, J_SEG
-        m = self.model
         for i, j in enumerate(self.pm.joints):
-            jid = m.joint(j).id
-            lo, hi = m.jnt_range[jid]
             for k in range(int(blocks[i, J_NSEG])):
-                q = blocks[i, J_SEG + 3 * k + 2]
-                if m.jnt_limited[jid] and not lo <= q <= hi:
-                    raise InputError(f"task.trajectory.{j}[{k}].q", f"got {q:g} rad; allowed: within the URDF's "
-                                     f"limits [{lo:g}, {hi:g}] rad")
+                self._check_in_limits(j, blocks[i, J_SEG + 3 * k + 2], f"task.trajectory.{j}[{k}].q")
+
+    def _check_in_limits(self, joint: str, q: float, where: str) -> None:
+        m = self.model
+        jid = m.joint(joint).id
+        lo, hi = m.jnt_range[jid]
+        if m.jnt_limited[jid] and not lo <= q <= hi:
+            raise InputError(where, f"got {q:g} rad; allowed: within the URDF's limits [{lo:g}, {hi:g}] rad")
 
     def info(self, control_dt: float, nominal) -> PlantInfo:
         cmax = np.array([[v.command_max for v in self.scenario.hydraulics.valves[n]] for n in self.names])
@@ -433,7 +430,7 @@ class Episode:
                 ctrl.reset(sim.info)
         except (Exception, SystemExit, ControllerExit) as exc:   # a user's reset(): before anything is written
             raise InputError("control.controller", f"{getattr(ctrl, 'name', type(ctrl).__name__)!r} could not be "
-                             f"reset: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+                             f"reset: {describe(exc)}") from None
         self.dt = dt = s.run.dt
         n = len(plant.names)
         self.n_steps = n_steps = int(round(s.run.duration / dt))
@@ -550,9 +547,7 @@ class Episode:
                     # Ctrl-C only sets a flag) are the controller's failure like any exception
                     self.stop("failed", f"controller {getattr(ctrl, 'name', type(ctrl).__name__)!r} "
                               f"{'called' if isinstance(exc, ControllerExit) else 'raised'} at "
-                              f"t = {k * dt:.4f} s: "
-                              + (str(exc) if isinstance(exc, ControllerExit) else f"{type(exc).__name__}: "
-                                 f"{str(exc).splitlines()[0] if str(exc) else ''}"))
+                              f"t = {k * dt:.4f} s: {exc if isinstance(exc, ControllerExit) else describe(exc)}")
             elif code == _CODE_NOISE:
                 self.noise[:] = sim.rng.standard_normal(self.noise.shape)
                 counters[2] = 0

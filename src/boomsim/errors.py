@@ -5,6 +5,17 @@ field and the allowed values; the CLI prints it and exits with status 2 (never a
 """
 
 
+def first_line(exc: BaseException) -> str:
+    """The first line of an exception's message ('' when it has none)."""
+    text = str(exc)
+    return text.splitlines()[0] if text.strip() else ""
+
+
+def describe(exc: BaseException) -> str:
+    """An exception in one line, 'Type: first line of its message' (what a user's code raised, a fault)."""
+    return f"{type(exc).__name__}: {first_line(exc)}"
+
+
 class InputError(ValueError):
     """A scenario, parameter file or model that cannot be run as given (one-line message)."""
 

@@ -20,7 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from boomsim.errors import InputError
+from boomsim.errors import InputError, first_line
 from boomsim.hydraulics.cylinder import Cylinder
 
 ARM_JOINTS = ("swing", "boom", "stick")
@@ -76,7 +76,7 @@ def _finish(spec: mujoco.MjSpec, names, joints, cylinders: dict[str, Cylinder], 
     try:
         model = spec.compile()
     except Exception as exc:  # MuJoCo's compiler errors are plain exceptions with a message
-        raise InputError(where, f"MuJoCo could not compile the model: {str(exc).splitlines()[0]}") from None
+        raise InputError(where, f"MuJoCo could not compile the model: {first_line(exc)}") from None
     qpos_adr = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
     dof_adr = np.array([model.jnt_dofadr[model.joint(j).id] for j in joints])
     tendon_ids = np.array([model.tendon(f"{n}_cyl").id for n in names])
@@ -115,7 +115,7 @@ def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float
     try:
         spec = mujoco.MjSpec.from_file(str(urdf_path))
     except Exception as exc:
-        raise InputError(where, f"not a loadable URDF: {str(exc).splitlines()[0]}") from None
+        raise InputError(where, f"not a loadable URDF: {first_line(exc)}") from None
     body_names = {b.name for b in spec.bodies}
     for joint in ARM_JOINTS:
         j = spec.joint(joint)

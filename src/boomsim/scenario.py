@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from boomsim.errors import InputError
+from boomsim.errors import InputError, first_line
 from boomsim.hydraulics.cylinder import Cylinder
 from boomsim.hydraulics.fluid import Fluid
 from boomsim.hydraulics.spool import VALVE_BLOCKS, FourWaySpool
@@ -158,7 +158,7 @@ def _too_much(exc: BaseException) -> str:
     """What tomllib's RecursionError or ValueError (an integer of more than 4300 digits) means to a user."""
     if isinstance(exc, RecursionError):
         return "tables or arrays nested too deeply"
-    return "a number with more digits than any field takes" if "digits" in str(exc) else str(exc).splitlines()[0]
+    return "a number with more digits than any field takes" if "digits" in str(exc) else first_line(exc)
 
 
 @functools.lru_cache(maxsize=64)
