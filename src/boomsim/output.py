@@ -33,28 +33,31 @@ def write_json(path: Path, obj, where: str = "--out") -> None:
     wrote (`claim`, InputError naming `where`); the folder's marker then lists it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    claim(path.parent, [path.name], where)
-    tmp = temporary(path)
-    try:
-        tmp.write_text(json.dumps(clean_json(obj), indent=2) + "\n")
-        swap_in(path.parent, {path.name: tmp})
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
+    _write_through(path, where, lambda tmp: tmp.write_text(json_text(obj)))
+
+
+def json_text(obj) -> str:
+    """A JSON file's text as boomsim writes it (NaN/inf as null, indented)."""
+    return json.dumps(clean_json(obj), indent=2) + "\n"
 
 
 def save_figure(fig, path: Path, where: str = "--out", **savefig) -> Path:
     """A matplotlib figure into `path` the way write_json writes (claimed, through a temporary file)."""
     path = Path(path)
+    _write_through(path, where, lambda tmp: fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **savefig))
+    return path
+
+
+def _write_through(path: Path, where: str, write) -> None:
+    """`write(tmp)` a file beside `path`, then swap it in: only over a file boomsim wrote (`claim`)."""
     claim(path.parent, [path.name], where)
     tmp = temporary(path)
     try:
-        fig.savefig(tmp, format=path.suffix.lstrip(".") or "png", **savefig)
+        write(tmp)
         swap_in(path.parent, {path.name: tmp})
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    return path
 
 
 #: every file a run may leave in its folder (report adds figure.png); an earlier run's are replaced
@@ -110,7 +113,10 @@ def claim(folder: Path, names, where: str = "--out") -> None:
 def mark(folder: Path, add=(), remove=()) -> None:
     """Record in the folder's marker that boomsim wrote `add` and no longer holds `remove`."""
     folder = Path(folder)
-    names = (owned_files(folder) | set(add)) - set(remove)
+    _write_marker(folder, (owned_files(folder) | set(add)) - set(remove))
+
+
+def _write_marker(folder: Path, names: set[str]) -> None:
     tmp = temporary(folder / MARKER)
     try:
         tmp.write_text(json.dumps({"files": sorted(names)}) + "\n")
@@ -125,14 +131,15 @@ def swap_in(folder: Path, new: dict[str, Path], drop=()) -> None:
     `drop` that this write does not replace (an earlier run's recording when this one has none): the old
     files stay whole until everything new is written, so a failed write leaves the earlier results."""
     folder = Path(folder)
-    mark(folder, add=new)                           # first: a kill mid-swap leaves nothing unclaimed
+    mine = owned_files(folder) | set(new)
+    _write_marker(folder, mine)                     # first: a kill mid-swap leaves nothing unclaimed
     for name, tmp in new.items():
         os.replace(tmp, folder / name)
-    mine = owned_files(folder)
     gone = [n for n in drop if n not in new and n in mine]
     for name in gone:
         (folder / name).unlink(missing_ok=True)
-    mark(folder, remove=gone)
+    if gone:
+        _write_marker(folder, mine - set(gone))
 
 
 def temporary(path: Path) -> Path:
@@ -273,16 +280,11 @@ class RunWriter:
             self._rec.write(rows, vis_t, vis_qpos, vis_sites)
 
     def close(self, summary: dict | None) -> dict[str, Path]:
-        paths: dict[str, Path] = {}
-        new: dict[str, Path] = {}
         try:
-            return self._finish(summary, paths, new)
+            return self._finish(summary)
         except BaseException:            # a full disk: the earlier run's files stay, the partial ones too
             self.abort()
-            for name, tmp in new.items():
-                if tmp.name.startswith("."):
-                    tmp.unlink(missing_ok=True)
-            for name in ("signals.parquet", "summary.json"):
+            for name in ("signals.parquet", "summary.json"):      # the temporaries, swapped in or not
                 temporary(self.out / name).unlink(missing_ok=True)
             raise
 
@@ -300,9 +302,11 @@ class RunWriter:
             self._rec.abort()
             self._rec = None
 
-    def _finish(self, summary, paths: dict, new: dict) -> dict[str, Path]:
+    def _finish(self, summary) -> dict[str, Path]:
         import pyarrow.ipc
 
+        paths: dict[str, Path] = {}
+        new: dict[str, Path] = {}                       # name -> the file to swap in under it
         if self._ipc is not None:
             self._ipc.close()
             self._file.close()
@@ -331,7 +335,7 @@ class RunWriter:
             paths["recording"] = self.out / "recording.rrd"
         if summary is not None:
             tmp = temporary(self.out / "summary.json")
-            tmp.write_text(json.dumps(clean_json(summary), indent=2) + "\n")
+            tmp.write_text(json_text(summary))
             new["summary.json"] = tmp
             paths["summary"] = self.out / "summary.json"
         # the earlier run's files go now, all but the summary of a sweep's run (its driver writes it)

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from boomsim.errors import InputError
+from boomsim.errors import InputError, first_line
 from boomsim.output import claim, read_signals, save_figure, write_json
 
 BASELINES = ("4way-arc", "pid")
@@ -43,7 +43,7 @@ def load_run(run_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
     try:
         summary = json.loads(path.read_text())
     except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise InputError(str(path), f"not a readable summary: {str(exc).splitlines()[0]}") from None
+        raise InputError(str(path), f"not a readable summary: {first_line(exc)}") from None
     needed = ("scenario", "controller", "payload_kg", "status", "energy", "joints")
     if not isinstance(summary, dict) or not all(k in summary for k in needed) \
             or not isinstance(summary["joints"], dict) or not isinstance(summary["energy"], dict):
@@ -51,7 +51,7 @@ def load_run(run_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
     try:
         sig = read_signals(run_dir / "signals.parquet")
     except Exception as exc:   # pyarrow's errors for a truncated or foreign file are of several kinds
-        raise InputError(str(run_dir / "signals.parquet"), f"not readable: {str(exc).splitlines()[0]}") from None
+        raise InputError(str(run_dir / "signals.parquet"), f"not readable: {first_line(exc)}") from None
     missing = [c for c in ["time_s", "supply.p_Pa", "energy.supply_cp_J"] + [f"{j}.q_rad" for j in summary["joints"]]
                if c not in sig]
     if missing:
@@ -171,9 +171,9 @@ def comparison(run_dirs: list[Path], out_dir: Path) -> dict:
     # one colour per controller, the same as in every other figure; the supply price by the fill
     seen = list(dict.fromkeys(r["controller"] for r in rows))
     colours = [controller_style(r["controller"], seen)["color"] for r in rows]
-    ax_e.bar(x - 0.2, [r["supply_cp_J"] / 1e3 for r in rows], 0.4, color=colours, label="constant pressure")
+    ax_e.bar(x - 0.2, [r["supply_cp_J"] / 1e3 for r in rows], 0.4, color=colours)
     ax_e.bar(x + 0.2, [r["supply_ls_J"] / 1e3 for r in rows], 0.4, color=colours, alpha=0.45, hatch="//",
-             edgecolor="white", label="load sensing")
+             edgecolor="white")
     ax_e.set_xticks(x, labels, fontsize=8)
     ax_e.set_ylabel("supply energy over the run [kJ]")
     from matplotlib.patches import Patch           # the fill says the price, whatever the controller's colour
@@ -215,7 +215,7 @@ def _sweep_table(out_dir: Path) -> tuple[dict[str, np.ndarray], dict]:
         table = pq.read_table(path)
         info = json.loads((table.schema.metadata or {}).get(b"boomsim.sweep", b"{}"))
     except Exception as exc:    # pyarrow raises several kinds for a truncated or foreign file
-        raise InputError(str(path), f"cannot read the results table: {str(exc).splitlines()[0]}") from None
+        raise InputError(str(path), f"cannot read the results table: {first_line(exc)}") from None
     return {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names}, info
 
 

@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from boomsim.errors import InputError
+from boomsim.errors import InputError, describe, first_line
 from boomsim.output import OutputFolder, claim, swap_in, temporary, write_json
 from boomsim.params import check_value
 
@@ -545,14 +545,11 @@ def check_metrics(sweep: Sweep, runs: list[RunSpec]) -> None:
     if not sweep.metrics or not runs:
         return
     from boomsim.cosim import Simulation
-    from boomsim.scenario import scenario_from_table, set_value
+    from boomsim.scenario import scenario_from_table
 
     known: set[str] = set()
     for r in {r.controller: r for r in reversed(runs)}.values():
-        raw = copy.deepcopy(r.raw)
-        dt = raw.get("run", {}).get("dt", 1e-3)
-        set_value(raw, "run.duration", 2 * dt if isinstance(dt, (int, float)) and dt > 0 else 2e-3, "report")
-        summary = Simulation(scenario_from_table(raw, sweep.scenario_path)).run().summary
+        summary = Simulation(scenario_from_table(_cut_to_steps(r.raw, 2, "report"), sweep.scenario_path)).run().summary
         numbers: dict = {}
         _flatten(summary, "", numbers)
         known |= {k for k, v in numbers.items() if isinstance(v, (int, float)) and not isinstance(v, bool)}
@@ -567,6 +564,16 @@ def check_metrics(sweep: Sweep, runs: list[RunSpec]) -> None:
                              + (f"did you mean {', '.join(map(repr, near))}? " if near else "")
                              + "allowed: numeric summary keys, e.g. 'joints.boom.max_abs_error_rad', "
                              "'energy.supply_cp_J', 'saving_vs.<baseline>.constant_pressure_percent'")
+
+
+def _cut_to_steps(raw: dict, steps: int, where: str) -> dict:
+    """A copy of a run's table that runs only `steps` plant steps (its dt; 1 ms where dt is not a number)."""
+    from boomsim.scenario import set_value
+
+    r = copy.deepcopy(raw)
+    dt = r.get("run", {}).get("dt", 1e-3)
+    set_value(r, "run.duration", steps * (dt if isinstance(dt, (int, float)) and dt > 0 else 1e-3), where)
+    return r
 
 
 def _build(scenario, where: str) -> None:
@@ -651,11 +658,9 @@ def _warm_up(raw: dict, source: Path) -> float:
     the run's own scenario. Returns the seconds it took (the worker's start-up cost, paid once)."""
     t0 = time.perf_counter()
     from boomsim.cosim import Simulation
-    from boomsim.scenario import scenario_from_table, set_value
+    from boomsim.scenario import scenario_from_table
 
-    r = copy.deepcopy(raw)
-    dt = r.get("run", {}).get("dt", 1e-3)
-    set_value(r, "run.duration", 20 * dt if isinstance(dt, (int, float)) and dt > 0 else 0.02, "warm-up")
+    r = _cut_to_steps(raw, 20, "warm-up")
     try:
         Simulation(scenario_from_table(r, source)).run()
     except Exception:        # the run itself reports its own failure; warming up must not hide it
@@ -697,7 +702,7 @@ def execute(task: dict) -> dict:
     except (Exception, SystemExit) as exc:   # a run must never stop the sweep: its row says what happened
         if writer is not None:
             writer.abort()
-        summary = {"status": "failed", "message": f"{type(exc).__name__}: {exc}".splitlines()[0]}
+        summary = {"status": "failed", "message": describe(exc)}
     return {"run_id": task["run_id"], "summary": clean_json(summary), "worker": _worker_id(),
             "startup_s": startup, "run_wall_s": time.perf_counter() - t0}
 
@@ -750,8 +755,7 @@ def lost_run(exc: BaseException, time_limit: float) -> dict:
                 f"return: {exc} and replaced"}
     if isinstance(exc, WorkerCrashed):
         return {"status": "crashed", "message": f"its worker process {exc}"}
-    text = str(exc).splitlines()[0] if str(exc) else ""
-    return {"status": "crashed", "message": f"the backend lost the run: {type(exc).__name__}: {text}"}
+    return {"status": "crashed", "message": f"the backend lost the run: {describe(exc)}"}
 
 
 @contextmanager
@@ -769,7 +773,7 @@ def open_backend(workers: int | None, scheduler: str | None):
             client = Client(scheduler, timeout=10)
         except (OSError, TimeoutError, ValueError) as exc:
             raise InputError("--scheduler", f"cannot reach the Dask scheduler at {scheduler!r}: "
-                             f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}") from None
+                             f"{first_line(exc) or type(exc).__name__}") from None
         try:
             n = len(client.scheduler_info().get("workers", {}))
             if n == 0:
