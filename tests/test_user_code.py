@@ -34,15 +34,17 @@ def _cli(args: list[str]) -> subprocess.Popen:
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
 
 
-def _wait_for_step(out: Path, t: float, proc: subprocess.Popen, timeout: float = 600.0) -> None:
-    """Until the run in `out` has streamed signals (its first chunk), and a little more: then it is at or
-    past t = 0.2 s, where the controllers under test go wrong."""
+def _stuck(out: Path, cls: str, timeout: float = 600.0) -> subprocess.Popen:
+    """`boomsim run` with controller `cls`, once its loop runs (its partial signals file exists from the run's
+    start) and a second more: by then it is at or past t = 0.2 s, where the controllers under test hold on."""
+    proc = _cli(_run_args(out, cls))
     deadline = time.monotonic() + timeout
     while proc.poll() is None and time.monotonic() < deadline:
         if (out / "signals.partial.arrow").exists():
-            time.sleep(t)
-            return
+            time.sleep(1.0)
+            break
         time.sleep(0.05)
+    return proc
 
 
 def test_a_controller_calling_os_exit_is_a_failed_run_with_its_files(tmp_path, capsys):
@@ -73,8 +75,7 @@ def test_a_controller_sleeping_in_step_is_stopped_at_the_time_limit(tmp_path, ca
 @pytest.mark.slow
 def test_a_second_ctrl_c_stops_a_controller_that_the_first_could_not(tmp_path):
     out = tmp_path / "out"
-    proc = _cli(_run_args(out, "Sleeping"))
-    _wait_for_step(out, 1.0, proc)
+    proc = _stuck(out, "Sleeping")
     proc.send_signal(signal.SIGINT)
     time.sleep(0.5)
     assert proc.poll() is None                         # the first only asks the loop, which is not back
@@ -101,8 +102,7 @@ def test_a_controller_killing_its_process_leaves_a_readable_partial_signals_file
 def test_a_controller_spinning_in_compiled_code_is_killed_by_the_watchdog(tmp_path):
     """No Python runs in the process (the spin holds the interpreter lock): the watcher process ends it."""
     out = tmp_path / "out"
-    proc = _cli(_run_args(out, "Spinning"))
-    _wait_for_step(out, 1.0, proc)
+    proc = _stuck(out, "Spinning")
     proc.send_signal(signal.SIGINT)
     proc.send_signal(signal.SIGTERM)
     t0 = time.monotonic()

@@ -211,7 +211,7 @@ class RecordingWriter:
         rec.save(str(path), default_blueprint=blueprint(plant.names, scenario.urdf is not None, self.telemetry,
                                                         moving_joints(scenario)[0], camera, spool=spool))
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
-        # every time series: its entity path and column indices, and the series names logged once
+        # every time series: its entity path, column indices and view scale (VIEW_UNITS); names logged once
         self.series = []
         groups = _SPOOL_GROUPS if getattr(plant, "valve_block", "programmable") == "four_way_spool" else _GROUPS
         for c in plant.names:
@@ -229,17 +229,15 @@ class RecordingWriter:
             else:
                 path_, label = (f"controller/{head}/{tail}" if tail else f"controller/{head}"), (tail or head)
             self._series(path_, (f"ctrl.{tel}",), (label,))
-        for c in plant.names:
-            if mode_names and f"{c}.mode" in self.telemetry and f"ctrl.{c}.mode" in self.columns:
-                # the mode as one series per mode, at the height of its index while it is the mode (NaN, a
-                # gap, elsewhere): the legend names them
-                names = [f"{k}: {n}" for k, n in enumerate(mode_names)]
-                self.rec.log(f"{c}/mode/index", rr.SeriesLines(names=names), static=True)
-                self.series.append((f"{c}/mode/index", [self.columns.index(f"ctrl.{c}.mode")], len(mode_names)))
-        # each joint's mode column, for a text line per mode entered and a series per mode (by name)
+        # each joint's mode column: [joint, column, the last row's mode] for one series per mode, at the
+        # height of its index while it is the mode (NaN, a gap, elsewhere; the legend names them), and a
+        # text line per mode entered
         self.mode_names = tuple(mode_names) if mode_names else ()
-        self.mode_logs = [[c, self.columns.index(f"ctrl.{c}.mode"), None] for c in plant.names
-                          if self.mode_names and f"{c}.mode" in self.telemetry and f"ctrl.{c}.mode" in self.columns]
+        self.modes = [[c, self.columns.index(f"ctrl.{c}.mode"), None] for c in plant.names
+                      if self.mode_names and f"{c}.mode" in self.telemetry and f"ctrl.{c}.mode" in self.columns]
+        for c, _, _ in self.modes:
+            rec.log(f"{c}/mode/index", rr.SeriesLines(names=[f"{k}: {n}" for k, n in enumerate(self.mode_names)]),
+                    static=True)
         self.joints = []
         root_frame = None
         if scenario.urdf is not None:
@@ -286,13 +284,12 @@ class RecordingWriter:
         if len(rows):
             index = [rr.TimeColumn(TIMELINE, duration=rows[:, 0])]
             for path, idx, scale in self.series:
-                if isinstance(scale, int):          # a mode column, spread over one series per mode
-                    mode = rows[:, idx[0]]
-                    values = np.where(mode[:, None] == np.arange(scale), np.arange(scale, dtype=float), np.nan)
-                else:
-                    values = rows[:, idx] * scale
-                rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=values))
-            for entry in self.mode_logs:
+                rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=rows[:, idx] * scale))
+            levels = np.arange(len(self.mode_names), dtype=float)
+            for entry in self.modes:
+                mode = rows[:, entry[1]]            # spread over one series per mode
+                rec.send_columns(f"{entry[0]}/mode/index", indexes=index, columns=rr.Scalars.columns(
+                    scalars=np.where(mode[:, None] == levels, levels, np.nan)))
                 self._send_modes(entry, rows)
         if len(vis_t):
             index = [rr.TimeColumn(TIMELINE, duration=vis_t)]

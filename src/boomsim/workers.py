@@ -117,13 +117,30 @@ def _worker_main(conn, initializer) -> None:
             conn.send(("error", RuntimeError(f"the task's {reply[0]} could not be sent back: {exc}")))
 
 
+class _Task:
+    """A task a worker holds: its future, its deadline [s] (None: none) and when its clock started."""
+
+    def __init__(self, fut: cf.Future, deadline: float | None):
+        self.fut, self.deadline = fut, deadline
+        self.t0, self.clocked = time.monotonic(), False
+
+    def start_clock(self) -> None:
+        self.t0, self.clocked = time.monotonic(), True
+
+    def due(self) -> float | None:
+        """When it overruns (time.monotonic), PREPARE_S later while its clock has not started."""
+        if self.deadline is None:
+            return None
+        return self.t0 + self.deadline + (0.0 if self.clocked else PREPARE_S)
+
+
 class _Worker:
     def __init__(self, ctx, initializer):
         self.conn, child = ctx.Pipe(duplex=True)
         self.proc = ctx.Process(target=_worker_main, args=(child, initializer), daemon=True)
         self.proc.start()
         child.close()
-        self.task = None               # (future, deadline seconds, clock start) while it holds one
+        self.task: _Task | None = None
 
 
 class WorkerPool(cf.Executor):
@@ -171,18 +188,12 @@ class WorkerPool(cf.Executor):
                         fut, fn, args, kwargs, deadline = self._queue.popleft()
                         if fut.set_running_or_notify_cancel():
                             w.conn.send((fn, args, kwargs))
-                            w.task = (fut, deadline, time.monotonic(), False)
+                            w.task = _Task(fut, deadline)
                 if closing and not self._queue and all(w.task is None for w in self._workers):
                     break
-            now = time.monotonic()
-            timeout = None
-            for w in self._workers:
-                if w.task is not None and w.task[1] is not None:
-                    _, deadline, t0, clocked = w.task
-                    left = t0 + deadline + (0.0 if clocked else PREPARE_S) - now
-                    timeout = left if timeout is None else min(timeout, left)
+            dues = [d for d in (w.task.due() for w in self._workers if w.task is not None) if d is not None]
             handles = [self._wake_r] + [w.conn for w in self._workers] + [w.proc.sentinel for w in self._workers]
-            ready = mpc.wait(handles, timeout=None if timeout is None else max(0.0, timeout))
+            ready = mpc.wait(handles, timeout=max(0.0, min(dues) - time.monotonic()) if dues else None)
             if self._wake_r in ready:
                 while self._wake_r.poll():
                     self._wake_r.recv()
@@ -199,9 +210,9 @@ class WorkerPool(cf.Executor):
             except (EOFError, OSError):
                 kind, value, dead = "dead", None, True
             if kind == "clock" and w.task is not None:
-                w.task = (w.task[0], w.task[1], time.monotonic(), True)
+                w.task.start_clock()
             elif kind in ("ok", "error") and w.task is not None:
-                fut = w.task[0]
+                fut = w.task.fut
                 w.task = None
                 fut.set_result(value) if kind == "ok" else fut.set_exception(value)
         # a lost worker is replaced before its task's future fails: whoever waits on it finds the pool whole
@@ -209,17 +220,16 @@ class WorkerPool(cf.Executor):
             w.proc.join(timeout=5)
             replacement = self._replace(w)
             if w.task is not None:
-                w.task[0].set_exception(WorkerCrashed(w.proc.exitcode))
+                w.task.fut.set_exception(WorkerCrashed(w.proc.exitcode))
             return replacement
-        if w.task is not None and w.task[1] is not None:
-            fut, deadline, t0, clocked = w.task
-            elapsed = time.monotonic() - t0
-            if elapsed > deadline + (0.0 if clocked else PREPARE_S):
-                w.proc.kill()
-                w.proc.join(timeout=5)
-                replacement = self._replace(w)
-                fut.set_exception(WorkerOverran(elapsed))
-                return replacement
+        due = w.task.due() if w.task is not None else None
+        if due is not None and time.monotonic() > due:
+            elapsed = time.monotonic() - w.task.t0
+            w.proc.kill()
+            w.proc.join(timeout=5)
+            replacement = self._replace(w)
+            w.task.fut.set_exception(WorkerOverran(elapsed))
+            return replacement
         return w
 
     def _replace(self, w: _Worker) -> _Worker | None:
