@@ -2,8 +2,9 @@
 
     uv run python benchmarks/validation.py [SWEEP] [--repeats N]
 
-Numerator: `boomsim sweep SWEEP --dry-run` (every run's scenario checked and its plant and controller
-built: what a sweep does before its first run), whole process. Denominator: `boomsim check` of the sweep's
+Numerator: `boomsim sweep SWEEP --dry-run` (every run's scenario checked, and what its plant and controller
+would refuse: what a sweep does before its first run; a plant or controller that several runs share is
+built once), whole process. Denominator: `boomsim check` of the sweep's
 base scenario, whole process. Both warm (bytecode and numba caches), alternated, median of the repeats.
 Beside it: `--dry-run --limit 8`, which builds only the runs a `--limit 8` would start. Target: the
 600-run plant_uncertainty.toml within 2 times the check.

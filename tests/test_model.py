@@ -147,3 +147,37 @@ def test_bad_link_changes_name_the_field(override, field):
     with pytest.raises(InputError) as err:
         load_scenario(SCENARIOS / "paper_boom_50lb.toml", [override])
     assert field in str(err.value)
+
+
+def test_the_payload_free_bound_only_shortcuts_the_step_check():
+    """check_step_size first tries the least masses of the arm without its payload (a lower bound for any
+    payload, shared by a sweep's payloads); a step that bound refuses is checked again with the payload's own
+    masses. So a step between the two limits passes, and one past the payload's own limit is refused."""
+    from boomsim.cosim import Simulation
+    from boomsim.errors import InputError
+    from boomsim.model import _least_masses_cached, _step_size_error
+    from boomsim.scenario import load_scenario
+    from conftest import SCENARIOS
+
+    paper = SCENARIOS / "paper_boom_50lb.toml"
+    sim = Simulation(load_scenario(paper))
+    pm, data, cyl = sim.plant.pm, sim.plant.data, sim.scenario.hydraulics.cylinders
+    beta = sim.scenario.hydraulics.fluid.bulk_modulus
+    bound = _least_masses_cached(pm, data, cyl, without_payload=True)
+    exact = _least_masses_cached(pm, data, cyl)
+    assert np.all(bound <= exact) and np.all(bound[1:] < 0.95 * exact[1:])     # the payload loads boom and stick
+
+    def limit(masses):                      # the largest step _step_size_error accepts, by bisection
+        lo, hi = 1e-5, 0.1
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if _step_size_error(pm, masses, cyl, beta, mid) is None else (lo, mid)
+        return lo
+
+    dt_bound, dt_exact = limit(bound), limit(exact)
+    assert dt_bound < 0.99 * dt_exact
+    between = 0.5 * (dt_bound + dt_exact)
+    Simulation(load_scenario(paper, [f"run.dt={between!r}", f"run.control_rate={1 / between!r}"]))
+    past = 1.01 * dt_exact
+    with pytest.raises(InputError, match="run.dt"):
+        Simulation(load_scenario(paper, [f"run.dt={past!r}", f"run.control_rate={1 / past!r}"]))

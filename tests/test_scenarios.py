@@ -27,3 +27,16 @@ def test_scenario_runs_clean(path):
     assert all(w.number == 0 for w in sim.plant.data.warning)
     assert r.summary["guards"]["newton_not_converged_steps"] == 0
     assert r.summary["guards"]["min_volume_steps"] == 0
+
+
+@pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
+def test_validating_a_table_leaves_it_as_it_was(path):
+    """A sweep's runs of one plant sample share their tables but [control]: validation must not change one."""
+    import copy
+
+    from boomsim.scenario import read_toml, scenario_from_table
+
+    raw = read_toml(path, "scenario")
+    before = copy.deepcopy(raw)
+    scenario_from_table(raw, path)
+    assert raw == before

@@ -177,6 +177,22 @@ def test_bad_sweep_is_one_line_naming_the_field_before_anything_runs(body, field
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("axis,field", [
+    # the plant: a 4 ms step holds the arm with the paper's payload (its limit 5.3 ms) but not unloaded (1.7 ms)
+    ('[set]\n"run.dt" = 0.004\n"run.control_rate" = 250.0\n'
+     '[axes.p]\nkey = "plant.payload"\nvalues = [22.68, 0.0]\n', "run.dt"),
+    # the controller: a gain past its range in the second sample only
+    ('[axes.k]\nkey = "control.pv-arc.gains.boom.k1"\nvalues = [15.0, 2000.0]\n', "control.pv-arc.gains.boom.k1"),
+])
+def test_validation_shared_between_runs_still_checks_every_sample(axis, field, tmp_path, capsys):
+    """Validation builds a plant or a controller once for the runs that share it: a sample whose own plant or
+    controller is refused is still refused, by its sample."""
+    path = _sweep(tmp_path, 'controllers = ["pid", "pv-arc"]\n' + axis)
+    code = main(["sweep", str(path), "--dry-run", "--out", str(tmp_path / "out")])
+    err = assert_input_error(code, capsys, "sample 1")
+    assert field in err, err
+
+
 def test_bad_sweep_name_and_missing_scenario(tmp_path, capsys):
     (tmp_path / "c.toml").write_text(f'name = "   "\nscenario = "{PAPER}"\n')
     assert main(["sweep", str(tmp_path / "c.toml")]) == 2 and "name" in capsys.readouterr().err

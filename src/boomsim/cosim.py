@@ -22,11 +22,16 @@ A run stops early, keeping what it recorded, when the hydraulics diverge (NaN, p
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import functools
+import json
 import math
 import signal
 import threading
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -46,7 +51,7 @@ from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMP
 from boomsim.hydraulics.cylinder import CP_A1, CP_A2
 from boomsim.hydraulics.supply import SP_LSMARGIN
 from boomsim.mjc import mj_step1, mj_step2
-from boomsim.model import build_arm, build_bench, check_step_size, tendon_jacobian
+from boomsim.model import PlantModel, build_arm, build_bench, check_step_size, tendon_jacobian
 from boomsim.scenario import Scenario, hydraulics_from_table, read_toml
 from boomsim.stats import RunStats
 from controllers.base import NO_KERNEL, PlantInfo, SensorReadings, call_kernel
@@ -188,6 +193,14 @@ def _whole_ratio(period: float, dt: float, where: str, what: str) -> int:
     return int(round(n))
 
 
+def plant_model(s: Scenario) -> PlantModel:
+    """The scenario's MuJoCo model: the arm from its URDF with cylinders and payload, or the bench."""
+    hyd = s.hydraulics
+    if s.kind == "arm":
+        return build_arm(s.urdf, hyd.cylinders, s.arm.payload, s.run.dt, s.links)
+    return build_bench(hyd.cylinders["bench"], s.bench.mass, s.bench.viscous_friction, s.bench.x0, s.run.dt)
+
+
 class Plant:
     """The plant of a scenario: MuJoCo model and data, hydraulic network, initial state, sensor settings."""
 
@@ -195,25 +208,33 @@ class Plant:
         """valve_block: "programmable" (each cylinder behind its five cartridges, Fig. 1) or
         "four_way_spool" (behind the scenario's `hydraulics.spool`); `valve_block_for` picks it."""
         s = self.scenario = scenario
-        dt = s.run.dt
         hyd = s.hydraulics
-        self.valve_block = valve_block
         self.names = s.cylinder_names
-        if s.kind == "arm":
-            self.pm = build_arm(s.urdf, hyd.cylinders, s.arm.payload, dt, s.links)
-        else:
-            self.pm = build_bench(hyd.cylinders["bench"], s.bench.mass, s.bench.viscous_friction, s.bench.x0, dt)
+        self.pm = plant_model(s)
         self.model = self.pm.model
         self.data = mujoco.MjData(self.model)
         assert list(self.pm.tendon_ids) == list(range(len(self.names)))   # tendons == cylinders, in order
         assert list(self.pm.actuator_ids) == list(range(len(self.names)))
         #: each cartridge of this plant, its scatter drawn from the run's seed
         self.valves = hyd.scatter.apply([list(hyd.valves[n]) for n in self.names], s.run.seed)
+        self._connect(valve_block)
+        check_step_size(self.pm, self.data, hyd.cylinders, hyd.fluid.bulk_modulus, s.run.dt)   # changes no state
+
+    def _connect(self, valve_block: str) -> None:
+        """The hydraulic network of the cylinders behind `valve_block`, and the initial state."""
+        hyd = self.scenario.hydraulics
+        self.valve_block = valve_block
         spools = [hyd.spool] * len(self.names) if valve_block == "four_way_spool" else None
-        self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], self.valves, hyd.supply, hyd.fluid, dt,
-                                    spools)
+        self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], self.valves, hyd.supply, hyd.fluid,
+                                    self.scenario.run.dt, spools)
         self.reset()
-        check_step_size(self.pm, self.data, hyd.cylinders, hyd.fluid.bulk_modulus, dt)   # reads, changes no state
+
+    def behind(self, valve_block: str) -> "Plant":
+        """This plant behind another valve block: its own network, the same model, MjData and cartridges (so
+        one of the two at a time: `check_buildable` checks a sample's plant for each block this way)."""
+        other = copy.copy(self)
+        other._connect(valve_block)
+        return other
 
     def hold_pressures(self, p_rod: np.ndarray) -> np.ndarray:
         """Head pressures [Pa] that hold the arm still at its current pose against gravity, given p_rod."""
@@ -310,8 +331,15 @@ def nominal_hydraulics(scenario: Scenario):
     """The controllers' nominal parameters: the model's own file without the scenario's [hydraulics] changes."""
     if scenario.kind != "arm":
         return scenario.hydraulics
-    base = read_toml(scenario.hydraulics_file, "plant.hydraulics")
-    return hydraulics_from_table(base, scenario.cylinder_names, "nominal hydraulics")
+    path = Path(scenario.hydraulics_file)
+    stat = path.stat()
+    return _nominal_of(str(path), stat.st_mtime_ns, stat.st_size, scenario.cylinder_names)
+
+
+@functools.lru_cache(maxsize=16)
+def _nominal_of(path: str, mtime_ns: int, size: int, names: tuple[str, ...]):
+    """The nominal model of one hydraulics file, by its path and stamp: read once per process, not per run."""
+    return hydraulics_from_table(read_toml(Path(path), "plant.hydraulics"), names, "nominal hydraulics")
 
 
 @dataclass
@@ -336,7 +364,9 @@ class RunResult:
 class Simulation:
     """A scenario's plant and controller, ready to run (`run()` returns a `RunResult`)."""
 
-    def __init__(self, scenario: Scenario, controller=None):
+    def __init__(self, scenario: Scenario, controller=None, _shared: dict | None = None):
+        """_shared (`check_buildable`): plants and controllers built before, by what they are built from; a
+        Simulation that takes one of them only checks, it must not run."""
         self.scenario = s = scenario
         dt = s.run.dt
         self.n_ctrl = _whole_ratio(1.0 / s.run.control_rate, dt, "run.control_rate", "the control period")
@@ -351,7 +381,19 @@ class Simulation:
                 driver = controllers.controller_class(s.controller)
         else:
             driver = controller
-        self.plant = Plant(s, valve_block_for(s, driver))
+        block = valve_block_for(s, driver)
+        if _shared is None:
+            self.plant = Plant(s, block)
+        else:       # what a plant is built from: the scenario but its names and controller (a model per block);
+            # its hydraulics by identity (a sample's runs share one object, `scenario._ARM`, and an entry of
+            # `shared` keeps it alive, so no other object has its id meanwhile)
+            plant = (id(s.hydraulics), repr(dataclasses.replace(s, name="", description="", controller="",
+                                                                 controller_params={}, hydraulics=None)))
+
+            def build_plant():
+                same = [p for k, p in _shared.get("plant", {}).items() if k[1] == plant]
+                return same[0].behind(block) if same else Plant(s, block)
+            self.plant = _built(_shared, ("plant", plant, block), build_plant)
         if s.kind == "arm" and s.task:
             from controllers.task import task_blocks
             self.plant.check_reference(task_blocks(s.task, self.plant.names)[0])
@@ -361,8 +403,15 @@ class Simulation:
                 volts = [[1.0 if o else 0.0 for o in s.bench_open]]
                 controller = controllers.make("constant", {"volts": volts}, info)
             else:
-                with user_code():
-                    controller = controllers.make(s.controller, s.controller_params, info, s.task)
+                def make():
+                    with user_code():
+                        return controllers.make(s.controller, s.controller_params, info, s.task)
+                # what a controller is built from: its name and table, the task, what it knows of the plant
+                controller = make() if _shared is None else _built(_shared, (
+                    "controller", s.controller, json.dumps(s.controller_params, sort_keys=True, default=repr),
+                    json.dumps(s.task, sort_keys=True, default=repr), str(s.hydraulics_file),
+                    repr(dataclasses.replace(info, nominal=None, command_max=None)), info.command_max.tobytes()),
+                    make)
         self.controller = controller
         self.info = info
         self.rng = np.random.default_rng(s.run.seed)
@@ -414,6 +463,28 @@ class Simulation:
         name = getattr(self.controller, "name", type(self.controller).__name__)
         return (f"controller {name!r} commanded a non-finite voltage at t = {t:.4f} s: "
                 f"{self.plant.names[i]} valve {c + 1} = {volts[i, c]} V")
+
+
+#: how many plants and controllers `check_buildable` keeps of each kind (the latest: a sweep's runs come in
+#: plant samples, so a plant is asked for again only by the next few runs; memory stays flat over any sweep)
+SHARED_KEPT = 32
+
+
+def _built(shared: dict, k: tuple, build):
+    """build(), or the object an equal key `k` built before (kept in `shared`)."""
+    kept = shared.setdefault(k[0], {})
+    if k not in kept:
+        if len(kept) >= SHARED_KEPT:
+            del kept[next(iter(kept))]
+        kept[k] = build()
+    return kept[k]
+
+
+def check_buildable(scenario: Scenario, shared: dict) -> None:
+    """Check what `Simulation(scenario)` checks (InputError if it would refuse the scenario), building a plant
+    or controller only where `shared` (a dict kept across calls) holds none from the same inputs: a sweep's
+    runs of one plant sample differ only in their controller, and its controllers see one nominal model."""
+    Simulation(scenario, _shared=shared)
 
 
 class Episode:

@@ -13,6 +13,9 @@ This module and `cosim` are the only ones that touch raw MuJoCo indices; everyth
 
 from __future__ import annotations
 
+import copy
+import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +30,7 @@ ARM_JOINTS = ("swing", "boom", "stick")
 END_STOP_TIME_CONSTANT = 0.002      # s: the cylinders' end stops (MuJoCo solref of the tendon limits)
 
 
+@functools.lru_cache(maxsize=1)
 def assets_dir() -> Path:
     """The `assets/` folder: inside the installed package, or at the repository root in a checkout."""
     here = Path(__file__).resolve().parent
@@ -97,6 +101,12 @@ def _inertial_frame_at_origin(body) -> None:
     body.explicitinertial = True
 
 
+@functools.lru_cache(maxsize=8)
+def _parsed_urdf(path: str, mtime_ns: int, size: int) -> mujoco.MjSpec:
+    """The URDF parsed once per file version (`build_arm` edits a copy)."""
+    return mujoco.MjSpec.from_file(path)
+
+
 def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float, dt: float,
               links: dict | None = None) -> PlantModel:
     """The three-DOF arm from its URDF with cylinders as tendons and the payload at the stick tip.
@@ -113,7 +123,8 @@ def build_arm(urdf_path: Path, cylinders: dict[str, Cylinder], payload_kg: float
     if not urdf_path.is_file():
         raise InputError("plant.urdf", f"file not found: {urdf_path}")
     try:
-        spec = mujoco.MjSpec.from_file(str(urdf_path))
+        stat = urdf_path.stat()
+        spec = _parsed_urdf(str(urdf_path), stat.st_mtime_ns, stat.st_size).copy()
     except Exception as exc:
         raise InputError(where, f"not a loadable URDF: {first_line(exc)}") from None
     body_names = {b.name for b in spec.bodies}
@@ -235,14 +246,28 @@ def least_effective_masses(pm: PlantModel, data: mujoco.MjData, cylinders: dict[
 _LEAST_MASSES: dict[bytes, np.ndarray] = {}
 
 
-def _least_masses_cached(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder]) -> np.ndarray:
+def _least_masses_cached(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cylinder],
+                         without_payload: bool = False) -> np.ndarray:
     """`least_effective_masses`, remembered by what it depends on (the bodies' inertial data, the joints'
-    ranges, the pose and the cylinders' strokes): a sweep builds the same plant once per controller."""
+    ranges, the pose and the cylinders' strokes): a sweep builds the same plant once per controller.
+
+    without_payload: of the same arm with the payload's mass and inertia set to zero, a lower bound on every
+    cylinder's least mass whatever the payload (the joint-space inertia grows with a body's mass, so
+    J M^-1 J^T shrinks), shared by every payload of a sweep."""
     m = pm.model
+    body_mass, body_inertia = m.body_mass.copy(), m.body_inertia.copy()
+    zeroed = without_payload and pm.payload_body >= 0
+    if zeroed:
+        body_mass[pm.payload_body] = 0.0
+        body_inertia[pm.payload_body] = 0.0
     key = b"".join(np.ascontiguousarray(a, dtype=float).tobytes() for a in (
-        m.body_mass, m.body_inertia, m.body_ipos, m.body_iquat, m.body_pos, m.body_quat, m.jnt_range,
+        body_mass, body_inertia, m.body_ipos, m.body_iquat, m.body_pos, m.body_quat, m.jnt_range,
         m.site_pos, data.qpos, [[cylinders[c].closed_length, cylinders[c].stroke] for c in pm.cylinders]))
     if key not in _LEAST_MASSES:
+        if zeroed:
+            m = copy.copy(m)
+            m.body_mass[:], m.body_inertia[:] = body_mass, body_inertia
+            pm = dataclasses.replace(pm, model=m)
         if len(_LEAST_MASSES) > 256:
             _LEAST_MASSES.clear()
         _LEAST_MASSES[key] = least_effective_masses(pm, data, cylinders)
@@ -257,15 +282,28 @@ def check_step_size(pm: PlantModel, data: mujoco.MjData, cylinders: dict[str, Cy
     over the workspace (the least effective mass, `least_effective_masses`), and the friction slope at its
     steepest (zero velocity); both must satisfy w_h dt <= 1 and c dt / M <= 1.
     """
-    masses = _least_masses_cached(pm, data, cylinders)
+    # the bound holds for every payload, so a sweep over payloads computes it once; only a step it rejects
+    # is checked again with this payload's own masses (w_h and the friction's c / M both fall as M grows)
+    for exact in (False, True):
+        error = _step_size_error(pm, _least_masses_cached(pm, data, cylinders, without_payload=not exact),
+                                 cylinders, bulk_modulus, dt)
+        if error is None:
+            return
+    raise error
+
+
+def _step_size_error(pm: PlantModel, masses: np.ndarray, cylinders: dict[str, Cylinder], bulk_modulus: float,
+                     dt: float) -> InputError | None:
     for name, mass in zip(pm.cylinders, masses):
         cyl = cylinders[name]
         w_h = max(cyl.natural_frequency(0.0, mass, bulk_modulus), cyl.natural_frequency(cyl.stroke, mass, bulk_modulus))
         if w_h * dt > 1.0:
-            raise InputError("run.dt", f"got {dt:g} s; allowed: <= {1.0 / w_h:.3g} s for the {name} cylinder "
-                             f"(hydraulic natural frequency {w_h:.4g} rad/s with {mass:.4g} kg, its least over the workspace)")
+            return InputError("run.dt", f"got {dt:g} s; allowed: <= {1.0 / w_h:.3g} s for the {name} cylinder "
+                              f"(hydraulic natural frequency {w_h:.4g} rad/s with {mass:.4g} kg, its least over the "
+                              "workspace)")
         slope = cyl.viscous_friction + cyl.coulomb_friction / (0.1 * cyl.breakaway_velocity) + \
             2.331643981597124 * (cyl.breakaway_friction - cyl.coulomb_friction) / (math.sqrt(2) * cyl.breakaway_velocity)
         if slope * dt / mass > 1.0:
-            raise InputError("run.dt", f"got {dt:g} s; allowed: <= {mass / slope:.3g} s for the {name} cylinder's "
-                             f"friction (slope {slope:.4g} N s/m on {mass:.4g} kg, its least over the workspace)")
+            return InputError("run.dt", f"got {dt:g} s; allowed: <= {mass / slope:.3g} s for the {name} cylinder's "
+                              f"friction (slope {slope:.4g} N s/m on {mass:.4g} kg, its least over the workspace)")
+    return None

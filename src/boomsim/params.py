@@ -104,34 +104,45 @@ def _type_hints(cls: type) -> dict:
     return typing.get_type_hints(cls)
 
 
+@functools.cache
+def _plan(cls: type) -> tuple[frozenset, tuple]:
+    """The field names of `cls`, and per field: (name, type, check kind (None: a nested dataclass), metadata,
+    required), worked out once per class."""
+    hints = _type_hints(cls)
+    plan = []
+    for f in dataclasses.fields(cls):
+        typ = hints[f.name]
+        kind = None if dataclasses.is_dataclass(typ) else (
+            tuple if typing.get_origin(typ) is tuple else (typ if typ in (int, bool, str) else float))
+        plan.append((f.name, typ, kind, f.metadata, f.default is _MISSING and f.default_factory is _MISSING))
+    return frozenset(f.name for f in dataclasses.fields(cls)), tuple(plan)
+
+
 def build(cls: type, table: Mapping[str, Any] | None, where: str, **fixed: Any) -> Any:
     """Build the dataclass `cls` from a TOML table, validating every field (see module doc)."""
     if table is None:
         table = {}
     if not isinstance(table, Mapping):
         raise InputError(where, f"expected a table, got {table!r}")
-    table = dict(table)
-    hints = _type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}
+    names, plan = _plan(cls)
     for key in table:
         if key not in names or key in fixed:
             allowed = ", ".join(sorted(names - set(fixed)))
             raise InputError(f"{where}.{key}" if where else key, f"unknown field; allowed fields: {allowed}")
     values = dict(fixed)
-    for f in dataclasses.fields(cls):
-        if f.name in fixed:
+    for name, typ, kind, meta, required in plan:
+        if name in fixed:
             continue
-        sub = f"{where}.{f.name}" if where else f.name
-        if f.name not in table:
-            if f.default is _MISSING and f.default_factory is _MISSING:
-                raise InputError(sub, f"missing; required: {describe_range(f.metadata)}")
+        if name not in table:
+            if required:
+                sub = f"{where}.{name}" if where else name
+                raise InputError(sub, f"missing; required: {describe_range(meta)}")
             continue
-        typ = hints[f.name]
-        if dataclasses.is_dataclass(typ):
-            values[f.name] = build(typ, table[f.name], sub)
+        sub = f"{where}.{name}" if where else name
+        if kind is None:
+            values[name] = build(typ, table[name], sub)
         else:
-            kind = tuple if typing.get_origin(typ) is tuple else (typ if typ in (int, bool, str) else float)
-            values[f.name] = check_value(table[f.name], f.metadata, sub, kind)
+            values[name] = check_value(table[name], meta, sub, kind)
     try:
         obj = cls(**values)
     except InputError:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import copy
 import dataclasses
 import functools
+import json
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -135,7 +136,9 @@ class Scenario:
         return ARM_JOINTS if self.kind == "arm" else ("bench",)
 
 
-def read_toml(path: Path, where: str) -> dict:
+def read_toml(path: Path, where: str, copy_: bool = True) -> dict:
+    """A TOML file's table (parsed once per file version); copy_=False: the cached table itself, which the
+    caller must not change."""
     path = Path(path)
     if path.is_dir():
         raise InputError(where, f"{path} is a folder; expected a .toml file, e.g. {path / 'paper_boom_50lb.toml'}")
@@ -143,7 +146,8 @@ def read_toml(path: Path, where: str) -> dict:
         raise InputError(where, f"file not found: {path}")
     try:
         stat = path.stat()
-        return copy.deepcopy(_parsed(str(path), stat.st_mtime_ns, stat.st_size))
+        table = _parsed(str(path), stat.st_mtime_ns, stat.st_size)
+        return copy.deepcopy(table) if copy_ else table
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(path), f"not valid TOML: {exc}") from None
     except UnicodeDecodeError:
@@ -206,14 +210,18 @@ def set_value(raw: dict, key: str, value: Any, where: str) -> None:
 
 
 def merge(base: dict, over: dict) -> dict:
-    """Deep merge of TOML tables: `over` wins key by key."""
+    """Deep merge of TOML tables: `over` wins key by key (a new table; neither argument is changed)."""
     out = copy.deepcopy(base)
+    _merge_into(out, over)
+    return out
+
+
+def _merge_into(out: dict, over: dict) -> None:
     for k, v in over.items():
         if isinstance(v, dict) and isinstance(out.get(k), dict):
-            out[k] = merge(out[k], v)
+            _merge_into(out[k], v)
         else:
             out[k] = copy.deepcopy(v)
-    return out
 
 
 def _table(raw: dict, key: str, where: str) -> dict:
@@ -352,7 +360,32 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
     return _arm_scenario(raw, common)
 
 
+#: the validated [plant] and [hydraulics] of arm scenarios, by their text and the files they read: a sweep's
+#: runs of one plant sample differ only in [control] (the Scenario's fields are frozen or never changed)
+_ARM: dict[tuple, tuple[dict, tuple]] = {}
+
+
 def _arm_scenario(raw: dict, common: dict) -> Scenario:
+    key = (str(common["source"]), json.dumps([raw.get("plant"), raw.get("hydraulics")], sort_keys=True, default=repr))
+    fields, stamps = _ARM.get(key, (None, None))
+    if fields is None or stamps is None or stamps != _stamps(fields):
+        fields = _arm_fields(raw, common["source"])
+        if len(_ARM) >= 64:
+            _ARM.clear()
+        _ARM[key] = fields, _stamps(fields)
+    return Scenario(**common, **fields)
+
+
+def _stamps(fields: dict) -> tuple | None:
+    """The URDF's and the hydraulics file's modification times and sizes (None: one is gone)."""
+    try:
+        return tuple((st.st_mtime_ns, st.st_size) for st in (fields["urdf"].stat(), fields["hydraulics_file"].stat()))
+    except OSError:
+        return None
+
+
+def _arm_fields(raw: dict, source: Path) -> dict:
+    """The arm scenario's own fields from its [plant] and [hydraulics] tables, validated."""
     plant = dict(_table(raw, "plant", ""))
     disturbance = _disturbance(plant.pop("tip_force", None))
     model = plant.pop("model", "purdue_arm")
@@ -370,7 +403,7 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
             raise InputError(f"plant.links.{link}", f"expected a table, e.g. mass_scale = 1.1; got {t!r}")
         links[link] = build(LinkChange, t, f"plant.links.{link}")
     if urdf_text is not None:
-        urdf = (common["source"].parent / check_value(urdf_text, {}, "plant.urdf", str)).resolve()
+        urdf = (source.parent / check_value(urdf_text, {}, "plant.urdf", str)).resolve()
         hyd_base_path = urdf.with_name("hydraulics.toml")
     else:
         folder = assets_dir() / check_value(model, {}, "plant.model", str)
@@ -382,14 +415,12 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
     if not urdf.is_file():
         raise InputError("plant.urdf" if urdf_text is not None else "plant.model", f"file not found: {urdf}")
     if hyd_text is not None:
-        hyd_base_path = (common["source"].parent / check_value(hyd_text, {}, "plant.hydraulics", str)).resolve()
+        hyd_base_path = (source.parent / check_value(hyd_text, {}, "plant.hydraulics", str)).resolve()
     arm = build(ArmSetup, plant, "plant")
     if not hyd_base_path.is_file():
         raise InputError("plant.hydraulics", f"file not found: {hyd_base_path} (the arm's hydraulic parameters; "
                          "default: hydraulics.toml beside the URDF)")
-    hyd_base = read_toml(hyd_base_path, "plant.hydraulics")
-    hydraulics = hydraulics_from_table(merge(hyd_base, _table(raw, "hydraulics", "")), ARM_JOINTS, "hydraulics")
-    _check_limits(hydraulics, "hydraulics")
+    hydraulics = _arm_hydraulics(hyd_base_path, _table(raw, "hydraulics", ""))
     _reject_unknown(initial, {"q", "p_head"}, "plant.initial.")
     q_t = _table(initial, "q", "plant.initial.")
     _reject_unknown(q_t, set(ARM_JOINTS), "plant.initial.q.")
@@ -404,9 +435,16 @@ def _arm_scenario(raw: dict, common: dict) -> Scenario:
         meta = {"lo": 0.0, "hi": 1e8, "lo_open": True, "unit": "Pa"}
         initial_p_head = {j: (None if ph_t.get(j, "hold") == "hold"
                               else check_value(ph_t[j], meta, f"plant.initial.p_head.{j}")) for j in ARM_JOINTS}
-    return Scenario(**common, urdf=urdf, arm=arm, hydraulics=hydraulics, initial_q=initial_q,
-                    initial_p_head=initial_p_head, hydraulics_file=hyd_base_path, tip_force=disturbance,
-                    links=links)
+    return dict(urdf=urdf, arm=arm, hydraulics=hydraulics, initial_q=initial_q, initial_p_head=initial_p_head,
+                hydraulics_file=hyd_base_path, tip_force=disturbance, links=links)
+
+
+def _arm_hydraulics(path: Path, changes: dict) -> HydraulicParams:
+    """The model's hydraulics file with a scenario's [hydraulics] changes, validated."""
+    hyd = hydraulics_from_table(merge(read_toml(path, "plant.hydraulics", copy_=False), changes), ARM_JOINTS,
+                                "hydraulics")
+    _check_limits(hyd, "hydraulics")
+    return hyd
 
 
 def _disturbance(points) -> tuple[tuple[float, float, float, float], ...]:

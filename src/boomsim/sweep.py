@@ -511,25 +511,27 @@ def _expand(sweep: Sweep, validate: bool, progress: bool = False) -> list[RunSpe
                          f"memory, before any starts): split it into several sweep files")
     runs: list[RunSpec] = []
     built: dict[str, Any] = {}
+    shared: dict = {}
     bar = _bar(n_runs, progress, "validating")
     for sample, combo in enumerate(itertools.product(*group_rows) if group_rows else [()]):
         axis_values = {k: v for part in combo for k, v in part.items()}
         values = {}
-        raw = copy.deepcopy(base_raw)
+        raw = _paths_copied(base_raw, [k for name in axis_values for k in by_name[name].keys])
         for name, v in axis_values.items():
             a = by_name[name]
             for key in a.keys:
                 values[key] = bases[key] * v if a.scale else v
                 set_value(raw, key, values[key], f"axes.{name}.key")
         for c in controllers:
-            r = copy.deepcopy(raw)
+            # the runs of one sample differ only in [control]; the rest is shared (nothing changes a run's table)
+            r = {**raw, "control": copy.deepcopy(raw.get("control", {}))}
             set_value(r, "control.controller", c, "controllers")
             where = _describe(sample, c, axis_values)
             scenario = _validated(r, sweep.scenario_path, where)
             spec = RunSpec(index=len(runs), sample=sample, controller=c, values=dict(values),
                            axis_values=dict(axis_values), raw=r, run_id=run_id(r, scenario))
             if validate and spec.run_id not in built:
-                _build(scenario, where)
+                _build(scenario, where, shared)
                 built[spec.run_id] = True
             runs.append(spec)
             if bar is not None:
@@ -537,6 +539,20 @@ def _expand(sweep: Sweep, validate: bool, progress: bool = False) -> list[RunSpe
     if bar is not None:
         bar.close()
     return runs
+
+
+def _paths_copied(raw: dict, keys: list[str]) -> dict:
+    """A copy of `raw` in which the tables along each dotted key are new (what set_value will change); the
+    rest is shared (nothing changes a run's table in place)."""
+    out = dict(raw)
+    for key in keys:
+        node = out
+        for part in key.split(".")[:-1]:
+            if not isinstance(node.get(part), dict):
+                break                              # set_value makes the table (or names the non-table)
+            node[part] = dict(node[part])
+            node = node[part]
+    return out
 
 
 def check_metrics(sweep: Sweep, runs: list[RunSpec]) -> None:
@@ -576,10 +592,10 @@ def _cut_to_steps(raw: dict, steps: int, where: str) -> dict:
     return r
 
 
-def _build(scenario, where: str) -> None:
-    from boomsim.cosim import Simulation
+def _build(scenario, where: str, shared: dict) -> None:
+    from boomsim.cosim import check_buildable
     try:
-        Simulation(scenario)        # the plant and the controller check what the file cannot
+        check_buildable(scenario, shared)        # the plant and the controller check what the file cannot
     except InputError as exc:
         raise InputError(where, str(exc)) from None
 
@@ -588,9 +604,10 @@ def validate_runs(sweep: Sweep, runs: list[RunSpec]) -> None:
     """Build the plant and controller of each of `runs` (from `expand(sweep, validate=False)`): what
     `expand` does for every run, for the runs a `--limit` will start."""
     with single_threaded_blas():
+        shared: dict = {}
         for spec in {r.run_id: r for r in runs}.values():
             where = _describe(spec.sample, spec.controller, spec.axis_values)
-            _build(_validated(spec.raw, sweep.scenario_path, where), where)
+            _build(_validated(spec.raw, sweep.scenario_path, where), where, shared)
         check_metrics(sweep, runs)
 
 
@@ -637,7 +654,7 @@ def _describe(sample: int, controller: str, axis_values: dict) -> str:
 def _validated(raw: dict, source: Path, where: str):
     from boomsim.scenario import scenario_from_table
     try:
-        return scenario_from_table(copy.deepcopy(raw), source)
+        return scenario_from_table(raw, source)         # which leaves its table as it was (tested)
     except InputError as exc:
         if where == "scenario":
             raise

@@ -26,6 +26,7 @@ so that Q_1 = Q_v2 - Q_v1 - Q_v3 flows into the head and Q_2 = -Q_v3 - Q_v4 + Q_
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -63,6 +64,22 @@ assert (VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1) == tuple(VP_PHI00 + k for k 
 LINEAR = (0.0, 0.2, 0.4, 0.6, 0.8, 1.0)
 #: below this opening the laminar transition pressure stops growing (the flow there is ~0 anyway)
 X_LAMINAR_MIN = 1.0e-4
+
+
+@functools.lru_cache(maxsize=256)
+def _poppet_zoh(order: int, bandwidth: float, damping_ratio: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """`CartridgeValve.discretise`, once per distinct poppet (a plant's cartridges mostly share theirs)."""
+    w = 2.0 * math.pi * bandwidth
+    if order == 0:
+        return np.zeros((2, 2)), np.array([1.0, 0.0])
+    if order == 1:
+        a = math.exp(-w * dt)
+        return np.array([[a, 0.0], [0.0, 0.0]]), np.array([1.0 - a, 0.0])
+    m = np.zeros((3, 3))
+    m[0, 1] = 1.0
+    m[1, 0], m[1, 1], m[1, 2] = -w * w, -2.0 * damping_ratio * w, w * w
+    e = scipy.linalg.expm(m * dt)
+    return e[:2, :2].copy(), e[:2, 2].copy()
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -114,17 +131,8 @@ class CartridgeValve:
 
     def discretise(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold discretisation (Phi 2x2, Gamma 2) of the poppet dynamics at step dt [s]."""
-        w = 2.0 * math.pi * self.bandwidth
-        if self.order == 0:
-            return np.zeros((2, 2)), np.array([1.0, 0.0])
-        if self.order == 1:
-            a = math.exp(-w * dt)
-            return np.array([[a, 0.0], [0.0, 0.0]]), np.array([1.0 - a, 0.0])
-        m = np.zeros((3, 3))
-        m[0, 1] = 1.0
-        m[1, 0], m[1, 1], m[1, 2] = -w * w, -2.0 * self.damping_ratio * w, w * w
-        e = scipy.linalg.expm(m * dt)
-        return e[:2, :2].copy(), e[:2, 2].copy()
+        phi, gam = _poppet_zoh(self.order, self.bandwidth, self.damping_ratio, dt)
+        return phi.copy(), gam.copy()
 
     def kernel_row(self, dt: float, density: float, kinematic_viscosity: float, critical_reynolds: float) -> np.ndarray:
         """This cartridge's parameter row for the compiled network step (layout VP_*)."""
