@@ -14,14 +14,20 @@ FILES = sorted(SCENARIOS.glob("*.toml"))
 @pytest.mark.parametrize("path", FILES, ids=[p.stem for p in FILES])
 def test_scenario_runs_clean(path):
     s = load_scenario(path)
-    short = min(s.run.duration, 1.0)
+    # a second, or past the scenario's last fault event (a fault must start inside the run)
+    events = [t for f in s.faults for t in (f.start, f.end) if t is not None]
+    short = min(s.run.duration, max([1.0] + [t + 0.3 for t in events]))
     sim = Simulation(load_scenario(path, [f"run.duration={short}"]))
     r = sim.run()
     assert r.summary["status"] == "completed", r.summary.get("message")
+    faulty = np.zeros(len(r.signals), dtype=bool)      # where a fault acts (a dead transducer reads NaN)
+    for i, name in enumerate(r.columns):
+        if name.startswith("fault."):
+            faulty |= r.signals[:, i] > 0.0
     for i, name in enumerate(r.columns):
         col = r.signals[:, i]
         if name.startswith("ctrl."):        # a passive joint's telemetry is NaN throughout, by design
-            assert np.all(np.isfinite(col)) or np.all(np.isnan(col)), name
+            assert np.all(np.isfinite(col[~faulty])) or np.all(np.isnan(col)), name
         else:
             assert np.all(np.isfinite(col)), name
     assert all(w.number == 0 for w in sim.plant.data.warning)

@@ -39,6 +39,7 @@ from numba import njit
 
 import controllers
 from boomsim.errors import ControllerExit, HardStop, InputError, describe
+from boomsim.faults import FaultSchedule, apply_events, sensor_faults
 from boomsim.usercode import user_code
 from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, ES_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
                                         ES_LS, ES_NEWTON_MAX, ES_NOT_CONVERGED, ES_P_MAX, ES_P_MIN, E_PISTON, E_PORT, E_PORT_RELIEF_VOLUME,
@@ -227,6 +228,8 @@ class Plant:
         spools = [hyd.spool] * len(self.names) if valve_block == "four_way_spool" else None
         self.net = HydraulicNetwork([hyd.cylinders[n] for n in self.names], self.valves, hyd.supply, hyd.fluid,
                                     self.scenario.run.dt, spools)
+        #: the scenario's faults on this network (the controllers never see them)
+        self.faults = FaultSchedule(self.scenario.faults, self)
         self.reset()
 
     def behind(self, valve_block: str) -> "Plant":
@@ -247,6 +250,7 @@ class Plant:
 
     def reset(self) -> None:
         s, m, d = self.scenario, self.model, self.data
+        self.faults.reset()                    # the kernel rows as built: no fault acts before its start
         mujoco.mj_resetData(m, d)
         n = len(self.names)
         if s.kind == "arm":
@@ -506,7 +510,11 @@ class Episode:
         n = len(plant.names)
         self.n_steps = n_steps = int(round(s.run.duration / dt))
         self.tele_names = tele_names = _telemetry_names(ctrl)
-        self.columns = columns = signal_names(plant.names, tele_names)
+        self.columns = columns = signal_names(plant.names, tele_names) + [
+            f"fault.{m + 1}.active" for m in range(len(s.faults))]
+        plant.faults.reset()
+        #: the fault columns, filled from the schedule when rows are handed over
+        self.fault_cols = slice(len(columns) - len(s.faults), len(columns))
         n_row = math.gcd(sim.n_ctrl, sim.n_rec)        # the statistics' row period, in plant steps
         self.decimate = sim.n_rec // n_row               # recording rows: every decimate-th row
         # back to Python every 0.5 s of simulated time (a few ms of wall time), or when the buffer would fill:
@@ -551,7 +559,7 @@ class Episode:
         #: everything `_advance` takes after (k, k_stop, resume), in its order
         self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, net.kernel_args(), sense,
                       self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.cmds, self.tele,
-                      rec, disturb)
+                      rec, disturb, (plant.faults.events, plant.faults.at, plant.faults.rows, plant.faults.sf))
         self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
                               getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt,
                               control_rows=max(1, sim.n_ctrl // n_row))
@@ -655,6 +663,8 @@ class Episode:
         counters = self.counters
         r, v = int(counters[0]), int(counters[1])
         rows = self.buf[:r]
+        if self.fault_cols.start < self.fault_cols.stop:
+            rows[:, self.fault_cols] = self.sim.plant.faults.active(rows[:, 0])
         self.stats.update(rows)
         sel = (self.flushed + np.arange(r)) % self.decimate == 0
         if stopped and r:
@@ -782,25 +792,28 @@ def _all_finite(a):
 
 @njit(cache=True)
 def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, sense, noise, counters, kernel,
-             kstate, kparams, compiled, volts, cmds, tele, rec, disturb):
+             kstate, kparams, compiled, volts, cmds, tele, rec, disturb, faults):
     """Run plant steps k .. k_stop (see module doc) without returning to Python, except for a Python
     controller's sample or, with rates' hold > 0, every hold-th sample of a compiled one, after the sensors
     are read and before its kernel is called (_CODE_CONTROL, resumed with resume=True), an exhausted noise block, the end of the
     chunk, the end of the run or a failure. Returns (k, code)."""
     n_steps, n_ctrl, n_row, n_vis, hold, delay = rates
     ten_len, ten_vel, qpos, qvel, force, site_xpos, qadr, dadr = plant_io
-    p, vol, void, xv, xvd, uplay, spool, mech, cyl, vlv, blk, sup, fl, e, o, work, jac = hyd
+    p, vol, void, xv, xvd, uplay, spool, mech, xforced, cyl, vlv, blk, sup, fl, e, o, work, jac = hyd
     values, std_q, res_q, std_p, res_p, alpha, p_sensor = sense
     buf, vis_t, vis_q, vis_sites, ls_margin, p_tank = rec
+    fev, fat, frows, sf = faults
     while True:
         t = k * dt
         sampled = resume                             # a control sample whose commands are to be set now
         if not resume:
             if k % n_ctrl == 0 and counters[2] >= noise.shape[0]:
                 return k, _CODE_NOISE
+            if fat[0] < fev.shape[0] and fev[fat[0], 0] <= k:      # a fault starts or ends at this step
+                fat[0] = apply_events(k, t, fev, fat[0], frows, vlv, blk, cyl, sup, xforced, xv, spool, sf)
             step1(mp, dp)
-            code = hydraulic_step(dt, ten_len, ten_vel, volts, p, vol, void, xv, xvd, uplay, spool, mech, cyl, vlv,
-                                  blk, sup, fl, e, o, work, jac, force)
+            code = hydraulic_step(dt, ten_len, ten_vel, volts, p, vol, void, xv, xvd, uplay, spool, mech, xforced,
+                                  cyl, vlv, blk, sup, fl, e, o, work, jac, force)
             if code == STATUS_DIVERGED:
                 _record_row(buf[counters[0]], t, qpos, qvel, qadr, dadr, o, xv, volts, e, ls_margin, p_tank, tele)
                 counters[0] += 1
@@ -811,6 +824,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
             if k % n_ctrl == 0:
                 _sense(values, qpos, qadr, p if alpha >= 1.0 else p_sensor, noise[counters[2]], std_q, res_q, std_p,
                        res_p)
+                sensor_faults(values, sf, t, noise[counters[2]])
                 counters[2] += 1
                 if delay > 0:                        # the command computed `delay` samples ago reaches the valves
                     volts[:, :] = cmds[counters[3]]
@@ -914,6 +928,8 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
                      # when hydraulics and mechanics exchange energy consistently
                      "piston_work_J": float(e[i, E_PISTON])}
     summary["joints"] = joints
+    if s.faults:
+        summary["faults"] = plant.faults.summary()
     stats.tracking(summary)
     summary["guards"] = {
         "cavitation_steps": int(np.sum(e[:n, E_CAVITATION_STEPS])),

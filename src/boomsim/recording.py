@@ -21,6 +21,7 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
 Pressures are shown in MPa and flows in L/min (VIEW_UNITS); signals.parquet keeps SI units.
     /supply/pressure, /supply/flow, /power, /energy
     /controller/<name>           controller telemetry (mode, estimates)
+    /faults/active, /faults/log  each scenario fault's 0/1 and a line where it starts and ends
 """
 
 from __future__ import annotations
@@ -122,8 +123,14 @@ def workspace(plant) -> tuple[np.ndarray, float]:
     return (bodies.min(axis=0) + bodies.max(axis=0)) / 2.0, reach
 
 
+#: a text log's columns: time and text only (entity and level say nothing in these logs)
+_BODY_ONLY = rrb.archetypes.TextLogColumns(text_log_columns=[
+    rrb.components.TextLogColumn(kind, visible=kind == "Body") for kind in ("EntityPath", "LogLevel", "Body")])
+
+
 def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | None = None,
-              camera: tuple[np.ndarray, float] | None = None, spool: bool = False) -> rrb.Blueprint:
+              camera: tuple[np.ndarray, float] | None = None, spool: bool = False, faults: bool = False
+              ) -> rrb.Blueprint:
     """The default layout: the arm in 3D (the camera framing `camera` = (centre, radius) from the side)
     beside one tab per joint, `active` open, with only the panels of what the run recorded, one quantity
     per panel (pressures in MPa, flows in L/min), and the controller's estimates (and hold and gain scale) in a tab of their own, "<joint> controller"."""
@@ -136,9 +143,7 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
             # each mode a series of its own, named in the legend, at the height of its index; beside it the
             # modes entered, by name (time and text only: entity and level say nothing here)
             mode_view = rrb.TimeSeriesView(origin=f"/{c}/mode/index", name=f"{c}: working mode")
-            log = rrb.TextLogView(origin=f"/{c}/mode/log", name=f"{c}: modes entered", columns=rrb.archetypes.TextLogColumns(
-                text_log_columns=[rrb.components.TextLogColumn(kind, visible=kind == "Body")
-                                  for kind in ("EntityPath", "LogLevel", "Body")]))
+            log = rrb.TextLogView(origin=f"/{c}/mode/log", name=f"{c}: modes entered", columns=_BODY_ONLY)
             views.append(rrb.Horizontal(mode_view, log, column_shares=[2, 1]))
         if "force_cmd_N" in mine:
             views.append(rrb.TimeSeriesView(origin=f"/{c}/force", name=f"{c}: cylinder force [N]"))
@@ -166,6 +171,11 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
             # 12 s, the same panels in rows full at 3 s (headless viewer, software rasterizer)
             rows = [rrb.Horizontal(*estimates[i:i + 2]) for i in range(0, len(estimates), 2)]
             tabs_in.append(rrb.Vertical(*rows, name=f"{c} controller"))
+    if faults:                               # what failed when: each fault's 0/1 and a line at each change
+        tabs_in.append(rrb.Horizontal(
+            rrb.TimeSeriesView(origin="/faults/active", name="faults acting [1]"),
+            rrb.TextLogView(origin="/faults/log", name="faults started and ended", columns=_BODY_ONLY),
+            column_shares=[2, 1], name="faults"))
     tabs = rrb.Tabs(*tabs_in, active_tab=active_index)
     right = rrb.Vertical(
         tabs,
@@ -184,7 +194,7 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
         direction /= np.linalg.norm(direction)
         eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=(centre + 1.4 * radius * direction).tolist(),
                                 look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0])
-    left = rrb.Spatial3DView(origin="/", name="arm", contents=["/**", "- /supply/**", "- /power/**"],
+    left = rrb.Spatial3DView(origin="/", name="arm", contents=["/**", "- /supply/**", "- /power/**", "- /faults/**"],
                              eye_controls=eye)
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]), collapse_panels=True)
 
@@ -208,8 +218,10 @@ class RecordingWriter:
         rec = self.rec = rr.RecordingStream(application_id, recording_id=f"{scenario.name}-seed{scenario.run.seed}")
         camera = workspace(plant) if scenario.urdf is not None else None
         spool = getattr(plant, "valve_block", "programmable") == "four_way_spool"
+        faults = tuple(getattr(scenario, "faults", ()))
         rec.save(str(path), default_blueprint=blueprint(plant.names, scenario.urdf is not None, self.telemetry,
-                                                        moving_joints(scenario)[0], camera, spool=spool))
+                                                        moving_joints(scenario)[0], camera, spool=spool,
+                                                        faults=bool(faults)))
         rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         # every time series: its entity path, column indices and view scale (VIEW_UNITS); names logged once
         self.series = []
@@ -219,6 +231,11 @@ class RecordingWriter:
                 self._series(f"{c}/{group}", tuple(f"{c}.{x}" for x in cols), names)
         for path_, cols, names in _SUPPLY:
             self._series(path_, cols, names)
+        #: each fault: [its label, its column, the last row's value] for the started/ended lines
+        self.faults = [[f"{f.target} {f.kind}", self.columns.index(f"fault.{m + 1}.active"), None]
+                       for m, f in enumerate(faults) if f"fault.{m + 1}.active" in self.columns]
+        self._series("faults/active", tuple(f"fault.{m + 1}.active" for m in range(len(faults))),
+                     tuple(f"{m + 1}: {f.target} {f.kind}" for m, f in enumerate(faults)))
         for tel in self.telemetry:
             head, _, tail = tel.partition(".")
             if head in plant.names and tail == "mode" and mode_names:
@@ -291,6 +308,8 @@ class RecordingWriter:
                 rec.send_columns(f"{entry[0]}/mode/index", indexes=index, columns=rr.Scalars.columns(
                     scalars=np.where(mode[:, None] == levels, levels, np.nan)))
                 self._send_modes(entry, rows)
+            for entry in self.faults:
+                self._send_faults(entry, rows)
         if len(vis_t):
             index = [rr.TimeColumn(TIMELINE, duration=vis_t)]
             for joint, adr in self.joints:
@@ -325,6 +344,19 @@ class RecordingWriter:
         self.rec.send_columns(f"{c}/mode/log", indexes=[rr.TimeColumn(TIMELINE, duration=rows[at, 0])],
                               columns=rr.TextLog.columns(text=[f"{c}: {n}" for n in names],
                                                          level=["INFO"] * len(at)))
+
+    def _send_faults(self, entry, rows: np.ndarray) -> None:
+        """A text line where a fault starts or ends."""
+        label, col, last = entry
+        active = rows[:, col]
+        prev = np.concatenate([[0.0 if last is None else last], active[:-1]])
+        at = np.flatnonzero(active != prev)
+        entry[2] = active[-1]
+        if len(at):
+            self.rec.send_columns("faults/log", indexes=[rr.TimeColumn(TIMELINE, duration=rows[at, 0])],
+                                  columns=rr.TextLog.columns(
+                                      text=[f"{label} {'starts' if active[a] else 'ends'}" for a in at],
+                                      level=["WARN"] * len(at)))
 
     def close(self) -> None:
         self._send()

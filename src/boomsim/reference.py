@@ -65,6 +65,30 @@ def _controller_section(title: str, table: dict, note: str) -> str:
     return f"## {title}\n\n{note}\n\n{HEADER}\n" + "\n".join(rows) + "\n"
 
 
+def _faults_section() -> str:
+    from boomsim.faults import KINDS, NoParameters
+
+    where = {"valve": "`<joint>.v1` .. `v5`", "spool": "`<joint>.spool`", "cylinder": "`<joint>.cylinder`",
+             "sensor": "`<joint>.q`, `.p_head`, `.p_rod`, `supply.p`", "supply": "`supply`"}
+    out = ["## [[faults]]\n\nWhat fails in the plant, and when: each entry a `kind`, a `target`, a `start` [s] "
+           "inside the run, an optional `end` [s] (none: to the end) and the kind's fields below "
+           "(`src/boomsim/faults.py` says what each does). One fault per target at a time. The controllers "
+           "never see the list. A sweep axis reaches a field by its index: `faults.0.start`.\n",
+           "| kind | targets | fields |\n|---|---|---|"]
+    for kind, (classes, params) in KINDS.items():
+        import dataclasses
+        fields = ", ".join(f"`{f.name}`" for f in dataclasses.fields(params)) or "none"
+        out.append(f"| `{kind}` | {'; '.join(where[c] for c in classes)} | {fields} |")
+    seen = set()
+    for kind, (_, params) in KINDS.items():
+        if params is NoParameters or params in seen:
+            continue
+        seen.add(params)
+        users = ", ".join(f"`{k}`" for k, (_, p) in KINDS.items() if p is params)
+        out.append(f"\n### {users}\n\n{HEADER}\n" + "\n".join(_field_rows(params)))
+    return "\n".join(out) + "\n"
+
+
 def field_reference() -> str:
     """The whole page (Markdown)."""
     from boomsim.hydraulics.cylinder import Cylinder
@@ -105,6 +129,7 @@ def field_reference() -> str:
         _section("[bench]", BenchSetup, "`kind = \"bench\"`: one cylinder pushing a 1-D mass, fed from an ideal "
                  "source through fixed orifices; it sets every parameter itself."),
         _section("[bench.orifices.v1] .. v5", Orifice, "An orifice not listed is closed."),
+        _faults_section(),
         _controller_section("[control.pv-arc.gains] (also 4way-arc, pid; per joint: [control.pv-arc.gains.boom])",
                             GAINS, "The controllers' gains and adaptation rates (`controllers/arc.py`). Equation "
                             "numbers are the paper's."),

@@ -130,6 +130,7 @@ class Scenario:
     hydraulics_file: Path | None = None        # the arm's nominal hydraulic parameters
     tip_force: tuple = ()                      # (t, fx, fy, fz) points of a scripted force at the tip [s, N]
     links: dict[str, LinkChange] = field(default_factory=dict)   # the plant's links against the nominal URDF
+    faults: tuple = ()                         # `boomsim.faults.Fault`s: what fails in the plant, and when
 
     @property
     def cylinder_names(self) -> tuple[str, ...]:
@@ -202,11 +203,24 @@ def set_value(raw: dict, key: str, value: Any, where: str) -> None:
                          f"{MAX_KEY_PARTS} (no scenario field is deeper)")
     node = raw
     for p in parts[:-1]:
-        node = node.setdefault(p, {})
-        if not isinstance(node, dict):
+        node = _child(node, p, where, key)
+        if not isinstance(node, (dict, list)):
             raise InputError(f"{where} {key}", f"{p!r} is not a table")
+    if isinstance(node, list):
+        raise InputError(f"{where} {key}", "a key ends in a field of an entry, e.g. faults.0.start")
     old = node.get(parts[-1])
     node[parts[-1]] = merge(old, value) if isinstance(old, dict) and isinstance(value, dict) else value
+
+
+def _child(node, part: str, where: str, key: str):
+    """The table under `part`: a key of a table (made if missing), or the index of a list of tables
+    (`faults.0.start`: the first [[faults]] entry's start)."""
+    if isinstance(node, list):
+        if not part.isdigit() or int(part) >= len(node):
+            raise InputError(f"{where} {key}", f"{part!r}: allowed: an entry's index, 0 to {len(node) - 1}"
+                             if node else f"{part!r}: the list is empty")
+        return node[int(part)]
+    return node.setdefault(part, {})
 
 
 def merge(base: dict, over: dict) -> dict:
@@ -320,7 +334,8 @@ MAX_NAME = 100
 
 def scenario_from_table(raw: dict, source: Path) -> Scenario:
     from controllers import REGISTRY
-    top = {"name", "description", "kind", "run", "plant", "hydraulics", "sensors", "control", "task", "bench"}
+    top = {"name", "description", "kind", "run", "plant", "hydraulics", "sensors", "control", "task", "bench",
+           "faults"}
     _reject_unknown(raw, top, "")
     if "name" not in raw:
         raise InputError("name", "missing; required: a string")
@@ -354,10 +369,16 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
         if "plant" in raw or "hydraulics" in raw:
             raise InputError("plant" if "plant" in raw else "hydraulics",
                              "a bench scenario sets everything in its [bench] table")
-        return _bench_scenario(raw, common)
-    if "bench" in raw:
-        raise InputError("bench", "only for kind = \"bench\"")
-    return _arm_scenario(raw, common)
+        scenario = _bench_scenario(raw, common)
+    else:
+        if "bench" in raw:
+            raise InputError("bench", "only for kind = \"bench\"")
+        scenario = _arm_scenario(raw, common)
+    if "faults" not in raw:
+        return scenario
+    from boomsim.faults import faults_from_list
+    return dataclasses.replace(scenario, faults=faults_from_list(
+        raw["faults"], scenario.cylinder_names, run.duration, scenario.hydraulics.supply.kind))
 
 
 #: the validated [plant] and [hydraulics] of arm scenarios, by their text and the files they read: a sweep's

@@ -548,9 +548,13 @@ def _paths_copied(raw: dict, keys: list[str]) -> dict:
     for key in keys:
         node = out
         for part in key.split(".")[:-1]:
-            if not isinstance(node.get(part), dict):
+            if isinstance(node, list):             # [[faults]]: faults.0.start
+                if not (part.isdigit() and int(part) < len(node)):
+                    break                          # set_value names the index
+                part = int(part)
+            elif not isinstance(node.get(part), (dict, list)):
                 break                              # set_value makes the table (or names the non-table)
-            node[part] = dict(node[part])
+            node[part] = type(node[part])(node[part])
             node = node[part]
     return out
 

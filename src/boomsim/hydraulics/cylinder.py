@@ -56,6 +56,8 @@ CYLINDER_ROW = Layout("CP_", [
     ("grel", 1, "m^3/(s Pa)", "port relief gain"), ("pac", 1, "Pa", "anti-cavitation cracking depression"),
     ("gac", 1, "m^3/(s Pa)", "anti-cavitation gain"), ("chose1", 1, "m^3/Pa", "head hose capacitance"),
     ("chose2", 1, "m^3/Pa", "rod hose capacitance"),
+    ("cext1", 1, "m^3/(s Pa)", "a fault's leak from the head to tank, beside cext (0: none)"),
+    ("cext2", 1, "m^3/(s Pa)", "a fault's leak from the rod end to tank (0: none)"),
 ])
 globals().update(CYLINDER_ROW.constants())
 

@@ -43,7 +43,8 @@ import math
 import numpy as np
 from numba import njit
 
-from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CHOSE1, CP_CINT, CP_LCLOSED, chamber_volumes,
+from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CEXT1, CP_CEXT2, CP_CHOSE1, CP_CINT, CP_LCLOSED,
+                                         chamber_volumes,
                                          friction_force, port_valve_flow)
 from boomsim.layout import Layout, document
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK, compliance
@@ -161,15 +162,15 @@ def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, g_old, v
                     jac[a, b] -= dq
                     jac[b, b] += dq
                     jac[b, a] -= dq
-        c_int, c_ext = cyl[i, CP_CINT], cyl[i, CP_CEXT]
+        c_int, c_ext1, c_ext2 = cyl[i, CP_CINT], cyl[i, CP_CEXT] + cyl[i, CP_CEXT1], cyl[i, CP_CEXT] + cyl[i, CP_CEXT2]
         q = c_int * (y[h] - y[rd])
         r[h] += q
         r[rd] -= q
-        r[h] += c_ext * (y[h] - pt)
-        r[rd] += c_ext * (y[rd] - pt)
+        r[h] += c_ext1 * (y[h] - pt)
+        r[rd] += c_ext2 * (y[rd] - pt)
         if want_jac:
-            jac[h, h] += c_int + c_ext
-            jac[rd, rd] += c_int + c_ext
+            jac[h, h] += c_int + c_ext1
+            jac[rd, rd] += c_int + c_ext2
             jac[h, rd] -= c_int
             jac[rd, h] -= c_int
         for j in (h, rd):               # port relief and anti-cavitation check of each chamber
@@ -215,8 +216,8 @@ def _solve_star(jac, rhs, n_cyl, d):
 
 
 @njit(cache=True)
-def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay, spool, mech, cyl, vlv, blk, sup, fl, e,
-                   o, work, jac, force_out):
+def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay, spool, mech, xforced, cyl, vlv, blk,
+                   sup, fl, e, o, work, jac, force_out):
     """Advance the network by one plant step dt [s] (module doc). Returns a STATUS_* code.
 
     lengths, velocities: (N,) cylinder pin-to-pin length [m] and its rate [m/s], from MuJoCo's tendons.
@@ -227,7 +228,8 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
     xv, xvd (N, 5) poppet openings [1] and rates [1/s] (a spool block: its edges' openings in the cartridges'
     places), uplay (N, 5) the command after each cartridge's play [V], spool (N, SS_SIZE) a spool block's state,
     mech (N, 3) = last stroke [m], last net force [N],
-    last friction force [N].
+    last friction force [N]; xforced (N, 5) an opening each cartridge (or spool edge) is held at whatever its
+    command, a stuck fault's (`boomsim.faults`; < 0: none).
     Parameters: cyl (N, CP_SIZE), vlv (N, 5, VP_SIZE), blk (N, SV_SIZE) the valve block, sup (SP_SIZE,),
     fl (FL_SIZE,).
     Outputs: e (N+1, E_SIZE) accumulated energies, o (N+1, O_SIZE) this step's signals, force_out (N,) [N].
@@ -260,6 +262,10 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
                 a, b = _cartridge_nodes(c, 2 * i, 2 * i + 1, s)
                 x_cmd *= flow_force_factor(row, abs(p[a] - (pt if b < 0 else p[b])))
             xv[i, c], xvd[i, c] = poppet_step(row, x_cmd, xv[i, c], xvd[i, c])
+    for i in range(n_cyl):
+        for c in range(5):
+            if xforced[i, c] >= 0.0:         # stuck: the poppet (or the spool's edge) goes nowhere
+                xv[i, c], xvd[i, c] = xforced[i, c], 0.0
 
     vol_new, r, r_try, y, y_try, scale, rhs, d = work[0], work[1], work[2], work[3], work[4], work[5], work[6], work[7]
     g_old = work[8]                  # G(p) at the step's start: the same for every Newton iteration
@@ -329,7 +335,8 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
             o[i, O_Q1 + c] = q
             e[i, E_THROTTLE1 + c] += q * (pa - pb) * dt
         q_int = cyl[i, CP_CINT] * (p1 - p2)
-        e[i, E_LEAK] += (q_int * (p1 - p2) + cyl[i, CP_CEXT] * ((p1 - pt) ** 2 + (p2 - pt) ** 2)) * dt
+        e[i, E_LEAK] += (q_int * (p1 - p2) + (cyl[i, CP_CEXT] + cyl[i, CP_CEXT1]) * (p1 - pt) ** 2
+                         + (cyl[i, CP_CEXT] + cyl[i, CP_CEXT2]) * (p2 - pt) ** 2) * dt
         e[i, E_REGEN_VOLUME] += abs(o[i, O_Q3]) * dt
         for j in (h, rd):
             q, _ = port_valve_flow(cyl[i], y[j], pt)
@@ -461,6 +468,7 @@ class HydraulicNetwork:
         self.u_play = np.zeros((self.n, 5))
         self.spool = np.zeros((self.n, SS_SIZE))
         self.mech = np.zeros((self.n, 3))
+        self.x_forced = np.full((self.n, 5), -1.0)
         self.energy = np.zeros((self.n + 1, E_SIZE))
         self.outputs = np.zeros((self.n + 1, O_SIZE))
         self.force = np.zeros(self.n)
@@ -496,7 +504,8 @@ class HydraulicNetwork:
         """(state..., parameters..., outputs) in `hydraulic_step`'s order after the inputs: the lean fast
         path for a loop that calls the compiled step directly."""
         return (self.p, self.vol, self.void, self.x_valve, self.xdot_valve, self.u_play, self.spool, self.mech,
-                self.cyl, self.vlv, self.blk, self.sup, self.fl, self.energy, self.outputs, self._work, self._jac)
+                self.x_forced, self.cyl, self.vlv, self.blk, self.sup, self.fl, self.energy, self.outputs, self._work,
+                self._jac)
 
     def stored_energy(self) -> float:
         return stored_energy(self.p, self.vol, self.fluid.bulk_modulus, self.fluid.tank_pressure)

@@ -58,6 +58,7 @@ VALVE_ROW = Layout("VP_", [
     ("hyst", 1, "V", "command play (hysteresis) width"),
     ("pff", 1, "Pa", "drop that halves the opening (flow forces; 0: none)"),
     ("char", N_CHAR, "1", "steady opening at commands 0, 0.2, ..., 1 of the range"),
+    ("xleak", 1, "1", "opening the seat never seals below: a leaking fault's bypass (0: it seals)"),
 ])
 globals().update(VALVE_ROW.constants())
 assert (VP_PHI01, VP_PHI10, VP_PHI11, VP_G0, VP_G1) == tuple(VP_PHI00 + k for k in range(1, 6))   # lag_step
@@ -154,6 +155,7 @@ class CartridgeValve:
 def cartridge_flow(row, x: float, dp: float) -> tuple[float, float]:
     """Flow [m^3/s] through a cartridge at opening x and drop dp [Pa], and d(flow)/d(dp): eq. 4's f_vi, the
     orifice law with the laminar transition of the present opening when VP_LAMX (module doc)."""
+    x = max(x, row[VP_XLEAK])            # a leaking seat passes its bypass whatever the poppet does
     p_tr = row[VP_PTR]
     if row[VP_LAMX] != 0.0:
         # D_h ~ sqrt(area) ~ sqrt(x): p_tr ~ 1 / D_h^2 ~ 1 / x (orifice module doc)
