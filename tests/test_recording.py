@@ -197,3 +197,21 @@ def test_the_viewer_shows_mpa_and_l_per_min_and_each_mode_by_name(tmp_path):
     tabs, _ = _tabs(_blueprint(spool))
     assert "/boom/valve_command" in tabs["boom"] and "/boom/valve_opening" not in tabs["boom"]
     assert tabs["boom controller"] == ["/boom/mode"]          # a PID: its hold flag, no estimates
+
+
+def test_a_faults_start_and_end_are_in_the_recording_and_its_faults_tab(tmp_path):
+    """A fault scenario's recording: each fault's 0/1 series, a line where it starts and ends, and the tab."""
+    out = tmp_path / "p1"
+    assert main(["run", str(SCENARIOS / "paper_boom_50lb_p1_dropout.toml"), "--set", "run.duration=5.0",
+                 "--out", str(out), "--quiet"]) == 0
+    lines = []
+    for chunk in rerun.chunk.RrdReader(out / "recording.rrd").stream():
+        if chunk.entity_path == "/faults/log":
+            rb = chunk.to_record_batch()
+            lines += zip((t.total_seconds() for t in rb.column("sim_time").to_pylist()),
+                         (x[0] for x in rb.column("TextLog:text").to_pylist()))
+    assert sorted(lines) == [(4.0, "boom.p_head dropout starts"), (4.5, "boom.p_head dropout ends")]
+    active = _scalars(out / "recording.rrd", "/faults/active")
+    assert active.max() == 1.0 and active.min() == 0.0
+    bp = _blueprint(out / "recording.rrd")
+    assert any(v.get("space_origin") == ["/faults/log"] for v in bp.values())
