@@ -236,3 +236,20 @@ def test_a_sweep_axis_names_a_faults_field(tmp_path):
     runs = expand(load_sweep(sweep))
     assert [r.raw["faults"][0]["start"] for r in runs] == [0.5, 1.0, 2.0]
     assert len({r.run_id for r in runs}) == 3
+
+
+def test_the_summary_says_what_the_rest_of_the_cycle_cost_after_the_first_fault():
+    """Errors and supply energy from the first fault's step on, against the same from the signals."""
+    sim, r = _run('{kind = "leaking", target = "boom.v5", start = 1.2, fraction = 0.1}, '
+                  '{kind = "stuck_closed", target = "boom.v2", start = 2.0}', path=SCENARIOS / "paper_boom_50lb.toml",
+                  duration=3.0)
+    t = r.column("time_s")
+    after = t >= 1.2 - 1e-9
+    err = (r.column("boom.q_rad") - r.column("ctrl.boom.q_ref_rad"))[after]
+    boom = r.summary["joints"]["boom"]
+    assert boom["max_abs_error_after_fault_rad"] == pytest.approx(np.max(np.abs(err)), rel=1e-12)
+    assert boom["rms_error_after_fault_rad"] == pytest.approx(np.sqrt(np.mean(err ** 2)), rel=1e-9)
+    e = r.column("energy.supply_cp_J")
+    assert r.summary["energy"]["supply_cp_after_fault_J"] == pytest.approx(e[-1] - e[after][0], rel=1e-12)
+    _, clean = _run("", path=SCENARIOS / "paper_boom_50lb.toml", duration=3.0)
+    assert "max_abs_error_after_fault_rad" not in clean.summary["joints"]["boom"]

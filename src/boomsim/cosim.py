@@ -562,7 +562,7 @@ class Episode:
                       rec, disturb, (plant.faults.events, plant.faults.at, plant.faults.rows, plant.faults.sf))
         self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
                               getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt,
-                              control_rows=max(1, sim.n_ctrl // n_row))
+                              control_rows=max(1, sim.n_ctrl // n_row), fault_start=plant.faults.first_start())
         self.kept: list = []
         self.flushed = 0                                 # rows handed over so far
         self.status, self.message = None, ""             # None while the run goes on

@@ -443,6 +443,11 @@ class FaultSchedule:
             out[:, m] = on
         return out
 
+    def first_start(self) -> float | None:
+        """The time [s] of the step at which the first applied fault acts (None: none acts)."""
+        starts = [self.step_of(f.start) for f, (applied, _) in zip(self.faults, self.applied) if applied]
+        return min(starts) * self.dt if starts else None
+
     def summary(self) -> list[dict]:
         out = []
         for fault, (applied, why) in zip(self.faults, self.applied):

@@ -31,7 +31,9 @@ class RunStats:
     """Accumulates the statistics `cosim.summarize` reports (module doc). `update(rows)` per chunk."""
 
     def __init__(self, columns: list[str], cylinders, strokes, mode_names, p_tank: float, row_dt: float,
-                 control_rows: int = 1):
+                 control_rows: int = 1, fault_start: float | None = None):
+        """fault_start: the time [s] the first fault acts (None: a run without faults); the tracking errors
+        and the supply energy from then on are also kept (`tracking`: what the rest of the cycle cost)."""
         self.columns = columns
         self.ix = {name: i for i, name in enumerate(columns)}
         self.cylinders = tuple(cylinders)
@@ -50,6 +52,10 @@ class RunStats:
         self.control_rows = max(1, int(control_rows))      # rows per control sample (the reference's rate)
         self.ref_tail: dict[str, np.ndarray] = {}           # the last control_rows references of each joint
         self.hold = {"n": 0, "cp": 0.0, "ls": 0.0}
+        self.fault_start = fault_start
+        self.after = {c: {"err_max": -math.inf, "err_sq": 0.0, "n": 0} for c in self.track}
+        self.energy_at_fault: tuple[float, float] | None = None      # cp and ls supply energy then [J]
+        self.energy_last = (math.nan, math.nan)
 
     def update(self, rows: np.ndarray) -> None:
         if not len(rows):
@@ -57,6 +63,15 @@ class RunStats:
         ix = self.ix
         self.rows += len(rows)
         self.last_time = float(rows[-1, 0])
+        after = None
+        if self.fault_start is not None:
+            # rows are at whole steps: a time within half a microsecond of the start is the start's row
+            after = rows[:, 0] >= self.fault_start - 5e-7
+            energy = (rows[:, ix["energy.supply_cp_J"]], rows[:, ix["energy.supply_ls_J"]])
+            if self.energy_at_fault is None and np.any(after):
+                k = int(np.argmax(after))
+                self.energy_at_fault = (float(energy[0][k]), float(energy[1][k]))
+            self.energy_last = (float(energy[0][-1]), float(energy[1][-1]))
         for c in self.cylinders:
             j = self.joint[c]
             q = rows[:, ix[f"{c}.q_rad"]]
@@ -83,6 +98,11 @@ class RunStats:
             tr["err_max"] = _nan_max(tr["err_max"], np.max(np.abs(err)))
             tr["err_sq"] += float(np.sum(err ** 2))
             tr["n"] += len(err)
+            if after is not None and np.any(after):
+                af = self.after[c]
+                af["err_max"] = _nan_max(af["err_max"], np.max(np.abs(err[after])))
+                af["err_sq"] += float(np.sum(err[after] ** 2))
+                af["n"] += int(np.count_nonzero(after))
             if f"ctrl.{c}.mode" not in ix or self.mode_names is None:
                 continue
             mode = rows[:, ix[f"ctrl.{c}.mode"]].astype(int)
@@ -127,6 +147,10 @@ class RunStats:
             out = summary["joints"][c]
             out["max_abs_error_rad"] = tr["err_max"]
             out["rms_error_rad"] = math.sqrt(tr["err_sq"] / tr["n"])
+            af = self.after[c]
+            if af["n"]:
+                out["max_abs_error_after_fault_rad"] = af["err_max"]
+                out["rms_error_after_fault_rad"] = math.sqrt(af["err_sq"] / af["n"])
             if not tr["modes"]:
                 continue
             out["time_in_mode_s"], out["supply_cp_by_mode_J"] = {}, {}
@@ -139,6 +163,9 @@ class RunStats:
             out["mode_switches_per_segment_max"] = int(np.max(tr["per_segment"]))
         if per_mode:
             summary["energy"]["per_mode_cp_J"] = per_mode
+        if self.energy_at_fault is not None:
+            summary["energy"]["supply_cp_after_fault_J"] = self.energy_last[0] - self.energy_at_fault[0]
+            summary["energy"]["supply_ls_after_fault_J"] = self.energy_last[1] - self.energy_at_fault[1]
         if self.hold["n"]:
             n = self.hold["n"]
             summary["hold"] = {"time_s": n * self.row_dt, "supply_cp_W": self.hold["cp"] / n,
