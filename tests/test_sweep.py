@@ -364,14 +364,15 @@ range = { start = 0, stop = 16 }
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["payload_0_100lb", "plant_uncertainty", "plant_uncertainty_extended"])
+@pytest.mark.parametrize("name", ["payload_0_100lb", "plant_uncertainty", "plant_uncertainty_extended",
+                                  "faults_paper"])
 def test_shipped_sweeps_validate(name):
     sweep = load_sweep(ROOT / "sweeps" / f"{name}.toml")
     runs = expand(sweep)
     controllers = {"pv-arc", "4way-arc", "pid"}
     assert {r.controller for r in runs} == controllers
     samples = len({r.sample for r in runs})
-    assert samples == (10 if name == "payload_0_100lb" else 200) and len(runs) == 3 * samples
+    assert samples == {"payload_0_100lb": 10, "faults_paper": 90}.get(name, 200) and len(runs) == 3 * samples
     assert len({r.run_id for r in runs}) == len(runs)
     if name == "payload_0_100lb":
         assert sorted({r.values["plant.payload"] for r in runs}) == pytest.approx(list(np.linspace(0, 45.36, 10)))

@@ -587,12 +587,17 @@ def check_metrics(sweep: Sweep, runs: list[RunSpec]) -> None:
 
 
 def _cut_to_steps(raw: dict, steps: int, where: str) -> dict:
-    """A copy of a run's table that runs only `steps` plant steps (its dt; 1 ms where dt is not a number)."""
+    """A copy of a run's table that runs only `steps` plant steps (its dt; 1 ms where dt is not a number),
+    its faults acting from the start (a fault must start inside the run; the summary's keys stay the same)."""
     from boomsim.scenario import set_value
 
     r = copy.deepcopy(raw)
     dt = r.get("run", {}).get("dt", 1e-3)
     set_value(r, "run.duration", steps * (dt if isinstance(dt, (int, float)) and dt > 0 else 1e-3), where)
+    for fault in r.get("faults", []) if isinstance(r.get("faults"), list) else []:
+        if isinstance(fault, dict):
+            fault["start"] = 0.0
+            fault.pop("end", None)
     return r
 
 
