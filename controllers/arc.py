@@ -35,7 +35,7 @@ import numpy as np
 from boomsim.errors import InputError
 from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_TDP, H_DPOFF, H_DPON, H_DT, H_DWELL, H_FBAND, H_FMARGIN, H_GWMIN, H_KIND, H_N, H_QDZ,
                                     H_POFF,
-                                    H_FHOLD, H_HOLD, H_HOLDT, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
+                                    H_FHOLD, H_HOLD, H_HOLDT, H_HOLDV, H_RORV1, HOLD_FILTER_FREQUENCY, H_PSNOM, H_PTANK, H_RB, H_SIZE, H_TAUREF, H_VON, H_VSET, J_B0, J_BMAX, J_BMIN, J_CK,
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_FC, J_FCV, J_GF, J_FCMAX, J_SHU, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
@@ -269,6 +269,7 @@ class ArcController:
         header = np.zeros(H_SIZE)
         header[H_N], header[H_KIND], header[H_DT] = n, self.kind, info.control_dt
         header[H_PTANK] = nominal.fluid.tank_pressure
+        header[H_PSNOM] = nominal.supply.pressure
         modes = _table(params, "modes", where)
         for key in modes:
             if key not in MODES:

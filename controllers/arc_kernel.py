@@ -73,6 +73,8 @@ ROR_VALVE3_SHARE = 0.9
 HEADER = Layout("H_", [
     ("n", 1, "1", "number of joint blocks"), ("kind", 1, "1", "KIND_PV, KIND_FOUR_WAY or KIND_PID"),
     ("dt", 1, "s", "control period"), ("ptank", 1, "Pa", "tank pressure (nominal)"),
+    ("psnom", 1, "Pa", "the supply's set pressure (nominal): what the valve maps use when its transducer reads "
+     "nothing plausible"),
     ("poff", 1, "Pa", "modes.offside_pressure"), ("tauref", 1, "s", "modes.offside_time_constant"),
     ("dwell", 1, "s", "modes.dwell"), ("von", 1, "m/s", "modes.velocity_threshold"),
     ("fband", 1, "N", "modes.force_band"), ("dpon", 1, "Pa", "modes.regen_on"),
@@ -162,6 +164,7 @@ TELE = Layout("T_", [
     ("loop_gain_scale", 1, "1", "lambda of _detune"), ("holding", 1, "1", "1: in the in-position hold"),
     ("deadband_shift_V", 1, "V", "the cartridges' identified deadband shift from the datasheet's"),
     ("opening_shape", 1, "1", "the cartridges' identified opening-curve shape c"),
+    ("sensor_lost", 1, "1", "1: a reading the joint's laws need is gone: a controlled stop, every valve shut"),
 ])
 globals().update(TELE.constants())
 TELEMETRY = TELE.names()                    # the per-joint telemetry names, in the kernel's order
@@ -391,6 +394,16 @@ def _partner_acceleration(params, state, n, joint, t):
     return reference(params[H_SIZE + k * J_SIZE:H_SIZE + (k + 1) * J_SIZE], state[k * S_SIZE + S_Q0], t)[2]
 
 
+#: Pa: a pressure reading beyond +-this (or not a number) is no reading: past any transducer's range here. Not
+#: 0: a noisy reading of a chamber near vacuum may fall below zero (measured on the uncertainty sweeps)
+P_PLAUSIBLE_MAX = 1.0e8
+
+
+@njit(cache=True, inline="always")
+def _plausible(p):
+    return -P_PLAUSIBLE_MAX <= p <= P_PLAUSIBLE_MAX          # False for NaN
+
+
 @njit(cache=True)
 def controller_step(t, sensors, state, params, volts, tele):
     hp = params[:H_SIZE]
@@ -401,6 +414,11 @@ def controller_step(t, sensors, state, params, volts, tele):
     pt = hp[H_PTANK]
     q = sensors[:n]
     ps = sensors[3 * n]
+    if not _plausible(ps):
+        ps = hp[H_PSNOM]             # a dead supply transducer: the pump's datasheet setting instead
+    angles_ok = True
+    for i in range(n):
+        angles_ok = angles_ok and math.isfinite(q[i])
     dm_payload, m_lo, m_hi, m_shared_at = 0.0, -np.inf, np.inf, -1
     edges = np.zeros(5)              # a four-way command's edge openings, for the estimator (_four_way)
     for i in range(n):
@@ -410,6 +428,21 @@ def controller_step(t, sensors, state, params, volts, tele):
         ck = jp[J_CK:J_CK + CK_SIZE]
         joint = int(jp[J_INDEX])
         p1, p2 = sensors[n + i], sensors[2 * n + i]
+        for c in range(5):
+            volts[i, c] = 0.0
+        # a reading a law needs is gone (a dead transducer, a lost encoder: docs/controllers.md, "When a sensor
+        # fails"). Without a chamber pressure the joint degrades to the PID law on the same valves (it needs
+        # only the angles); without an angle, or from the first sample, a controlled stop: every cartridge shut
+        # (they hold the load). No law or filter is fed the missing value; the ARC resumes when it is back
+        pressures_lost = kind != KIND_PID and not (_plausible(p1) and _plausible(p2))
+        if jp[J_ACTIVE] != 0.0 and (not angles_ok or (pressures_lost and st[S_INIT] == 0.0)):
+            for k in range(T_SIZE):
+                te[k] = np.nan
+            if st[S_INIT] != 0.0:
+                te[T_Q_REF_RAD] = reference(jp, st[S_Q0], t)[0]
+                te[T_MODE] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
+            te[T_HOLDING], te[T_SENSOR_LOST] = 1.0, 1.0
+            continue
         first = st[S_INIT] == 0.0
         if first:
             st[S_INIT], st[S_QF], st[S_QDF], st[S_Q0] = 1.0, q[i], 0.0, q[i]
@@ -431,8 +464,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         v2 = ck[CK_VD2] + a2 * (ck[CK_STROKE] - x)
         xdot = r * qdot
         vp = jp[J_VALVES:J_VALVES + 5 * IM_SIZE]
-        for c in range(5):
-            volts[i, c] = 0.0
+        te[T_SENSOR_LOST] = 0.0
         if jp[J_ACTIVE] == 0.0:              # passive: valves shut, nothing to track
             for k in range(T_SIZE):
                 te[k] = np.nan
@@ -442,7 +474,12 @@ def controller_step(t, sensors, state, params, volts, tele):
         filter2(hp[H_FHOLD:H_FHOLD + 6], st, S_ZF, q[i] - qd)
         holding = _hold(hp, jp, st, q[i] - qd, qd_dot, t) and not first   # first: the mode is chosen
         te[T_HOLDING] = 1.0 if holding else 0.0
-        if kind == KIND_PID:
+        if kind == KIND_PID or pressures_lost:
+            if pressures_lost:               # the ARC's estimates are not updated meanwhile
+                for k in range(T_SIZE):
+                    if k != T_Q_REF_RAD and k != T_HOLDING:
+                        te[k] = np.nan
+                te[T_SENSOR_LOST] = 1.0
             if holding:                      # in position: valves shut, the integrator kept
                 te[T_MODE] = M_FOURWAY
                 continue

@@ -253,3 +253,48 @@ def test_the_summary_says_what_the_rest_of_the_cycle_cost_after_the_first_fault(
     assert r.summary["energy"]["supply_cp_after_fault_J"] == pytest.approx(e[-1] - e[after][0], rel=1e-12)
     _, clean = _run("", path=SCENARIOS / "paper_boom_50lb.toml", duration=3.0)
     assert "max_abs_error_after_fault_rad" not in clean.summary["joints"]["boom"]
+
+
+PAPER = SCENARIOS / "paper_boom_50lb.toml"
+
+
+@pytest.mark.parametrize("controller", ["pv-arc", "4way-arc"])
+@pytest.mark.parametrize("target", ["boom.p_head", "boom.p_rod"])
+def test_a_dead_chamber_transducer_degrades_the_arc_to_the_pid_law_not_a_runaway(controller, target):
+    """Mid-extension the boom's transducer reads nothing (NaN) for 1.5 s: the joint goes on with the PID law
+    on the same valves (angles only), flagged in telemetry, and the ARC resumes after it; the error stays
+    within 0.05 rad (the fault-free run's is 1-2 mrad). Measured: 0.013 rad, both controllers."""
+    sim, r = _run(f'{{kind = "dropout", target = "{target}", start = 1.5, end = 3.0}}', path=PAPER,
+                  sets=[f"control.controller={controller}"], duration=6.0)
+    assert r.summary["status"] == "completed", r.summary.get("message")
+    assert r.summary["joints"]["boom"]["max_abs_error_rad"] < 0.05
+    t, lost = r.column("time_s"), r.column("ctrl.boom.sensor_lost")
+    assert np.all(lost[(t >= 1.5) & (t < 3.0)] == 1.0) and np.all(lost[(t < 1.5) | (t >= 3.001)] == 0.0)
+    if controller == "pv-arc":                     # the PID law is the four-way mode; the ARC's modes after
+        mode = r.column("ctrl.boom.mode")
+        assert np.all(mode[(t >= 1.6) & (t < 3.0)] == 6) and np.all(mode[t > 3.1] != 6)
+
+
+def test_a_dead_supply_transducer_leaves_the_arc_on_the_pumps_nominal_setting():
+    _, r = _run('{kind = "dropout", target = "supply.p", start = 1.0}', path=PAPER, duration=4.0)
+    _, clean = _run("", path=PAPER, duration=4.0)
+    err, err0 = (x.summary["joints"]["boom"]["max_abs_error_rad"] for x in (r, clean))
+    assert err < 2.0 * err0 + 1e-3 and np.all(r.column("ctrl.boom.sensor_lost") == 0.0)
+
+
+def test_a_lost_encoder_is_a_controlled_stop_with_every_valve_shut():
+    """An encoder reading NaN mid-extension: no law can run, the boom's cartridges shut and it holds where
+    it was (oil compression only) until the reading is back."""
+    _, r = _run('{kind = "dropout", target = "boom.q", start = 1.5, end = 2.5, reading = "nan"}', path=PAPER,
+                duration=4.0)
+    t = r.column("time_s")
+    stop = (t >= 1.502) & (t < 2.5)
+    assert all(np.all(r.column(f"boom.u_v{c}_V")[stop] == 0.0) for c in range(1, 6))
+    q = r.column("boom.q_rad")[stop]
+    assert np.ptp(q) < 0.01
+    assert r.summary["status"] == "completed" and np.all(r.column("ctrl.boom.sensor_lost")[stop] == 1.0)
+
+
+def test_fault_free_runs_never_flag_a_lost_sensor():
+    _, r = _run("", path=PAPER, duration=2.0)
+    assert np.nanmax(r.column("ctrl.boom.sensor_lost")) == 0.0
