@@ -870,7 +870,8 @@ def _four_way(jp, vp, volts, edges, i, u):
     places (a spool's rows take openings as commands, valve_model.spool_edge_rows; the cartridges' their volts)."""
     if jp[J_SPOOL] == 0.0:
         _linked_pair(vp, volts, i, u, jp[J_UDB])
-        edges[:] = volts[i]
+        for c in range(5):       # element by element: a slice assignment compiles a shape check
+            edges[c] = volts[i, c]
         return
     edges[:] = 0.0
     x = min(abs(u), 1.0)

@@ -94,13 +94,17 @@ def scripted_step(t, cursor, params, volts):
         while k + 1 < counts[i] and times[i, k + 1] <= t:
             k += 1
         cursor[i] = k
+        # element by element: an array's slice assignment compiles a shape check with its message
         if t < times[i, 0]:
-            volts[i, :] = 0.0
+            for c in range(volts.shape[1]):
+                volts[i, c] = 0.0
         elif linear and k + 1 < counts[i]:
             a = (t - times[i, k]) / (times[i, k + 1] - times[i, k])
-            volts[i, :] = (1.0 - a) * table[i, k] + a * table[i, k + 1]
+            for c in range(volts.shape[1]):
+                volts[i, c] = (1.0 - a) * table[i, k, c] + a * table[i, k + 1, c]
         else:
-            volts[i, :] = table[i, k]
+            for c in range(volts.shape[1]):
+                volts[i, c] = table[i, k, c]
 
 
 @cfunc(KERNEL_SIGNATURE, cache=True)

@@ -777,9 +777,20 @@ def _tip_force(points, t, xfrc):
         xfrc[:3] = 0.0
     elif k + 1 < points.shape[0]:
         a = (t - points[k, 0]) / (points[k + 1, 0] - points[k, 0])
-        xfrc[:3] = (1.0 - a) * points[k, 1:] + a * points[k + 1, 1:]
+        for m in range(3):
+            xfrc[m] = (1.0 - a) * points[k, 1 + m] + a * points[k + 1, 1 + m]
     else:
-        xfrc[:3] = points[k, 1:]
+        for m in range(3):
+            xfrc[m] = points[k, 1 + m]
+
+
+@njit(cache=True)
+def _copy2(dst, src):
+    """dst[:, :] = src, element by element: numba's slice assignment of an array compiles a shape check with
+    its error message (string formatting: ~8 s of a cold first run's compile, measured)."""
+    for i in range(src.shape[0]):
+        for j in range(src.shape[1]):
+            dst[i, j] = src[i, j]
 
 
 @njit(cache=True)
@@ -827,7 +838,7 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
                 sensor_faults(values, sf, t, noise[counters[2]])
                 counters[2] += 1
                 if delay > 0:                        # the command computed `delay` samples ago reaches the valves
-                    volts[:, :] = cmds[counters[3]]
+                    _copy2(volts, cmds[counters[3]])
                 if not compiled or (hold > 0 and (k // n_ctrl) % hold == 0):
                     return k, _CODE_CONTROL
                 sampled = True
@@ -849,8 +860,9 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
         if k % n_vis == 0:
             r = counters[1]
             vis_t[r] = t
-            vis_q[r, :] = qpos
-            vis_sites[r, :, :] = site_xpos
+            for j in range(qpos.shape[0]):
+                vis_q[r, j] = qpos[j]
+            _copy2(vis_sites[r], site_xpos)
             counters[1] += 1
         if k >= n_steps:
             return k, _CODE_END

@@ -252,26 +252,33 @@ MODE_NONE, MODE_NAN, MODE_HOLD, MODE_BIAS, MODE_DRIFT, MODE_NOISE = range(6)
 
 
 @njit(cache=True)
+def _copy_row(dst, src):
+    for k in range(dst.shape[0]):
+        dst[k] = src[k]
+
+
+@njit(cache=True)
 def apply_events(k, t, ev, at, rows, vlv, blk, cyl, sup, xforced, xv, spool, sf):
     """Apply the events due by plant step k from index `at` (events sorted by step); returns the next index."""
     while at < ev.shape[0] and ev[at, EV_K] <= k:
         act, i, c, value, r = int(ev[at, EV_ACT]), int(ev[at, EV_I]), int(ev[at, EV_C]), ev[at, EV_VALUE], \
             int(ev[at, EV_ROW])
+        # rows copied element by element (numba's slice assignment compiles a shape check and its message)
         if act == ACT_VALVE_ROW:
-            vlv[i, c, :] = rows[r, :vlv.shape[2]]
+            _copy_row(vlv[i, c], rows[r])
         elif act == ACT_BLOCK_ROW:
-            blk[i, :] = rows[r, :blk.shape[1]]
+            _copy_row(blk[i], rows[r])
         elif act == ACT_CYLINDER_ROW:
-            cyl[i, :] = rows[r, :cyl.shape[1]]
+            _copy_row(cyl[i], rows[r])
         elif act == ACT_SUPPLY_ROW:
-            sup[:] = rows[r, :sup.shape[0]]
+            _copy_row(sup, rows[r])
         elif act == ACT_FORCE:
             xforced[i, c] = xv[i, c] if value == HOLD_HERE else value
         elif act == ACT_SPOOL_AT:          # the spool jammed at `value`
             spool[i, SS_X] = value
             spool[i, SS_XDOT] = 0.0
         elif act == ACT_SENSOR_ROW:
-            sf[i, :] = rows[r, :SF_SIZE]
+            _copy_row(sf[i], rows[r])
             sf[i, SF_T0] = t
         at += 1
     return at

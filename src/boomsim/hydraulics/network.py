@@ -279,7 +279,8 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
             e[i, E_VMIN_STEPS] += 1.0
     vol_new[s] = sup[SP_VOL]
 
-    y[:] = p
+    for j in range(n):              # element by element: numba's slice assignment compiles a shape check
+        y[j] = p[j]
     for j in range(n):
         scale[j] = beta * dt / vol_new[j]
     status = STATUS_NOT_CONVERGED
@@ -318,7 +319,8 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
             if merit <= (1.0 - 1e-4 * alpha) * merit0 or alpha < 1e-4:
                 break
             alpha *= 0.5
-        y[:] = y_try
+        for j in range(n):
+            y[j] = y_try[j]
 
     # converged pressures: final flows, outputs, energy
     _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol, p, g_old, void, dt, p_ls, r, jac, False)
@@ -423,8 +425,9 @@ def hydraulic_step(dt, lengths, velocities, volts, p, vol, void, xv, xvd, uplay,
             # -g dvoid: work of a void growing against (or collapsing under) the chamber pressure
             e[j // 2, E_CAVITATION] -= (y[j] - pt) * (void_new - void[j])
         void[j] = void_new
-    p[:] = y
-    vol[:] = vol_new
+    for j in range(n):
+        p[j] = y[j]
+        vol[j] = vol_new[j]
     return status
 
 
