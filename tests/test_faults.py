@@ -193,9 +193,11 @@ def test_spool_faults_act_on_the_baselines_valve():
     assert np.all(r.column("fault.1.active") == 0.0)
 
 
-def test_a_fault_free_plant_is_untouched_and_a_reset_plant_starts_without_its_faults():
+def test_a_reset_plant_starts_without_its_faults_and_runs_them_again_the_same():
     sim, r = _run('{kind = "stuck_closed", target = "boom.v2", start = 1.0}', duration=1.5)
-    assert np.all(sim.plant.net.x_forced[1] >= 0.0) or np.any(sim.plant.net.x_forced >= 0.0)
+    boom = sim.plant.names.index("boom")
+    held = sim.plant.net.x_forced
+    assert held[boom, 1] == 0.0 and np.sum(held >= 0.0) == 1          # v2 of the boom, and nothing else
     sim.plant.reset()
     assert np.all(sim.plant.net.x_forced == -1.0)
     again = sim.run()
