@@ -300,3 +300,12 @@ def test_a_lost_encoder_is_a_controlled_stop_with_every_valve_shut():
 def test_fault_free_runs_never_flag_a_lost_sensor():
     _, r = _run("", path=PAPER, duration=2.0)
     assert np.nanmax(r.column("ctrl.boom.sensor_lost")) == 0.0
+
+
+def test_check_lists_a_scenarios_faults(capsys):
+    assert main(["check", str(SCENARIOS / "paper_boom_50lb_p1_dropout.toml")]) == 0
+    assert "fault: boom.p_head dropout from 4 s to 4.5 s" in capsys.readouterr().out
+    assert main(["check", str(PAPER), "--set", "control.controller=pid", "--set",
+                 'faults=[{kind = "stuck_closed", target = "boom.v3", start = 1.0}]']) == 0
+    assert "fault: boom.v3 stuck_closed from 1 s (not applied: a four-way spool has no cross port (v3))" \
+        in capsys.readouterr().out

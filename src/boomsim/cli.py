@@ -344,6 +344,9 @@ def _dispatch(args) -> int:
     sim = Simulation(scenario)          # builds the plant and controller: every input error surfaces here
     if args.command == "check":
         print(f"{scenario.name}: ok ({scenario.kind}, {scenario.run.duration:g} s, controller {scenario.controller})")
+        for (applied, why), f in zip(sim.plant.faults.applied, scenario.faults):
+            until = f" to {f.end:g} s" if f.end is not None else ""
+            print(f"fault: {f.target} {f.kind} from {f.start:g} s{until}" + ("" if applied else f" (not applied: {why})"))
         print(_user_code_line())
         return 0
     out = _checked_out(args.out) or Path("runs") / scenario.name
