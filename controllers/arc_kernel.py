@@ -832,7 +832,7 @@ def _tracking_beta(jp, st, beta, psi, z3, dt):
     st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
 
 
-@njit(cache=True)
+@njit("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 9) + ", boolean)", cache=True)   # one: see filters.filter2
 def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
     """beta_e (theta_3) and the cartridges' flow gains from the chamber pressures (hydraulic_estimator).
     `learn` only while the reference moves: at rest the valves work at the edge of their deadband (settling,
@@ -843,7 +843,7 @@ def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
     st[S_B] = hest.beta_hat(jp[J_HE:J_HE + hest.HP_SIZE], he)
 
 
-@njit(cache=True)
+@njit("void(float64[::1], float64[::1], int64, int64, float64, float64, float64)", cache=True)   # one: see filters.filter2
 def _update_payload(params, state, n, at, dm, m_lo, m_hi):
     """The shared payload estimate after this sample's adaptation (26) with projection onto the tightest bounds
     of the joints that adapt it; `at` is the first such joint (-1: none adapted)."""

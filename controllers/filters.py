@@ -21,7 +21,9 @@ def coefficients(w: float, zeta: float, dt: float) -> np.ndarray:
     return np.array([e[0, 0], e[0, 1], e[1, 0], e[1, 1], e[0, 2], e[1, 2]])
 
 
-@njit(cache=True)
+# one signature: called with constant offsets, numba would compile one specialisation per offset (10 on the
+# paper run, 2.9 s of a cold start, measured with numba's compile events)
+@njit("void(float64[::1], float64[::1], int64, float64)", cache=True)
 def filter2(fa, st, at, u):
     """One step of the filter with coefficients fa (`coefficients`) on the state st[at], st[at + 1]
     (value, rate), driven by u."""

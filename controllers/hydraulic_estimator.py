@@ -168,8 +168,9 @@ def _project(hp, st):
     st[HS_TH + TH_SHAPE] = min(max(st[HS_TH + TH_SHAPE], 0.0), SHAPE_MAX)
 
 
-@njit(cache=True)
-def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn=True):
+# one signature: a constant `learn` would compile a second specialisation (2.3 s of a cold start)
+@njit("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 9) + ", boolean)", cache=True)
+def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
     """One control sample: modelled flows from the observer, filters, two RLS updates (head, rod; only with
     `learn`), projection, then the observer advanced over the next period with the commands volts_i just set."""
     vr = hp[HP_VROWS:HP_VROWS + 5 * VM_SIZE]

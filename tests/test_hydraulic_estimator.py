@@ -55,7 +55,7 @@ def test_recovers_bulk_modulus_and_cartridge_gains_from_pressures():
     hest.reset(hp, st, p1[0], p2[0])
     for k in range(len(p1)):
         hest.step(hp, st, volts[k], p1[k], p2[k], ps[k], 101325.0, vd1 + cyl.head_area * x[k],
-                  vd2 + cyl.rod_area * (cyl.stroke - x[k]), cyl.head_area, cyl.rod_area, v[k])
+                  vd2 + cyl.rod_area * (cyl.stroke - x[k]), cyl.head_area, cyl.rod_area, v[k], True)
     # the estimator's first-order datasheet lag against the plant's second-order poppets costs some accuracy:
     # measured: beta -3.2 % (it was -0.x % with the plant's own poppet model), gains within 0.5 %
     assert hest.beta_hat(hp, st) == pytest.approx(BETA, rel=0.05)

@@ -130,7 +130,10 @@ def _cartridge_nodes(c, head, rod, supply):
     return rod, -1
 
 
-@njit(cache=True)
+# one signature: the constant want_jac of its three calls would compile two specialisations (2.7 s cold)
+@njit("void(float64[::1], int64, float64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[::1], float64[::1], "
+      "float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64, float64, float64[::1], "
+      "float64[:, ::1], boolean)", cache=True)
 def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, g_old, void_old, dt, p_ls, r, jac, want_jac):
     """Residuals r (m^3/s) of all nodes at pressures y, and their Jacobian when want_jac."""
     pt = fl[FL_PTANK]
