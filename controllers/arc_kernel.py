@@ -37,13 +37,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import carray, cfunc, njit
+from numba import carray, njit
 
 from controllers.valve_model import (IM_SIZE, VM_K, VM_UDB, VM_UMAX, flow_to_volts, inverse_row, model_flow,
                                     spool_volts)
 from controllers import hydraulic_estimator as hest
 from controllers.filters import filter2
-from controllers.base import KERNEL_SIGNATURE, Kernel
+from controllers.base import Kernel
 from boomsim.layout import Layout, document
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  CV1, CV2, CV3, CV4, CV5, GRAVITY,
@@ -899,13 +899,12 @@ def _linked_pair(vp, volts, i, u, u_deadband):
         volts[i, CV1] = _spool_volts(inverse_row(vp, CV1), x)
 
 
-@cfunc(KERNEL_SIGNATURE, cache=True)
-def _arc_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+def _arc_kernel(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
     controller_step(t, carray(sensors, (ns,)), carray(state, (nst,)), carray(params, (npar,)),
                     carray(volts, (nv // 5, 5)), carray(tele, (nt,)))
 
 
-ARC_KERNEL = Kernel(_arc_cfunc)
+ARC_KERNEL = Kernel(source=_arc_kernel)        # compiled when a run first uses it
 
 
 def layout_doc() -> str:

@@ -97,10 +97,22 @@ KERNEL_SIGNATURE = types.void(types.float64, _PTR, types.int64, _PTR, types.int6
 
 
 class Kernel(types.WrapperAddressProtocol):
-    """A compiled controller kernel: a numba @cfunc(KERNEL_SIGNATURE), as a first-class function."""
+    """A compiled controller kernel: a numba @cfunc(KERNEL_SIGNATURE), as a first-class function.
 
-    def __init__(self, cfunc):
-        self.cfunc = cfunc
+    `Kernel(cfunc)`, or `Kernel(source=f)`: f, a plain function of that signature, is compiled as
+    @cfunc(KERNEL_SIGNATURE, cache=True) the first time the kernel is used, so importing the controllers
+    compiles (or loads) no kernel that a run does not call (a cold pv-arc run compiled the scripted ones)."""
+
+    def __init__(self, cfunc=None, *, source=None):
+        if (cfunc is None) == (source is None):
+            raise TypeError("Kernel takes a compiled cfunc or the source function to compile, one of the two")
+        self._cfunc, self._source = cfunc, source
+
+    @property
+    def cfunc(self):
+        if self._cfunc is None:
+            self._cfunc = cfunc(KERNEL_SIGNATURE, cache=True)(self._source)
+        return self._cfunc
 
     def __wrapper_address__(self) -> int:
         return self.cfunc.address

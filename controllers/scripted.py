@@ -14,10 +14,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import carray, cfunc, njit
+from numba import carray, njit
 
 from boomsim.errors import InputError
-from controllers.base import KERNEL_SIGNATURE, Kernel, PlantInfo, SensorReadings
+from controllers.base import Kernel, PlantInfo, SensorReadings
 
 
 class ScriptedValves:
@@ -107,12 +107,11 @@ def scripted_step(t, cursor, params, volts):
                 volts[i, c] = table[i, k, c]
 
 
-@cfunc(KERNEL_SIGNATURE, cache=True)
-def _scripted_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+def _scripted_kernel(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
     scripted_step(t, carray(state, (nst,)), carray(params, (npar,)), carray(volts, (nv // 5, 5)))
 
 
-SCRIPTED_KERNEL = Kernel(_scripted_cfunc)
+SCRIPTED_KERNEL = Kernel(source=_scripted_kernel)   # compiled when a run first uses it
 
 
 def check_volts(v, command_max, where: str) -> None:
@@ -157,9 +156,10 @@ class ConstantValves:
         pass
 
 
-@cfunc(KERNEL_SIGNATURE, cache=True)
-def _constant_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
-    carray(volts, (nv,))[:] = carray(params, (npar,))
+def _constant_kernel(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+    out, values = carray(volts, (nv,)), carray(params, (npar,))
+    for k in range(nv):              # element by element: a slice assignment compiles a shape check
+        out[k] = values[k]
 
 
-CONSTANT_KERNEL = Kernel(_constant_cfunc)
+CONSTANT_KERNEL = Kernel(source=_constant_kernel)   # compiled when a run first uses it

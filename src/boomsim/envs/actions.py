@@ -30,13 +30,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import carray, cfunc, njit
+from numba import carray, njit
 
 from boomsim.layout import Layout
 
 from controllers.arc_kernel import J_ACTIVE, J_SIZE, reference
 from controllers.valve_model import IM_SIZE, flow_to_volts, inverse_row
-from controllers.base import KERNEL_SIGNATURE, Kernel, PlantInfo, SensorReadings
+from controllers.base import Kernel, PlantInfo, SensorReadings
 from controllers.nominal import CV1, CV2, CV3, CV4, CV5, inverse_map_rows
 from controllers.task import task_blocks
 
@@ -134,13 +134,12 @@ def held_step(t, sensors, state, params, volts, tele):
             volts[i, c] = min(max(u, 0.0), cmax) if not math.isnan(u) else u
 
 
-@cfunc(KERNEL_SIGNATURE, cache=True)
-def _held_cfunc(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
+def _held_kernel(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
     held_step(t, carray(sensors, (ns,)), carray(state, (nst,)), carray(params, (npar,)),
               carray(volts, (nv // 5, 5)), carray(tele, (nt,)))
 
 
-HELD_KERNEL = Kernel(_held_cfunc)
+HELD_KERNEL = Kernel(source=_held_kernel)       # compiled when an environment first steps
 
 
 @njit(cache=True)
