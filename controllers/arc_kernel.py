@@ -405,6 +405,16 @@ def _plausible(p):
 
 
 @njit(cache=True)
+def _report_sensor_lost(te):
+    """A joint's telemetry while a reading its laws need is gone: the flag, and NaN for what is not computed
+    (the reference and the hold flag are the caller's)."""
+    for k in range(T_SIZE):
+        if k != T_Q_REF_RAD and k != T_HOLDING:
+            te[k] = np.nan
+    te[T_SENSOR_LOST] = 1.0
+
+
+@njit(cache=True)
 def controller_step(t, sensors, state, params, volts, tele):
     hp = params[:H_SIZE]
     rb = params[H_RB:H_RB + RB_SIZE]
@@ -436,12 +446,11 @@ def controller_step(t, sensors, state, params, volts, tele):
         # (they hold the load). No law or filter is fed the missing value; the ARC resumes when it is back
         pressures_lost = kind != KIND_PID and not (_plausible(p1) and _plausible(p2))
         if jp[J_ACTIVE] != 0.0 and (not angles_ok or (pressures_lost and st[S_INIT] == 0.0)):
-            for k in range(T_SIZE):
-                te[k] = np.nan
+            _report_sensor_lost(te)
             if st[S_INIT] != 0.0:
                 te[T_Q_REF_RAD] = reference(jp, st[S_Q0], t)[0]
                 te[T_MODE] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
-            te[T_HOLDING], te[T_SENSOR_LOST] = 1.0, 1.0
+            te[T_HOLDING] = 1.0
             continue
         first = st[S_INIT] == 0.0
         if first:
@@ -476,10 +485,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         te[T_HOLDING] = 1.0 if holding else 0.0
         if kind == KIND_PID or pressures_lost:
             if pressures_lost:               # the ARC's estimates are not updated meanwhile
-                for k in range(T_SIZE):
-                    if k != T_Q_REF_RAD and k != T_HOLDING:
-                        te[k] = np.nan
-                te[T_SENSOR_LOST] = 1.0
+                _report_sensor_lost(te)
             if holding:                      # in position: valves shut, the integrator kept
                 te[T_MODE] = M_FOURWAY
                 continue

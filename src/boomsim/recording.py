@@ -17,11 +17,11 @@ Entity layout (timeline `sim_time`, seconds of simulated time):
     /<joint>/valve_command       u_v1..u_v5 [V] (a four-way spool: its signed command)
     /<joint>/flow                Q1, Q2 [L/min]
     /<joint>/mode/index          one series per working mode, at the height of its index while it holds
-
-Pressures are shown in MPa and flows in L/min (VIEW_UNITS); signals.parquet keeps SI units.
     /supply/pressure, /supply/flow, /power, /energy
     /controller/<name>           controller telemetry (mode, estimates)
     /faults/active, /faults/log  each scenario fault's 0/1 and a line where it starts and ends
+
+Pressures are shown in MPa and flows in L/min (VIEW_UNITS); signals.parquet keeps SI units.
 """
 
 from __future__ import annotations
