@@ -551,13 +551,19 @@ class Episode:
         sense = (self.sensors.values, float(sens.angle_noise), float(sens.angle_resolution),
                  float(sens.pressure_noise), float(sens.pressure_resolution), alpha, self.p_transducer)
         rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
+        hyd = net.kernel_args()
+        # what `signal_row` passes to `_record_row`: the arrays the loop records from
+        self._row_args = (d.qpos, d.qvel, plant_io[6], plant_io[7], hyd[15], hyd[3], self.volts, hyd[14],
+                          rec[4], rec[5], self.tele)
         rates = (n_steps, sim.n_ctrl, n_row, sim.n_vis, int(hold), int(delay))
         # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
         force_pts = np.array(s.tip_force, dtype=float).reshape(-1, 4)
-        tip_body = m.body("payload_mount").id if len(force_pts) else 0
-        disturb = (force_pts, d.xfrc_applied[tip_body])
+        tip_body = m.body("payload_mount").id if s.kind == "arm" else 0
+        #: a tip force [N] set from outside (the FMU's input), added to the scripted one: [on, fx, fy, fz]
+        self.tip_force_input = np.zeros(4)
+        disturb = (force_pts, d.xfrc_applied[tip_body], self.tip_force_input)
         #: everything `_advance` takes after (k, k_stop, resume), in its order
-        self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, net.kernel_args(), sense,
+        self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, hyd, sense,
                       self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.cmds, self.tele,
                       rec, disturb, (plant.faults.events, plant.faults.at, plant.faults.rows, plant.faults.sf))
         self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
@@ -588,6 +594,11 @@ class Episode:
     def t(self) -> float:
         """Simulated time of the present plant step [s]."""
         return self.k * self.dt
+
+    def signal_row(self, out: np.ndarray) -> None:
+        """The plant's present state as a row of signals.parquet (`columns`) into `out`: what the loop records
+        at this step, with the commands last applied to the valves (the FMU's true-state outputs)."""
+        _record_row(out, self.t, *self._row_args)
 
     def stop(self, status: str, message: str) -> None:
         """End the run here with this status (a later `advance` does nothing)."""
@@ -866,9 +877,12 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
             counters[1] += 1
         if k >= n_steps:
             return k, _CODE_END
-        force_pts, xfrc = disturb
+        force_pts, xfrc, force_in = disturb
         if force_pts.shape[0] > 0:
             _tip_force(force_pts, t, xfrc)
+        if force_in[0] != 0.0:
+            for m in range(3):
+                xfrc[m] = force_in[1 + m] + (xfrc[m] if force_pts.shape[0] > 0 else 0.0)
         step2(mp, dp)
         k += 1
         if k >= k_stop:

@@ -1,7 +1,7 @@
 """`BoomSim-v0`: a boomsim arm scenario as a Gymnasium environment.
 
 The environment is the co-simulation of `boomsim run` (MuJoCo, the hydraulic network, the sensors, the same
-compiled loop, `cosim.Episode`) with a held action in the controller's place (`boomsim.envs.actions`). One
+compiled loop, `cosim.Episode`) with a held action in the controller's place (`boomsim.held`). One
 `step` holds the action for `action_repeat` control samples and is one call into compiled code.
 
 Observation (float64 `Box`, named slices in `env.unwrapped.obs_slices`), only what the rig's computer has:
@@ -19,7 +19,7 @@ The first 3N + 1 entries are the `SensorReadings.values` a boomsim controller re
 wrap with `gymnasium.wrappers.NormalizeObservation` (or scale yourself) for a neural network.
 
 Action: `action=` "valves" (default, [-1, 1] per cartridge), "valves01", "volts" or "flows", per active joint
-(`boomsim.envs.actions` has the exact maps). Passive joints keep their valves shut.
+(`boomsim.held` has the exact maps). Passive joints keep their valves shut.
 
 Reward per step, with `energy=` "cp" (constant-pressure supply, (p_s - p_t) Q_pump) or "ls" (load-sensing,
 (p_LS + margin - p_t) Q_valves):
@@ -60,7 +60,7 @@ import gymnasium as gym
 import numpy as np
 
 from boomsim.cosim import Simulation
-from boomsim.envs.actions import ACTION_KINDS, ACTION_WIDTH, HeldAction, action_offset, observe
+from boomsim.held import ACTION_KINDS, ACTION_WIDTH, HeldAction, action_offset, observe
 from boomsim.errors import InputError
 from boomsim.hydraulics.network import ES_LS, ES_PUMP, O_X
 from boomsim.scenario import read_toml, scenario_from_table, set_value

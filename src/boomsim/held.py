@@ -1,6 +1,6 @@
-"""The environment's side of the controller interface: a compiled kernel that applies a held action.
+"""A held action in the controller's place: a compiled kernel that applies commands set from outside.
 
-The Gymnasium environment (`boomsim.envs.arm`) drives the plant through the same compiled loop as
+The Gymnasium environment (`boomsim.envs.arm`) and the exported FMU (`boomsim.fmu_plant`) drive the plant through the same compiled loop as
 `boomsim run`, with this kernel in the controller's place. The loop pauses every `action_repeat` control
 samples, after the sensors are read (the policy's observation) and before the kernel is called; the policy's
 action is written into the kernel's state, and the kernel turns it into cartridge commands at every sample
@@ -12,7 +12,9 @@ Action kinds (per *active* joint, in the scenario's cylinder order; passive join
     "valves"    (n_active, 5) in [-1, 1]: cartridge k's command u_k = (a + 1) / 2 * command_max_k   [V]
     "valves01"  (n_active, 5) in [0, 1]:  u_k = a * command_max_k
     "volts"     (n_active, 5) in [0, command_max] V, as the controller interface writes them (bit-exact:
-                what `controllers.policy.ControllerPolicy` uses to run a boomsim controller as a policy)
+                what `controllers.policy.ControllerPolicy` uses to run a boomsim controller as a policy);
+                behind a four-way spool (valve_block = "four_way_spool") column 0 is the spool's signed
+                command in [-command_max, command_max] V of the nominal spool, the rest ignored
     "flows"     (n_active, 3) in [-1, 1], times the cylinder's largest nominal rated flow [m^3/s]:
                 q_head (into the head: > 0 through valve 2 from the supply, < 0 through valve 1 to tank),
                 q_rod  (into the rod end: > 0 through valve 4 from the supply, < 0 through valve 5 to tank),
@@ -49,6 +51,7 @@ HEADER = Layout("P_", [
     ("n", 1, "1", "number of joints"), ("kind", 1, "1", "the action kind (A_*)"),
     ("deadzone", 1, "m^3/s", "flows action: demands below this close the cartridge"),
     ("ptank", 1, "Pa", "tank pressure (nominal)"),
+    ("spool", 1, "V", "behind a four-way spool: its command_max (0: the programmable valve)"),
 ])
 globals().update(HEADER.constants())
 JOINT = Layout("B_", [
@@ -123,6 +126,10 @@ def held_step(t, sensors, state, params, volts, tele):
             elif qx < 0.0:
                 volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), -qx, p2 - p1, dz)
             continue
+        if params[P_SPOOL] > 0.0:               # a four-way spool: its signed command in column 0
+            u, smax = a[0], params[P_SPOOL]
+            volts[i, 0] = min(max(u, -smax), smax) if not math.isnan(u) else u
+            continue
         for c in range(5):
             cmax = jb[B_CMAX + c]
             if kind == A_VALVES:
@@ -170,7 +177,10 @@ class HeldAction:
     uses_task = True
 
     def __init__(self, task: dict, cylinders: tuple[str, ...], kind: str, flow_deadzone: float = 0.0,
-                 name: str = "policy"):
+                 name: str = "policy", valve_block: str = "programmable"):
+        if valve_block != "programmable" and kind != "volts":
+            raise ValueError(f"a four-way spool takes the 'volts' action only (got {kind!r})")
+        self.valve_blocks = (valve_block,)
         self.kind = ACTION_KINDS.index(kind)
         self.name = name
         self.task, self.passive = task_blocks(task, cylinders)
@@ -189,6 +199,7 @@ class HeldAction:
         p = self.kernel_params
         p[P_N], p[P_KIND], p[P_DEADZONE] = n, self.kind, self.flow_deadzone
         p[P_PTANK] = info.nominal.fluid.tank_pressure
+        p[P_SPOOL] = info.nominal.spool.command_max if info.valve_block == "four_way_spool" else 0.0
         for i, c in enumerate(info.cylinders):
             jb = p[P_SIZE + i * B_SIZE:P_SIZE + (i + 1) * B_SIZE]
             jb[B_SLOT] = self.active.index(c) if c in self.active else -1
