@@ -7,6 +7,8 @@
     boomsim report RUN_DIR [RUN_DIR ...] [--out DIR]       figures; a comparison for several runs
     boomsim sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--limit N] [--dry-run]
     boomsim sweep-report DIR                               redraw a sweep's figures from its results table
+    boomsim fmu export SCENARIO.toml [--out FILE.fmu] [--set key=value ...] [--valve-block B]
+                                                           the scenario's plant as an FMI 2.0 co-simulation FMU
 
 Exit status: 0 completed (a sweep: every run has its row, whatever its status); 1 the run diverged or was
 interrupted (its files are still written; a sweep: interrupted, the finished runs are kept);
@@ -85,6 +87,17 @@ def _parser() -> argparse.ArgumentParser:
     check.add_argument("scenario", type=Path, help="scenario file (TOML)")
     check.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                        help="override a scenario field before validation (repeatable)")
+    fmu = sub.add_parser("fmu", help="FMI co-simulation: export a scenario's plant as an FMU")
+    fmu_sub = fmu.add_subparsers(dest="fmu_command", required=True)
+    exp = fmu_sub.add_parser("export", help="the scenario's plant as an FMI 2.0 co-simulation FMU (needs the "
+                             "fmi extra); the machine that loads it needs Python with boomsim")
+    exp.add_argument("scenario", type=Path, help="scenario file (TOML) of an arm")
+    exp.add_argument("--out", type=_out_path, default=None, help="the .fmu file (default <scenario name>.fmu)")
+    exp.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario field before export (repeatable)")
+    exp.add_argument("--valve-block", default=None, choices=("programmable", "four_way_spool"),
+                     help="the valve block whose commands are the inputs (default: the scenario's "
+                          "hydraulics.valve_block, or the block its controller drives)")
     return p
 
 
@@ -339,6 +352,8 @@ def _dispatch(args) -> int:
         return _sweep(args)
     if args.command == "sweep-report":
         return _sweep_report(args.dir)
+    if args.command == "fmu":
+        return _fmu_export(args)
 
     scenario = load_scenario(args.scenario, args.overrides)
     sim = Simulation(scenario)          # builds the plant and controller: every input error surfaces here
@@ -351,6 +366,19 @@ def _dispatch(args) -> int:
         return 0
     out = _checked_out(args.out) or Path("runs") / scenario.name
     return _run_and_write(sim, out, args.quiet, not args.no_recording, args.interrupts, args.time_limit)
+
+
+def _fmu_export(args) -> int:
+    from boomsim.fmi.export import export_plant
+    from boomsim.scenario import read_toml
+
+    out = _checked_out(args.out)
+    if out is None:
+        name = read_toml(args.scenario, "scenario").get("name")
+        out = Path(f"{name if isinstance(name, str) and name.strip() else args.scenario.stem}.fmu")
+    path = export_plant(args.scenario, out, args.overrides, args.valve_block)
+    print(f"wrote {path} (FMI 2.0 co-simulation; loading it needs Python with boomsim installed)")
+    return 0
 
 
 def _run_and_write(sim, out: Path, quiet: bool, recording: bool, interrupts: _Interrupts,
