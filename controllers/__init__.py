@@ -1,8 +1,9 @@
 """boomsim's controllers: the programmable-valve ARC stack and the baselines, behind one interface.
 
 See `controllers.base` for the interface. `make(name, params, info)` builds a controller from the registry,
-from an import path "package.module:ClassName" or from a file "path/to/file.py:ClassName" (a user's own
-controller sits beside ours that way).
+from an import path "package.module:ClassName", from a file "path/to/file.py:ClassName" (a user's own
+controller sits beside ours that way) or from a co-simulation FMU "fmu:path/to/controller.fmu"
+(`controllers.fmu`).
 """
 
 from __future__ import annotations
@@ -124,6 +125,9 @@ USER_MODULES: dict[str, str] = {}
 def _resolve(name: str) -> type:
     if name in REGISTRY:
         return REGISTRY[name]
+    if name.startswith("fmu:"):                 # a co-simulation FMU (controllers.fmu)
+        from controllers.fmu import fmu_controller_class
+        return fmu_controller_class(name[len("fmu:"):])
     module, sep, attr = name.rpartition(":")
     if not sep or not module.strip() or not attr.strip():
         raise InputError("control.controller",

@@ -355,13 +355,14 @@ def scenario_from_table(raw: dict, source: Path) -> Scenario:
     if controller not in REGISTRY and ":" not in controller:
         raise InputError("control.controller",
                          f"got {controller!r}; allowed: one of {', '.join(sorted(REGISTRY))} or 'module:Class'")
-    ctrl_params = control.pop(controller, {}) if isinstance(control.get(controller, {}), dict) else None
+    table = "fmu" if controller.startswith("fmu:") else controller     # an FMU's settings: [control.fmu]
+    ctrl_params = control.pop(table, {}) if isinstance(control.get(table, {}), dict) else None
     if ctrl_params is None:
-        raise InputError(f"control.{controller}", "expected a table of the controller's parameters")
+        raise InputError(f"control.{table}", "expected a table of the controller's parameters")
     for key in control:      # tables of the other registered controllers may stay in the file, unused
-        if key not in REGISTRY:
+        if key not in REGISTRY and key != "fmu":
             raise InputError(f"control.{key}", f"unknown field; allowed: controller, and [control.<name>] tables "
-                             f"of {', '.join(sorted(REGISTRY))}")
+                             f"of {', '.join(sorted(REGISTRY))} or fmu")
     task = _table(raw, "task", "")
     common = dict(name=name, description=description, kind=kind, source=source, run=run, sensors=sensors,
                   controller=controller, controller_params=ctrl_params, task=dict(task))
