@@ -30,12 +30,16 @@ import math
 import signal
 import threading
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
 import numpy as np
 from numba import njit
+from numba.core import types as nb_types
+from numba.core.errors import NumbaExperimentalFeatureWarning
+from numba.experimental import structref
 
 import controllers
 from boomsim.errors import ControllerExit, HardStop, InputError, describe
@@ -581,6 +585,8 @@ class Episode:
             sink.start(columns)
         self.k, self.resume = 0, False
         self.k_stop = min(chunk, n_steps)                # fixed boundaries, also for a Python controller
+        # back in Python at every sample (a Python controller, a held action): the arguments packed once
+        self._packed = _pack_loop_args(self._args) if (hold or not compiled) else None
         self.wall0 = time.perf_counter()
 
     #: True while a Python controller's step() runs: where boomsim's handlers may raise HardStop
@@ -612,7 +618,10 @@ class Episode:
         sim, ctrl, dt = self.sim, self.sim.controller, self.dt
         counters = self.counters
         while self.status is None:
-            self.k, code = _advance(self.k, self.k_stop, self.resume, *self._args)
+            if self._packed is None:
+                self.k, code = _advance(self.k, self.k_stop, self.resume, *self._args)
+            else:
+                self.k, code = _advance_packed(self.k, self.k_stop, self.resume, self._packed)
             self.resume = False
             k = self.k
             if sim.stop_requested is not None and sim.stop_requested():
@@ -887,6 +896,37 @@ def _advance(k, k_stop, resume, step1, step2, mp, dp, dt, rates, plant_io, hyd, 
         k += 1
         if k >= k_stop:
             return k, _CODE_CHUNK
+
+
+# the loop takes MuJoCo's step functions and the controller kernel as first-class functions (`boomsim.mjc`),
+# deliberately; numba says at each compile that the feature is experimental (its message starts with
+# terminal colour codes), which is not for the user
+warnings.filterwarnings("ignore", message=".*First-class function type feature is experimental",
+                        category=NumbaExperimentalFeatureWarning)
+
+
+@structref.register
+class _LoopArgsType(nb_types.StructRef):
+    pass
+
+
+class _LoopArgs(structref.StructRefProxy):
+    """`_advance`'s arguments after (k, k_stop, resume), unboxed once: a run that returns to Python at every
+    sample (a Python controller, the environment, the FMU) would otherwise pay numba's unboxing of some 50
+    arrays at each return (26 us of a 1 kHz sample, measured; 3.6 us through this)."""
+
+
+structref.define_proxy(_LoopArgs, _LoopArgsType, ["args"])
+
+
+@njit(cache=True)
+def _pack_loop_args(args):
+    return _LoopArgs(args)
+
+
+@njit(cache=True)
+def _advance_packed(k, k_stop, resume, packed):
+    return _advance(k, k_stop, resume, *packed.args)
 
 
 def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:
