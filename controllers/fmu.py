@@ -32,6 +32,7 @@ import numpy as np
 
 from boomsim.errors import InputError
 from controllers.base import PlantInfo, SensorReadings
+from controllers.fmi_names import parse_command, reference_variables, sensor_variables
 from controllers.task import TASK_FIELDS, task_blocks
 
 _CLASSES: dict[tuple, type] = {}
@@ -80,7 +81,6 @@ def _make_class(path: Path, key: tuple) -> type:
                          "integrate an FMU's equations itself)")
     variables = {v.name: v for v in md.modelVariables}
     commands = {}
-    from boomsim.fmi.interface import parse_command
     for v in md.modelVariables:
         if v.causality == "output" and parse_command(v.name) is not None:
             if v.type != "Real":
@@ -105,7 +105,7 @@ def _make_class(path: Path, key: tuple) -> type:
     return FmuController
 
 
-class _Log:
+class FmuLog:
     """The FMU's log messages (the last few: an error's own words for the run's message)."""
 
     def __init__(self, fmpy):
@@ -220,7 +220,7 @@ class _FmuController:
         else:
             folder = tempfile.mkdtemp(prefix="boomsim_fmu_ctrl_")
             atexit.register(shutil.rmtree, folder, True)
-            self.log = _Log(fmpy)
+            self.log = FmuLog(fmpy)
             md = self.model
             fmu = fmpy.fmi2.FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(str(self.path), unzipdir=folder),
                                       modelIdentifier=md.coSimulation.modelIdentifier, instanceName="controller")
@@ -272,13 +272,15 @@ class _FmuController:
             return fn(*args, **kwargs)
         except Exception as exc:
             why = self.log.last() if hasattr(self, "log") else ""
+            # an FMU that failed is not called again, not even to free it: after a Python exception a
+            # pythonfmu (0.7) FMU has released its objects already and would release them again
+            _INSTANCES.pop(self.key, None)
+            self.instance = None
             raise RuntimeError(f"{self.path.name}: {what} failed ({exc})" + (f": {why}" if why else "")) from None
 
 
 
 def _offered(cylinders, active) -> set[str]:
-    from boomsim.fmi.interface import reference_variables, sensor_variables
-
     return {n for n, *_ in sensor_variables(cylinders)} | {n for n, *_ in reference_variables(active)}
 
 

@@ -24,6 +24,7 @@ from boomsim.fmi.export import export_plant  # noqa: E402
 from boomsim.output import read_signals  # noqa: E402
 from boomsim.scenario import load_scenario  # noqa: E402
 from controllers.base import SensorReadings  # noqa: E402
+from controllers.fmu import FmuLog  # noqa: E402
 
 from conftest import ROOT, SCENARIOS, assert_input_error  # noqa: E402
 
@@ -35,15 +36,17 @@ PID_NO_HOLD = ['control.controller="pid"', "control.pid.modes.hold_band=0.0"]
 class Plant:
     """The exported plant driven through FMPy's FMU2Slave, as any FMI master drives it."""
 
-    def __init__(self, path: Path, name: str = "plant", start_values: dict | None = None):
+    def __init__(self, path: Path, name: str = "plant", start_values: dict | None = None,
+                 stop_time: float | None = None):
         md = fmpy.read_model_description(str(path), validate=True)
         self.md = md
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.dt = md.defaultExperiment.stepSize and float(md.defaultExperiment.stepSize)
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(str(path)),
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate()
-        self.start(start_values)
+        self.log = FmuLog(fmpy)
+        self.fmu.instantiate(callbacks=self.log.callbacks, loggingOn=True)
+        self.start(start_values, stop_time)
 
     def start(self, start_values=None, stop_time=None):
         self.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
@@ -216,23 +219,27 @@ def test_tip_force_input_acts_on_the_payload(paper_fmu):
     assert p1 > p0 + 3e5
 
 
-def test_step_size_and_the_end_of_the_run_are_enforced(paper_fmu):
-    plant = Plant(paper_fmu, start_values=None)
-    with pytest.raises(Exception, match="status [34]"):
+def test_step_size_the_end_of_the_run_and_bad_parameters_are_fmi_errors(paper_fmu):
+    """Each refused with the reason in the FMU's log, and the instance stays sound to terminate and free
+    (an exception out of a pythonfmu slave would corrupt the host's memory)."""
+    plant = Plant(paper_fmu)
+    with pytest.raises(Exception, match="fmi2DoStep failed"):
         plant.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=1.5e-3)
+    assert "whole number of control periods" in plant.log.last()
+    plant.step(0.0, {})                          # a step of the right size still goes
     plant.close()
-    short = Plant.__new__(Plant)
-    md = fmpy.read_model_description(str(paper_fmu))
-    short.md, short.vr, short.dt = md, {v.name: v.valueReference for v in md.modelVariables}, 1e-3
-    short.fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(str(paper_fmu)),
-                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName="short")
-    short.fmu.instantiate()
-    short.start(stop_time=0.01)                  # the experiment's stop time is the run's duration
+    short = Plant(paper_fmu, "short", stop_time=0.01)       # the experiment's stop time is the run's duration
     short.fmu.doStep(currentCommunicationPoint=0.0, communicationStepSize=0.01)      # ten samples at once
     assert short.get(["signals.boom.q_rad"])[0] == pytest.approx(-0.3, abs=1e-3)
-    with pytest.raises(Exception, match="status [34]"):
+    with pytest.raises(Exception, match="fmi2DoStep failed"):
         short.fmu.doStep(currentCommunicationPoint=0.01, communicationStepSize=1e-3)
+    assert "past the end of the run" in short.log.last()
     short.close()
+    bad = Plant(paper_fmu, "bad", start_values={"plant.payload": 500.0})
+    with pytest.raises(Exception, match="fmi2DoStep failed"):
+        bad.step(0.0, {})
+    assert "plant.payload" in bad.log.last() and "[0, 200] kg" in bad.log.last()
+    bad.close()
 
 
 @pytest.mark.slow

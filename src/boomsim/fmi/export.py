@@ -45,8 +45,9 @@ def plant_spec(path: Path, overrides=(), valve_block: str | None = None) -> tupl
     pack; every check a run makes is made here (InputError)."""
     import controllers
     from boomsim.cosim import Simulation, valve_block_for
-    from boomsim.fmi.interface import command_variables, plant_parameters, sensor_variables, signal_variables
+    from boomsim.fmi.interface import plant_parameters, signal_variables
     from boomsim.held import HeldAction
+    from controllers.fmi_names import command_variables, sensor_variables
     from boomsim.scenario import VALVE_BLOCKS, apply_override, read_toml, scenario_from_table
 
     raw = read_toml(path, "scenario")

@@ -1,4 +1,5 @@
-"""The names, units and descriptions of boomsim's FMI variables (the package doc lists them).
+"""The names, units and descriptions of boomsim's FMI variables (the package doc lists them): the plant's
+own here, those a controller sees in `controllers.fmi_names`.
 
 Units are the `param()` declarations' and the signal columns' own (`m^3/s` written `m3/s`, as Modelica and
 the FMI examples write units); each one an FMU uses is declared in its modelDescription.xml's
@@ -8,9 +9,7 @@ UnitDefinitions with its SI base-unit exponents.
 from __future__ import annotations
 
 import dataclasses
-import re
 
-from boomsim.cosim import CYLINDER_SIGNALS, SUPPLY_SIGNALS
 
 #: SI base-unit exponents (kg, m, s, A, rad) of every unit an FMU of boomsim's declares
 BASE_UNITS: dict[str, dict[str, int]] = {
@@ -40,36 +39,11 @@ def column_unit(column: str) -> str | None:
     return None                     # openings (x_v1 ...): fractions
 
 
-def sensor_variables(cylinders) -> list[tuple[str, str, str]]:
-    """(name, unit, description) of what the rig's computer reads, in the SensorReadings order."""
-    out = [(f"sensors.{c}.q_rad", "rad", f"{c} encoder angle, with the scenario's sensor model") for c in cylinders]
-    out += [(f"sensors.{c}.p_head_Pa", "Pa", f"{c} head pressure transducer, absolute") for c in cylinders]
-    out += [(f"sensors.{c}.p_rod_Pa", "Pa", f"{c} rod-end pressure transducer, absolute") for c in cylinders]
-    return out + [("sensors.supply.p_Pa", "Pa", "supply pressure transducer, absolute")]
-
-
-def command_variables(active, valve_block: str) -> list[tuple[str, str, str]]:
-    """(name, unit, description) of the valve commands of the active joints (row-major, as the plant's
-    (N, 5) command array: five cartridges, or a spool's signed command)."""
-    if valve_block == "four_way_spool":
-        return [(f"{c}.u_spool_V", "V", f"{c} four-way spool command, signed (> 0: P->A, B->T)") for c in active]
-    names = ("head -> tank", "supply -> head", "head <-> rod", "supply -> rod", "rod -> tank")
-    return [(f"{c}.u_v{k + 1}_V", "V", f"{c} cartridge {k + 1} ({names[k]}) command") for c in active for k in range(5)]
-
-
-def reference_variables(active) -> list[tuple[str, str, str]]:
-    """(name, unit, description) of the reference a controller FMU may take, per active joint."""
-    out = []
-    for c in active:
-        out += [(f"reference.{c}.q_rad", "rad", f"{c} reference angle (the scenario's [task])"),
-                (f"reference.{c}.qd_rad_s", "rad/s", f"{c} reference rate"),
-                (f"reference.{c}.qdd_rad_s2", "rad/s2", f"{c} reference acceleration")]
-    return out
-
-
 def signal_variables(cylinders) -> list[tuple[str, str | None, str, int]]:
     """(name, unit, description, column index in a signal row) of the plant's true state and energy ledger:
     the signals.parquet columns but time and the commands (those are the FMU's inputs)."""
+    from boomsim.cosim import CYLINDER_SIGNALS, SUPPLY_SIGNALS
+
     out, k = [], 1
     for c in cylinders:
         for s, doc in CYLINDER_SIGNALS:
@@ -114,14 +88,3 @@ def plant_parameters(scenario) -> list[dict]:
                         start=value_of(scenario), min=meta.get("lo"), max=meta.get("hi"),
                         integer=f.type in (int, "int")))
     return out
-
-
-_COMMAND = re.compile(r"^(?P<joint>[A-Za-z_]\w*)\.u_(?:v(?P<valve>[1-5])|(?P<spool>spool))_V$")
-
-
-def parse_command(name: str):
-    """(joint, valve column 0-4 or "spool") of a command variable's name, or None."""
-    m = _COMMAND.match(name)
-    if m is None:
-        return None
-    return m["joint"], "spool" if m["spool"] else int(m["valve"]) - 1

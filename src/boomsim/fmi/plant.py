@@ -13,6 +13,11 @@ main physical quantities, by their dotted keys) are applied when initialization 
 experiment's stop time if one is set, else the scenario's `run.duration`. fmi2Reset starts it again from
 the scenario's initial state (pythonfmu builds a new instance).
 
+No exception leaves an FMI call: pythonfmu (0.7) releases the instance's Python objects when one does and
+again when the instance is freed, which corrupts the host's memory. An error is logged (fmi2Error) and
+the step fails (doStep returns false: fmi2Discard); an error before the first step (a parameter out of
+its range, an experiment that does not start at 0) is logged when it happens and fails every step.
+
 Everything the slave needs is in its resources folder: `boomsim_fmu.json` (the scenario's table and the
 variable list, written by `boomsim.fmi.export`) and `model/` (the arm's URDF and hydraulics file).
 """
@@ -25,6 +30,7 @@ from xml.etree.ElementTree import Element, SubElement
 
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real
+from pythonfmu.enums import Fmi2Status
 from pythonfmu.default_experiment import DefaultExperiment
 
 from boomsim.fmi.interface import BASE_UNITS
@@ -73,6 +79,13 @@ class PlantSlave(Fmi2Slave):
                       p["unit"], p["min"], p["max"])
         self._stop_time = None
         self.episode = None
+        self._failed = ""                          # why the plant cannot step (module doc)
+        self._n_in = len(spec["inputs"])          # value references: inputs, outputs, then parameters
+        self._n_y = len(self._y)
+        self._ns = len(spec["sensors"])
+        self._sensors = self._y[:self._ns]         # after initialization: the episode's readings themselves
+        self._dest = [(self._u, i) for i in range(self._n_in)]    # where each input is written
+        self._stale = False                        # the signals outputs wait for the next read
 
     def _add(self, var, unit, lo=None, hi=None) -> None:
         self.register_variable(var, nested=False)
@@ -115,13 +128,61 @@ class PlantSlave(Fmi2Slave):
             SubElement(initial, "Unknown", index=unknown.get("index"))
         return root
 
+    # fast paths of pythonfmu's per-variable getters and setters for the inputs and outputs (a master calls
+    # these at every step); parameters and anything unexpected go through pythonfmu's own checks
+    def set_real(self, vrs, values):
+        n, u, dest = self._n_in, self._u, self._dest
+        if all(vr < n for vr in vrs):
+            for vr, v in zip(vrs, values):
+                u[vr] = v
+                a, i = dest[vr]
+                a[i] = v
+        else:
+            try:
+                super().set_real(vrs, values)
+            except Exception as exc:               # not a Real: the master's error, logged (module doc)
+                self.log(f"setReal: {exc}", Fmi2Status.error)
+
+    def get_real(self, vrs):
+        n, ns, ny = self._n_in, self._ns, self._n_y
+        out = []
+        for vr in vrs:
+            j = vr - n
+            if j < 0:
+                out.append(self._u[vr])
+            elif j < ns:
+                out.append(self._sensors[j])
+            elif j < ny:
+                if self._stale:
+                    self._signals()
+                out.append(self._y[j])
+            else:
+                try:
+                    return super().get_real(vrs)
+                except Exception as exc:           # not a Real: the master's error, logged (module doc)
+                    self.log(f"getReal: {exc}", Fmi2Status.error)
+                    return [float("nan")] * len(vrs)
+        return out
+
     # ------------------------------------------------------------------------------------------- running
+    def _fail(self, why: str) -> bool:
+        self._failed = self._failed or why
+        self.log(why, Fmi2Status.error)
+        return False
+
     def setup_experiment(self, start_time, stop_time, tolerance):
         if start_time is not None and start_time != 0.0:
-            raise ValueError(f"the experiment starts at t = {start_time:g} s; a scenario starts at 0")
+            self._fail(f"the experiment starts at t = {start_time:g} s; a scenario starts at 0")
         self._stop_time = stop_time
 
     def exit_initialization_mode(self):
+        try:
+            self._initialize()
+        except Exception as exc:                   # an InputError names the field: its own line
+            from boomsim.errors import describe
+            self._fail(f"the plant cannot be built: {describe(exc)}")
+
+    def _initialize(self):
         from boomsim.cosim import Simulation
         from boomsim.held import ACTION_WIDTH, HeldAction, action_offset
         from boomsim.scenario import scenario_from_table, set_value
@@ -138,49 +199,60 @@ class PlantSlave(Fmi2Slave):
         held = HeldAction(scenario.task, cylinders, "volts", valve_block=spec["valve_block"])
         self.sim = Simulation(scenario, controller=held)
         ep = self.episode = self.sim.start(keep=False, hold=1)
-        na = len(held.active)
+        # each input straight into where the loop reads it: the held action's command slots (row-major,
+        # ACTION_WIDTH per active joint; a spool's command in the first), then the tip force
         off = action_offset(len(cylinders))
-        self._action = held.kernel_state[off:off + ACTION_WIDTH * na].reshape(na, ACTION_WIDTH)
-        self._width = 1 if spec["valve_block"] == "four_way_spool" else 5
-        self._n_cmd = na * self._width
-        self._force = ep.tip_force_input
-        self._force[0] = 1.0                       # the tip force inputs act (0 N until set)
+        width = 1 if spec["valve_block"] == "four_way_spool" else 5
+        force = ep.tip_force_input
+        force[0] = 1.0                             # the tip force inputs act (0 N until set)
+        n_cmd = len(held.active) * width
+        self._dest = [(held.kernel_state, off + ACTION_WIDTH * (i // width) + i % width) for i in range(n_cmd)]
+        self._dest += [(force, 1 + a) for a in range(3)]
+        for i, (a, at) in enumerate(self._dest):
+            a[at] = self._u[i]                     # values set before initialization ended
         self._row = np.zeros(len(ep.columns))
         self._cols = np.array([k for *_, k in spec["signals"]], dtype=np.int64)
-        self._ns = len(spec["sensors"])
         self._dt = self.sim.n_ctrl * scenario.run.dt
         ep.advance()                                # to the first sample: the sensors are read
-        self._observe()
+        self._sensors = ep.sensors.values
+        self._stale = True
 
-    def _observe(self) -> None:
-        ep = self.episode
-        ep.signal_row(self._row)
-        self._y[:self._ns] = ep.sensors.values
+    def _signals(self) -> None:
+        self.episode.signal_row(self._row)
         self._y[self._ns:] = self._row[self._cols]
+        self._stale = False
 
     def do_step(self, current_time, step_size):
         ep = self.episode
-        if ep is None:
-            raise RuntimeError("doStep before initialization ended")
+        if self._failed or ep is None:
+            return self._fail(self._failed or "doStep before initialization ended")
         if abs(current_time - ep.t) > 1e-9 * max(1.0, ep.t):
-            raise ValueError(f"doStep from t = {current_time:.9g} s, but the plant is at t = {ep.t:.9g} s")
+            self.log(f"doStep from t = {current_time:.9g} s, but the plant is at t = {ep.t:.9g} s", Fmi2Status.error)
+            return False
         samples = step_size / self._dt
         m = round(samples)
         if m < 1 or abs(samples - m) > 1e-6:
-            raise ValueError(f"communication step {step_size:g} s; allowed: a whole number of control periods "
-                             f"({self._dt:g} s, the scenario's run.control_rate)")
-        u = self._u
-        self._action[:, :self._width] = u[:self._n_cmd].reshape(-1, self._width)
-        self._force[1:] = u[self._n_cmd:self._n_cmd + 3]
-        for _ in range(m):
-            if ep.status is not None or not ep.advance():
-                if ep.status == "completed":
-                    raise RuntimeError(f"doStep past the end of the run, t = {ep.t:g} s (the experiment's stop "
-                                       "time, or the scenario's run.duration)")
-                raise RuntimeError(f"the plant {ep.status}: {ep.message}")
-        self._observe()
+            self.log(f"communication step {step_size:g} s; allowed: a whole number of control periods "
+                     f"({self._dt:g} s, the scenario's run.control_rate)", Fmi2Status.error)
+            return False
+        try:
+            for _ in range(m):
+                if ep.status is not None or not ep.advance():
+                    self._stale = True
+                    if ep.status == "completed":
+                        self.log(f"doStep past the end of the run, t = {ep.t:g} s (the experiment's stop time, "
+                                 "or the scenario's run.duration)", Fmi2Status.error)
+                        return False
+                    return self._fail(f"the plant {ep.status}: {ep.message}")
+        except Exception as exc:
+            from boomsim.errors import describe
+            return self._fail(f"the plant failed at t = {ep.t:g} s: {describe(exc)}")
+        self._stale = True
         return True
 
     def terminate(self):
-        if self.episode is not None and self.episode.status is None:
-            self.episode.finish("interrupted", "the FMU was terminated")
+        try:
+            if self.episode is not None and self.episode.status is None:
+                self.episode.finish("interrupted", "the FMU was terminated")
+        except Exception as exc:
+            self.log(f"terminate: {exc}", Fmi2Status.warning)
