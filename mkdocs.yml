@@ -23,6 +23,7 @@ nav:
   - Controllers: controllers.md
   - Sweeps and Dask: sweeps.md
   - Gymnasium: gymnasium.md
+  - FMI co-simulation: fmi.md
   - Recordings: recordings.md
   - Output files: output.md
   - The plant: plant.md
