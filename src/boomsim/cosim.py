@@ -36,7 +36,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
-from numba import njit
+from numba import njit, typeof
 from numba.core import types as nb_types
 from numba.core.errors import NumbaExperimentalFeatureWarning
 from numba.experimental import structref
@@ -585,8 +585,12 @@ class Episode:
             sink.start(columns)
         self.k, self.resume = 0, False
         self.k_stop = min(chunk, n_steps)                # fixed boundaries, also for a Python controller
-        # back in Python at every sample (a Python controller, a held action): the arguments packed once
-        self._packed = _pack_loop_args(self._args) if (hold or not compiled) else None
+        # back in Python at every sample (a Python controller, a held action): the arguments packed once, the
+        # loop that takes them compiled (or loaded) now, before the run's wall time starts
+        self._packed = None
+        if hold or not compiled:
+            self._packed = _pack_loop_args(self._args)
+            _advance_packed.compile((nb_types.int64, nb_types.int64, nb_types.boolean, typeof(self._packed)))
         self.wall0 = time.perf_counter()
 
     #: True while a Python controller's step() runs: where boomsim's handlers may raise HardStop
