@@ -367,3 +367,23 @@ def test_fmu_parameters_from_the_scenario_reach_the_fmu(pid_fmu, tmp_path, capsy
                  "control.fmu.parameters={kp=0.0, ki=0.0}"]) == 0
     ff = json.loads((out / "summary.json").read_text())["joints"]["boom"]["max_abs_error_rad"]
     assert ff > 0.1
+
+
+@pytest.mark.slow
+def test_a_plain_fmpy_script_exits_cleanly(paper_fmu, tmp_path):
+    """The FMU in a process of its own that imports only FMPy: instantiated, run, freed, the process exits
+    0. Freeing an instance's plant after pythonfmu ran it aborted such a process at exit in about half of
+    the runs (heap corruption found at exit); three runs catch that nearly always."""
+    import subprocess
+    import sys
+
+    script = tmp_path / "plain.py"
+    script.write_text(textwrap.dedent(f"""
+        import fmpy
+        r = fmpy.simulate_fmu({str(paper_fmu)!r}, stop_time=0.2, step_size=1e-3, output_interval=1e-3,
+                              output=["sensors.boom.q_rad"])
+        print(len(r))
+    """))
+    for _ in range(3):
+        out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+        assert out.returncode == 0 and out.stdout.strip() == "201", (out.returncode, out.stderr[-500:])

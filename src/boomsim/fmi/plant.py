@@ -45,6 +45,12 @@ def keep_alive(namespace: dict) -> None:
     _KEPT.append(namespace)
 
 
+#: every plant an FMU instance built, kept for the life of the process: freeing one (its MuJoCo model and
+#: data, its network) after pythonfmu has run it made FMPy's host abort at exit in up to 5 of 8 runs
+#: ("corrupted double-linked list"), never when kept (measured). Its run's buffers are freed at terminate
+_PLANTS: list = []
+
+
 class PlantSlave(Fmi2Slave):
     """The FMU's model class (module doc); the exported script subclasses it under the FMU's model name."""
 
@@ -198,6 +204,7 @@ class PlantSlave(Fmi2Slave):
         cylinders = scenario.cylinder_names
         held = HeldAction(scenario.task, cylinders, "volts", valve_block=spec["valve_block"])
         self.sim = Simulation(scenario, controller=held)
+        _PLANTS.append(self.sim)
         ep = self.episode = self.sim.start(keep=False, hold=1)
         # each input straight into where the loop reads it: the held action's command slots (row-major,
         # ACTION_WIDTH per active joint; a spool's command in the first), then the tip force
@@ -256,3 +263,14 @@ class PlantSlave(Fmi2Slave):
                 self.episode.finish("interrupted", "the FMU was terminated")
         except Exception as exc:
             self.log(f"terminate: {exc}", Fmi2Status.warning)
+        self._release()
+
+    def _release(self) -> None:
+        """Free the run's buffers; the plant stays (`_PLANTS`)."""
+        if self.episode is not None:
+            if self._stale:
+                self._signals()
+            self._y[:self._ns] = self.episode.sensors.values      # the last outputs stay readable
+            self._sensors = self._y[:self._ns]
+            self._dest = [(self._u, i) for i in range(self._n_in)]
+            self.sim.episode = self.episode = None
