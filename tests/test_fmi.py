@@ -387,3 +387,39 @@ def test_a_plain_fmpy_script_exits_cleanly(paper_fmu, tmp_path):
     for _ in range(3):
         out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
         assert out.returncode == 0 and out.stdout.strip() == "201", (out.returncode, out.stderr[-500:])
+
+
+@pytest.mark.slow
+def test_an_fmu_controller_in_a_sweep_worker_scores_as_the_builtin_pid_on_every_plant(pid_fmu, tmp_path, capsys):
+    """One worker process runs the FMU for several plants in turn (fmi2Reset between runs, the warm-up's
+    instance reused): each row equals the built-in pid's on the same plant."""
+    import pyarrow.parquet as pq
+
+    sweep = tmp_path / "fmu_sweep.toml"
+    sweep.write_text(f'name = "fmu_sweep"\nscenario = "{PAPER}"\ncontrollers = ["fmu:{pid_fmu}", "pid"]\n'
+                     '[set]\n"run.duration" = 2.0\n"control.pid.modes.hold_band" = 0.0\n'
+                     '[axes.payload]\nkey = "plant.payload"\nvalues = [0.0, 22.68, 45.36]\n')
+    assert main(["sweep", str(sweep), "--out", str(tmp_path / "out"), "--workers", "1", "--quiet"]) == 0
+    rows = pq.read_table(tmp_path / "out" / "results.parquet").to_pylist()
+    assert len(rows) == 6 and all(r["status"] == "completed" for r in rows)
+    by = {(r["controller"] == "pid", r["plant.payload"]): r for r in rows}
+    for payload in (0.0, 22.68, 45.36):
+        a, b = by[(False, payload)], by[(True, payload)]
+        assert a["energy.supply_cp_J"] == b["energy.supply_cp_J"]
+        assert a["joints.boom.max_abs_error_rad"] == b["joints.boom.max_abs_error_rad"]
+    assert len({by[(True, p)]["energy.supply_ls_J"] for p in (0.0, 22.68, 45.36)}) == 3    # the plants differ
+
+
+@pytest.mark.slow
+def test_three_joints_export_takes_fifteen_cartridge_commands(tmp_path):
+    path = export_plant(SCENARIOS / "three_joints_shared_supply.toml", tmp_path / "three.fmu")
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    assert inputs[:15] == [f"{j}.u_v{k}_V" for j in ("swing", "boom", "stick") for k in range(1, 6)]
+    plant = Plant(path)
+    q0 = plant.get(["signals.stick.q_rad"])[0]
+    for k in range(300):                          # the stick's supply -> head and rod -> tank open
+        plant.step(k * 1e-3, {"stick.u_v2_V": 8.0, "stick.u_v5_V": 8.0})
+    assert abs(plant.get(["signals.stick.q_rad"])[0] - q0) > 0.02
+    plant.close()
