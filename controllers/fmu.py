@@ -79,6 +79,10 @@ def _make_class(path: Path, key: tuple) -> type:
     if md.coSimulation is None:
         raise InputError(where, f"{path.name} is a model-exchange FMU; boomsim runs co-simulation FMUs (it does not "
                          "integrate an FMU's equations itself)")
+    platforms = fmpy.supported_platforms(str(path))
+    if fmpy.platform not in platforms:
+        raise InputError(where, f"{path.name} has no binary for this machine ({fmpy.platform}); it has: "
+                         f"{', '.join(platforms) or 'none'}")
     variables = {v.name: v for v in md.modelVariables}
     commands = {}
     for v in md.modelVariables:

@@ -351,6 +351,12 @@ def test_bad_fmu_input_exits_2_naming_what_is_wrong(tmp_path, capsys, pid_fmu):
                 data = re.sub(rb"<CoSimulation[^>]*>", b'<ModelExchange modelIdentifier="BoomPid"/>', data)
             dst.writestr(item, data)
     assert "model-exchange" in check(str(me), "control.controller")
+    other = tmp_path / "win.fmu"                  # the same FMU with the Windows binary only
+    with zipfile.ZipFile(pid_fmu) as src, zipfile.ZipFile(other, "w") as dst:
+        for item in src.infolist():
+            if not item.filename.startswith("binaries/linux64/"):
+                dst.writestr(item, src.read(item.filename))
+    assert "no binary for this machine" in check(str(other), "control.controller")
     wrong = _fmu_from(tmp_path, _FAILING.format(name="Wrong", input="sensors.elbow.q_rad"), "Wrong")
     assert "sensors.elbow.q_rad" in check(str(wrong), "control.controller")
     assert "stick.u_spool_V" in check(str(pid_fmu), "control.controller", 'task.passive=["swing"]')
