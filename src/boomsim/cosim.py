@@ -587,10 +587,7 @@ class Episode:
         self.k_stop = min(chunk, n_steps)                # fixed boundaries, also for a Python controller
         # back in Python at every sample (a Python controller, a held action): the arguments packed once, the
         # loop that takes them compiled (or loaded) now, before the run's wall time starts
-        self._packed = None
-        if hold or not compiled:
-            self._packed = _pack_loop_args(self._args)
-            _advance_packed.compile((nb_types.int64, nb_types.int64, nb_types.boolean, typeof(self._packed)))
+        self._packed = packed_loop_args(self) if (hold or not compiled) else None
         self.wall0 = time.perf_counter()
 
     #: True while a Python controller's step() runs: where boomsim's handlers may raise HardStop
@@ -931,6 +928,14 @@ def _pack_loop_args(args):
 @njit(cache=True)
 def _advance_packed(k, k_stop, resume, packed):
     return _advance(k, k_stop, resume, *packed.args)
+
+
+def packed_loop_args(episode: "Episode") -> _LoopArgs:
+    """The episode's loop arguments packed, and the loop that takes them compiled (or loaded from the cache):
+    what a sweep worker's warm-up calls on its first run, whatever that run's controller."""
+    packed = _pack_loop_args(episode._args)
+    _advance_packed.compile((nb_types.int64, nb_types.int64, nb_types.boolean, typeof(packed)))
+    return packed
 
 
 def energy_terms(net: HydraulicNetwork, stored0: float) -> dict[str, float]:

@@ -688,12 +688,12 @@ def _warm_up(raw: dict, source: Path) -> float:
 
     r = _cut_to_steps(raw, 20, "warm-up")
     try:
-        s = scenario_from_table(r, source)
-        Simulation(s).run()
-        # and the loop a Python controller's run takes (its arguments packed: cosim._advance_packed), so that
-        # a later run of this worker does not compile it inside its wall-time limit
-        from boomsim.held import HeldAction
-        Simulation(s, controller=HeldAction(s.task, s.cylinder_names, "volts")).start(keep=False, hold=1)
+        sim = Simulation(scenario_from_table(r, source))
+        sim.run()
+        # and the loop a Python controller's run takes (its arguments packed), so that a later run of this
+        # worker does not compile it inside its wall-time limit
+        from boomsim.cosim import packed_loop_args
+        packed_loop_args(sim.episode)
     except Exception:        # the run itself reports its own failure; warming up must not hide it
         pass
     return time.perf_counter() - t0
