@@ -1,11 +1,11 @@
 """A held action in the controller's place: a compiled kernel that applies commands set from outside.
 
-The Gymnasium environment (`boomsim.envs.arm`) and the exported FMU (`boomsim.fmu_plant`) drive the plant through the same compiled loop as
-`boomsim run`, with this kernel in the controller's place. The loop pauses every `action_repeat` control
-samples, after the sensors are read (the policy's observation) and before the kernel is called; the policy's
-action is written into the kernel's state, and the kernel turns it into cartridge commands at every sample
-until the next pause. So one env step is one call into compiled code, and the plant cannot tell a policy
-from a controller.
+The Gymnasium environment (`boomsim.envs.arm`) and the exported FMU (`boomsim.fmi.plant`) drive the plant
+through the same compiled loop as `boomsim run`, with this kernel in the controller's place. The loop
+pauses every `action_repeat` control samples, after the sensors are read (the policy's observation) and
+before the kernel is called; the policy's action is written into the kernel's state, and the kernel turns
+it into cartridge commands at every sample until the next pause. So one env step is one call into compiled
+code, and the plant cannot tell a policy from a controller.
 
 Action kinds (per *active* joint, in the scenario's cylinder order; passive joints keep every valve shut):
 
