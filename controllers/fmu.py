@@ -165,6 +165,7 @@ class _FmuController:
         self.blocks, passive = task_blocks(task, info.cylinders)
         self.active = tuple(c for c in info.cylinders if c not in passive)
         self.rows = {c: i for i, c in enumerate(info.cylinders)}
+        self.active_rows = [self.rows[c] for c in self.active]
         offered = _offered(info.cylinders, self.active)
         wrong = [v.name for v in self.variables.values() if v.causality == "input" and v.name not in offered]
         if wrong:
@@ -247,10 +248,9 @@ class _FmuController:
         fmu = self.instance
         if self._q0 is None:
             self._q0 = sensors.q.copy()
-        refs = {}
+        # each active joint's reference (q, qd, qdd) once: the FMU's reference inputs and the telemetry
+        refs = {row: reference(self.blocks[row], self._q0[row], t) for row in self.active_rows}
         for k, (row, kind) in enumerate(self.ref_at):
-            if row not in refs:
-                refs[row] = reference(self.blocks[row], self._q0[row], t)
             self._ref[k] = refs[row][kind]
         if self.sensor_vr:
             self._call("setReal", fmu.setReal, self.sensor_vr, sensors.values[self.sensor_at].tolist())
@@ -261,9 +261,8 @@ class _FmuController:
         volts[:] = 0.0
         for (row, col), u in zip(self.cmd_at, out):
             volts[row, col] = u
-        for k, c in enumerate(self.active):
-            row = self.rows[c]
-            self._tele[k] = refs[row][0] if row in refs else reference(self.blocks[row], self._q0[row], t)[0]
+        for k, row in enumerate(self.active_rows):
+            self._tele[k] = refs[row][0]
         if self.tele_vr:
             self._tele[len(self.active):] = self._call("getReal", fmu.getReal, self.tele_vr)
 

@@ -547,18 +547,18 @@ class Episode:
         kernel = ctrl.kernel if compiled else NO_KERNEL
         kstate = ctrl.kernel_state if compiled else np.zeros(0)
         kparams = ctrl.kernel_params if compiled else np.zeros(0)
-        plant_io = (d.ten_length, d.ten_velocity, d.qpos, d.qvel, d.ctrl, d.site_xpos,
-                    plant.pm.qpos_adr.astype(np.int64), plant.pm.dof_adr.astype(np.int64))
+        qadr, dadr = plant.pm.qpos_adr.astype(np.int64), plant.pm.dof_adr.astype(np.int64)
+        plant_io = (d.ten_length, d.ten_velocity, d.qpos, d.qvel, d.ctrl, d.site_xpos, qadr, dadr)
         # the pressure transducers' first-order lag, exact per plant step (alpha = 1: none)
         alpha = 1.0 - math.exp(-2.0 * math.pi * sens.pressure_bandwidth * dt) if sens.pressure_bandwidth > 0 else 1.0
         self.p_transducer = net.p.copy()
         sense = (self.sensors.values, float(sens.angle_noise), float(sens.angle_resolution),
                  float(sens.pressure_noise), float(sens.pressure_resolution), alpha, self.p_transducer)
-        rec = (buf, vis_t, vis_q, vis_sites, float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure)
-        hyd = net.kernel_args()
+        ls_margin, p_tank = float(net.sup[SP_LSMARGIN]), net.fluid.tank_pressure
+        rec = (buf, vis_t, vis_q, vis_sites, ls_margin, p_tank)
         # what `signal_row` passes to `_record_row`: the arrays the loop records from
-        self._row_args = (d.qpos, d.qvel, plant_io[6], plant_io[7], hyd[15], hyd[3], self.volts, hyd[14],
-                          rec[4], rec[5], self.tele)
+        self._row_args = (d.qpos, d.qvel, qadr, dadr, net.outputs, net.x_valve, self.volts, net.energy, ls_margin,
+                          p_tank, self.tele)
         rates = (n_steps, sim.n_ctrl, n_row, sim.n_vis, int(hold), int(delay))
         # scripted tip force: (K, 4) points (t, fx, fy, fz) applied to the payload mount through xfrc_applied
         force_pts = np.array(s.tip_force, dtype=float).reshape(-1, 4)
@@ -567,7 +567,7 @@ class Episode:
         self.tip_force_input = np.zeros(4)
         disturb = (force_pts, d.xfrc_applied[tip_body], self.tip_force_input)
         #: everything `_advance` takes after (k, k_stop, resume), in its order
-        self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, hyd, sense,
+        self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, net.kernel_args(), sense,
                       self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.cmds, self.tele,
                       rec, disturb, (plant.faults.events, plant.faults.at, plant.faults.rows, plant.faults.sf))
         self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
