@@ -41,6 +41,8 @@ from controllers.arc_kernel import (ARC_KERNEL, H_RRES, H_TDP, H_DPOFF, H_DPON, 
                                     J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_FC, J_FCV, J_GF, J_FCMAX, J_SHU, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
                                     EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
 from controllers import hydraulic_estimator as hest
+from controllers import fault_monitor as fmon
+from controllers.arc_kernel import H_FMON
 from controllers.filters import coefficients as filter_coefficients
 from controllers.base import PlantInfo, SensorReadings
 from controllers.nominal import CK_SIZE, cylinder_rows, rigid_body_row, valve_rows
@@ -233,6 +235,33 @@ MODES = {
 }
 
 
+#: the fault monitor's settings (controllers.fault_monitor; pv-arc with adaptation = "prediction" only: it reads
+#: the hydraulic estimator's filters): name: (offset in its block, unit, default, lo, hi, meaning)
+MONITOR = {
+    "enabled": (fmon.MP_ON, "1", 1.0, 0.0, 1.0, "1: detect, isolate and work around faults; 0: off"),
+    # 0.65: the largest residual of the fault-free uncertainty sweeps (pv-arc, 600 plants, flow_floor 6e-5) was
+    # 0.39 / 0.50 / 0.52 (base, extended, three joints), at the first motion's start (deadband not yet learnt);
+    # a cartridge stuck shut reads -0.8 to -0.9 (measured)
+    "threshold": (fmon.MP_THRESHOLD, "1", 0.65, 0.0, 100.0,
+                  "a chamber's flow residual, as a fraction of its modelled flow, that raises the alarm"),
+    # 6e-5 (was 3e-5): at 3e-5 the first motion's small openings read up to -0.58 on the extended sweep and 6
+    # of its 200 plants alarmed (measured)
+    "flow_floor": (fmon.MP_FLOOR, "m^3/s", 6.0e-5, 1e-7, 1e-2,
+                   "added to the modelled flow the residual is divided by (20 % of a cartridge's rated flow)"),
+    "filter_time": (fmon.MP_TF, "s", 0.02, 1e-3, 10.0, "low-pass of the normalised residuals"),
+    "confirm_time": (fmon.MP_CONFIRM, "s", 0.05, 0.0, 10.0, "a residual (or a low supply) this long raises the alarm"),
+    "isolation_time": (fmon.MP_ISO, "s", 0.05, 1e-3, 10.0, "the misfits are summed this long after the alarm"),
+    "supply_fraction": (fmon.MP_SUPPLY, "1", 0.6, 0.0, 1.0,
+                        "a supply below this fraction of its nominal setting (above tank) is a supply fault"),
+    # a frozen encoder on a lowering by regeneration (the rod vented: the head's residual alone) reads exactly
+    # as valve 3 stuck shut, and the boom was driven 0.69 rad past its reference (measured); a named fault
+    # that leaves the joint this far behind stops it instead
+    "stop_error": (fmon.MP_STOPERR, "rad", 0.15, 0.0, 10.0,
+                   "after a fault is named, a joint this far from its reference is stopped (valves shut) until "
+                   "the reference comes back within half of it"),
+}
+
+
 def _table(params: dict, key: str, where: str) -> dict:
     value = params.get(key, {})
     if not isinstance(value, dict):
@@ -256,7 +285,7 @@ class ArcController:
         params = dict(params)
         if info.urdf is None:
             raise InputError("control.controller", f"{self.name} drives the arm; a bench scenario has no joints")
-        allowed = {*self.task_fields, "gains", "modes", "adaptation"}      # task_fields come from [task]
+        allowed = {*self.task_fields, "gains", "modes", "adaptation", *(("monitor",) if self.kind == KIND_PV else ())}
         for key in params:
             if key not in allowed:
                 raise InputError(f"{where}.{key}", f"unknown field; allowed fields: {', '.join(sorted(allowed))}")
@@ -277,6 +306,12 @@ class ArcController:
         for key, (idx, unit, default, lo, hi, _) in MODES.items():
             header[idx] = number(modes.get(key, default), lo, hi, f"{where}.modes.{key}", unit)
         header[H_RB:H_RB + RB_SIZE] = rigid_body_row(info.urdf)
+        monitor = _table(params, "monitor", where)
+        for key in monitor:
+            if key not in MONITOR:
+                raise InputError(f"{where}.monitor.{key}", f"unknown field; allowed: {', '.join(MONITOR)}")
+        for key, (idx, unit, default, lo, hi, _) in MONITOR.items():
+            header[H_FMON + idx] = number(monitor.get(key, default), lo, hi, f"{where}.monitor.{key}", unit)
         header[H_FHOLD:H_FHOLD + 6] = filter_coefficients(HOLD_FILTER_FREQUENCY, 1.0, info.control_dt)
         ck = cylinder_rows(info.urdf, info.cylinders, nominal.cylinders)
         task, passive = task_blocks({k: params[k] for k in TASK_FIELDS if k in params}, info.cylinders)
@@ -289,6 +324,8 @@ class ArcController:
         law = params.get("adaptation", "prediction")
         if not isinstance(law, str) or law not in laws:
             raise InputError(f"{where}.adaptation", f"got {law!r}; allowed: {', '.join(laws)}")
+        if law != "prediction" or self.kind != KIND_PV:
+            header[H_FMON + fmon.MP_ON] = 0.0         # the monitor reads the hydraulic estimator's filters
         blocks = []
         for i, joint in enumerate(info.cylinders):
             jp = task[i].copy()                      # the trajectory, passive flag and period
@@ -333,9 +370,12 @@ class ArcController:
         self.kernel = ARC_KERNEL
         self.telemetry_names = tuple(f"{j}.{t}" for j in info.cylinders for t in TELEMETRY)   # the kernel's layout
         # what this kind actually produces, for the recording's panels (passive joints: none); the rest is NaN
+        monitored = header[H_FMON + fmon.MP_ON] != 0.0
         self.telemetry_shown = tuple(f"{j}.{t}" for j in info.cylinders if j not in passive for t in TELEMETRY
-                                     if t in self.produces)
+                                     if t in self.produces and (monitored or t not in MONITOR_TELEMETRY))
         self._tele = np.zeros(n * T_SIZE)
+        self.fault_names = fmon.FAULT_NAMES if monitored else None         # ctrl.<joint>.fault_isolated
+        self.fault_targets = fmon.FAULT_TARGETS if monitored else None
 
     def reset(self, info: PlantInfo) -> None:
         self.kernel_state[:] = 0.0
@@ -347,13 +387,18 @@ class ArcController:
         out[:] = self._tele
 
 
+MONITOR_TELEMETRY = ("residual_head", "residual_rod", "fault_alarm", "fault_isolated", "valves_unavailable",
+                     "fault_stop")
+
+
 class FourWayArc(ArcController):
     name = "4way-arc"
     kind = KIND_FOUR_WAY
     # a real four-way spool first; on the cartridges, pairs 2+5 / 4+1 at one opening emulate one
     valve_blocks = ("four_way_spool", "programmable")
     # one mode, no off-side loop, the datasheet's linear spool
-    produces = tuple(t for t in TELEMETRY if t not in ("mode", "p_offside_ref_Pa", "deadband_shift_V", "opening_shape"))
+    produces = tuple(t for t in TELEMETRY if t not in ("mode", "p_offside_ref_Pa", "deadband_shift_V", "opening_shape",
+                                                      *MONITOR_TELEMETRY))
 
 
 class Pid(ArcController):
@@ -363,4 +408,4 @@ class Pid(ArcController):
     produces = ("q_ref_rad", "holding")
 
 
-__all__ = ["ArcController", "FourWayArc", "Pid", "GAINS", "MODES", "MODE_NAMES"]
+__all__ = ["ArcController", "FourWayArc", "Pid", "GAINS", "MODES", "MONITOR", "MODE_NAMES"]

@@ -42,6 +42,7 @@ from numba import carray, njit
 from controllers.valve_model import (IM_SIZE, VM_K, VM_UDB, VM_UMAX, flow_to_volts, inverse_row, model_flow,
                                     spool_volts)
 from controllers import hydraulic_estimator as hest
+from controllers import fault_monitor as fmon
 from controllers.filters import filter2
 from controllers.base import Kernel
 from boomsim.layout import Layout, document
@@ -51,11 +52,14 @@ from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, 
                                  RB_IT, RB_MT, RB_MTURRET, RB_SIZE, RB_XB0)
 
 KIND_PV, KIND_FOUR_WAY, KIND_PID = 0, 1, 2
-#: the paper's six (sec. 3.1), the baselines' one, and one beyond the paper: a light resistive extension by
+#: the paper's six (sec. 3.1), the baselines' one, and beyond the paper: a light resistive extension by
 #: regeneration (extend overrunning regeneration's valves under a resistive load; modes.regeneration_resistive_fraction)
+#: and, after a fault (`_reconfigure`), an extension with both chambers joined through valve 3 and fed through
+#: valve 4 (no valve 2)
 MODE_NAMES = ("extend_resistive", "extend_overrunning", "extend_overrunning_regeneration", "retract_resistive",
-              "retract_overrunning", "retract_overrunning_regeneration", "four_way", "extend_resistive_regeneration")
-(M_ER, M_EO, M_EOR, M_RR, M_RO, M_ROR, M_FOURWAY, M_ERR) = range(8)
+              "retract_overrunning", "retract_overrunning_regeneration", "four_way", "extend_resistive_regeneration",
+              "extend_differential")
+(M_ER, M_EO, M_EOR, M_RR, M_RO, M_ROR, M_FOURWAY, M_ERR, M_DIFF) = range(9)
 
 MAX_SEG = 16
 EST_TRACKING, EST_PREDICTION = 0, 1         # payload law: the paper's (z2-driven, eq. 26) or prediction error
@@ -86,6 +90,7 @@ HEADER = Layout("H_", [
     ("rres", 1, "1", "modes.regeneration_resistive_fraction"), ("tdp", 1, "s", "modes.regen_exit_time"),
     ("fhold", 6, "-", "the hold's error filter (HOLD_FILTER_FREQUENCY), exact discretisation as J_FIL"),
     ("rb", RB_SIZE, "-", "the nominal rigid body (controllers.nominal, RB_*)"),
+    ("fmon", fmon.MP_SIZE, "-", "the fault monitor's settings (controllers.fault_monitor, MP_*)"),
 ])
 globals().update(HEADER.constants())
 JOINT = Layout("J_", [
@@ -151,6 +156,7 @@ STATE = Layout("S_", [
     ("noregen", 1, "1", "1: a regeneration of this motion ended forced, or a light resistive one ended; not "
      "retried until the reference rests"),
     ("he", hest.HS_SIZE, "-", "the hydraulic estimator's state (controllers.hydraulic_estimator, HS_*)"),
+    ("fm", fmon.FM_SIZE, "-", "the fault monitor's state (controllers.fault_monitor, FM_*)"),
 ])
 globals().update(STATE.constants())
 S_QDF, S_EQD, S_EUD, S_EGD, S_RLPD, S_ZFD = S_QF + 1, S_EQ + 1, S_EU + 1, S_EG + 1, S_RLP + 1, S_ZF + 1   # rates
@@ -165,6 +171,12 @@ TELE = Layout("T_", [
     ("deadband_shift_V", 1, "V", "the cartridges' identified deadband shift from the datasheet's"),
     ("opening_shape", 1, "1", "the cartridges' identified opening-curve shape c"),
     ("sensor_lost", 1, "1", "1: a reading the joint's laws need is gone: a controlled stop, every valve shut"),
+    ("residual_head", 1, "1", "fault monitor: the head's flow residual, fraction of its modelled flow"),
+    ("residual_rod", 1, "1", "fault monitor: the rod's"),
+    ("fault_alarm", 1, "1", "fault monitor: 1 once a fault is detected"),
+    ("fault_isolated", 1, "1", "fault monitor: the fault it named (controllers.fault_monitor.FAULT_NAMES)"),
+    ("valves_unavailable", 1, "1", "fault monitor: bit c-1 set: cartridge c is no longer commanded"),
+    ("fault_stop", 1, "1", "1: no route for the motion without the faulty part: a controlled stop, valves shut"),
 ])
 globals().update(TELE.constants())
 TELEMETRY = TELE.names()                    # the per-joint telemetry names, in the kernel's order
@@ -397,6 +409,10 @@ def _partner_acceleration(params, state, n, joint, t):
 #: Pa: a pressure reading beyond +-this (or not a number) is no reading: past any transducer's range here. Not
 #: 0: a noisy reading of a chamber near vacuum may fall below zero (measured on the uncertainty sweeps)
 P_PLAUSIBLE_MAX = 1.0e8
+#: a reconfigured motion is tried only if the pressure it needs is below this fraction of the measured supply
+FEASIBLE_SUPPLY = 0.9
+#: a named supply fault below this fraction of its nominal setting (above tank) stops every joint
+SUPPLY_LOST = 0.25
 
 
 @njit(cache=True, inline="always")
@@ -415,6 +431,99 @@ def _report_sensor_lost(te):
 
 
 @njit(cache=True)
+def _reconfigure(fm, mode, p_diff, ps):
+    """After a cartridge is found stuck shut (the monitor's mask): the mode among those that do not use it
+    and can still make the motion, or -1 (none: a controlled stop). `p_diff`: the pressure an extension needs
+    with both chambers joined, F / (A1 - A2); entered below FEASIBLE_SUPPLY of the supply, left above it.
+    Sec. 3.1's valve sets: ER / EO use 2 and 5, EOR / ERR 3 (rod -> head) and 2, RR / RO 4 and 1, ROR 3 and 5
+    (1 for an excess). Extending without 2 or without 5: the chambers joined through 3 and fed through 4
+    (M_DIFF, `_differential`); EOR / ERR without 5 would run the rod's outflow into the head under the
+    off-side loop, which on a rod pressurised by the stuck valve drained both chambers through valve 1 and let
+    the boom fall (measured: 0.85 rad)."""
+    if fm[fmon.FM_MASK] == 0.0:
+        return mode
+    m1, m2, m3 = fmon.masked(fm, CV1), fmon.masked(fm, CV2), fmon.masked(fm, CV3)
+    m4, m5 = fmon.masked(fm, CV4), fmon.masked(fm, CV5)
+    if mode == M_ER or mode == M_EO or mode == M_EOR or mode == M_ERR or mode == M_DIFF:
+        if m3:                              # no cross port: the paper's two-valve extension or nothing
+            if m2 or m5:
+                return -1
+            return M_EO if mode == M_EO or mode == M_EOR else M_ER
+        if m2 or m5:                        # the head fed from the rod through 3, the rod through 4
+            limit = ps if fm[fmon.FM_MODE] == M_DIFF else FEASIBLE_SUPPLY * ps
+            return M_DIFF if (not m4 and p_diff < limit) else -1
+        return mode
+    if m1:                                  # the head drained through 3 into the vented rod
+        if m3 or m5 or mode == M_RR:
+            return -1
+        return M_ROR
+    if m4:
+        if mode == M_RR:
+            return -1
+        if mode == M_RO:
+            return -1 if (m3 or m5) else M_ROR
+        return mode
+    if (m3 or m5) and mode == M_ROR:
+        return M_RO
+    return mode
+
+
+@njit(cache=True)
+def _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving):
+    """The fault monitor's sample (controllers.fault_monitor), after the estimator's: it reads its filters.
+    The adaptive estimates a stuck cartridge wound up between the residual's crossing and the isolation (the
+    lumped torque ran to its bound within 0.1 s, and the load force it implies ruled out every route) are
+    put back as they were at the crossing."""
+    mon = st[S_FM:S_FM + fmon.FM_SIZE]
+    over, mask = mon[fmon.FM_OVER], mon[fmon.FM_MASK]
+    fmon.step(mp, mon, st[S_HE:S_HE + hest.HS_SIZE], jp[J_B0], p1, p2, ps, pt,
+              hp[H_PSNOM], v1, v2, a1, a2, hp[H_DT], t, 1.0 if moving else 0.0)
+    if over == 0.0 and mon[fmon.FM_OVER] > 0.0:
+        mon[fmon.FM_SAVED], mon[fmon.FM_SAVED + 1], mon[fmon.FM_SAVED + 2] = st[S_M], st[S_D], st[S_FC]
+    if mon[fmon.FM_MASK] != mask:
+        st[S_M], st[S_D], st[S_FC] = mon[fmon.FM_SAVED], mon[fmon.FM_SAVED + 1], mon[fmon.FM_SAVED + 2]
+
+
+@njit(cache=True)
+def _shut(hp, mp, jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, monitor, moving):
+    """Every cartridge of the joint shut (an in-position hold, a controlled stop): the off-side reference
+    restarts from the measured pressure when control resumes (bumpless, as at a switch), the estimator's
+    valve observer sees them shut, the monitor goes on."""
+    mode = int(st[S_MODE])
+    st[S_PREF] = p2 if (mode == M_ER or mode == M_RO or mode == M_ROR) else p1
+    for c in range(5):
+        volts_i[c] = 0.0
+    if jp[J_EST] == EST_PREDICTION:
+        _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
+        if monitor:
+            _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving)
+
+
+@njit(cache=True)
+def _differential(jp, vp, st, fm, volts, i, p1, p2, ps, pt, v1, v2, a1, a2, xdot_flow, fdot_target, beta, qdz):
+    """Extension with both chambers joined (M_DIFF, beyond the paper: valve 2 stuck shut): valve 3 fully open,
+    so P1 ~ P2 = P and F = (P - P_t)(A1 - A2); eq. 2 of the joined volume, (V1 + V2) P' / beta = Q - (A1 - A2)
+    xdot, gives the net flow for the force rate of ARC step 2 (eqs. 29-34), in through valve 4 (supply -> rod)
+    and out through valve 5 (or valve 1 if 5 is out too)."""
+    area = a1 - a2
+    q_net = area * xdot_flow + (v1 + v2) * fdot_target / (beta * area)
+    volts[i, CV3] = inverse_row(vp, CV3)[VM_UMAX]
+    if q_net > 0.0:
+        volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_net, ps - p2, qdz)
+    elif not fmon.masked(fm, CV5):
+        volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -q_net, p2 - pt, qdz)
+    else:
+        volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -q_net, p1 - pt, qdz)
+
+
+@njit(cache=True)
+def _report_monitor(te, fm, stop):
+    te[T_RESIDUAL_HEAD], te[T_RESIDUAL_ROD] = fm[fmon.FM_RH], fm[fmon.FM_RR]
+    te[T_FAULT_ALARM], te[T_FAULT_ISOLATED] = fm[fmon.FM_ALARM], fm[fmon.FM_CODE]
+    te[T_VALVES_UNAVAILABLE], te[T_FAULT_STOP] = fm[fmon.FM_MASK], 1.0 if stop else 0.0
+
+
+@njit(cache=True)
 def controller_step(t, sensors, state, params, volts, tele):
     hp = params[:H_SIZE]
     rb = params[H_RB:H_RB + RB_SIZE]
@@ -424,8 +533,17 @@ def controller_step(t, sensors, state, params, volts, tele):
     pt = hp[H_PTANK]
     q = sensors[:n]
     ps = sensors[3 * n]
-    if not _plausible(ps):
+    supply_dead = not _plausible(ps)
+    if supply_dead:
         ps = hp[H_PSNOM]             # a dead supply transducer: the pump's datasheet setting instead
+    mp = hp[H_FMON:H_FMON + fmon.MP_SIZE]
+    monitor = kind == KIND_PV and mp[fmon.MP_ON] != 0.0
+    any_moving = False                   # the monitor's supply check: is any motion demanded of the pump?
+    if monitor:
+        for i in range(n):
+            jp = params[H_SIZE + i * J_SIZE:H_SIZE + (i + 1) * J_SIZE]
+            if jp[J_ACTIVE] != 0.0 and state[i * S_SIZE + S_INIT] != 0.0:
+                any_moving = any_moving or reference(jp, state[i * S_SIZE + S_Q0], t)[1] != 0.0
     angles_ok = True
     for i in range(n):
         angles_ok = angles_ok and math.isfinite(q[i])
@@ -445,12 +563,25 @@ def controller_step(t, sensors, state, params, volts, tele):
         # only the angles); without an angle, or from the first sample, a controlled stop: every cartridge shut
         # (they hold the load). No law or filter is fed the missing value; the ARC resumes when it is back
         pressures_lost = kind != KIND_PID and not (_plausible(p1) and _plausible(p2))
+        mon = st[S_FM:S_FM + fmon.FM_SIZE]
+        if monitor and jp[J_ACTIVE] != 0.0:
+            # a dead transducer is named at once (no plausible reading); the first sample starts the monitor
+            if st[S_INIT] == 0.0:
+                fmon.reset(mon)
+            if not angles_ok:
+                fmon.name_fault(mon, fmon.F_NO_ANGLE, t)
+            elif pressures_lost:
+                fmon.name_fault(mon, fmon.F_P_HEAD if not _plausible(p1) else fmon.F_P_ROD, t)
+            elif supply_dead:
+                fmon.name_fault(mon, fmon.F_SUPPLY, t)
         if jp[J_ACTIVE] != 0.0 and (not angles_ok or (pressures_lost and st[S_INIT] == 0.0)):
             _report_sensor_lost(te)
             if st[S_INIT] != 0.0:
                 te[T_Q_REF_RAD] = reference(jp, st[S_Q0], t)[0]
                 te[T_MODE] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
             te[T_HOLDING] = 1.0
+            if monitor:
+                _report_monitor(te, mon, True)
             continue
         first = st[S_INIT] == 0.0
         if first:
@@ -486,6 +617,8 @@ def controller_step(t, sensors, state, params, volts, tele):
         if kind == KIND_PID or pressures_lost:
             if pressures_lost:               # the ARC's estimates are not updated meanwhile
                 _report_sensor_lost(te)
+                if monitor:
+                    _report_monitor(te, mon, False)
             if holding:                      # in position: valves shut, the integrator kept
                 te[T_MODE] = M_FOURWAY
                 continue
@@ -521,22 +654,35 @@ def controller_step(t, sensors, state, params, volts, tele):
         m_lo, m_hi = max(m_lo, jp[J_MMIN]), min(m_hi, jp[J_MMAX])
         if m_shared_at < 0:
             m_shared_at = i
-        if holding:
+        # a controlled stop the monitor's fault forces whatever the motion: no angle to control (the encoder), or
+        # no supply to move with (the valves that shut hold the load)
+        # ... or after a named fault the joint fell too far behind its reference to trust the route found
+        # (not for a cartridge stuck open: it goes on passing flow with the others shut)
+        if monitor and mon[fmon.FM_CODE] != fmon.F_NONE and mon[fmon.FM_CODE] != fmon.F_UNISOLATED and not (
+                fmon.F_OPEN <= mon[fmon.FM_CODE] < fmon.F_OPEN + 5):
+            if abs(q[i] - qd) > mp[fmon.MP_STOPERR]:
+                mon[fmon.FM_HALT] = 1.0
+            elif abs(q[i] - qd) < 0.5 * mp[fmon.MP_STOPERR]:
+                mon[fmon.FM_HALT] = 0.0
+        stop = monitor and (mon[fmon.FM_CODE] == fmon.F_ENCODER or mon[fmon.FM_HALT] != 0.0 or (
+            mon[fmon.FM_CODE] == fmon.F_SUPPLY and ps < pt + SUPPLY_LOST * (hp[H_PSNOM] - pt)))
+        if holding or stop:
             # in position: valves shut (they hold the load), the payload law goes on (a still arm is a clean
             # static measurement), T_n is frozen (z2 is noise), the estimator's valve observer sees them shut
             # bumpless resumption: the off-side reference restarts from the measured pressure, as at a switch
-            mode = int(st[S_MODE])
-            st[S_PREF] = p2 if (mode == M_ER or mode == M_RO or mode == M_ROR) else p1
             _report(te, jp, vp, st, st[S_B], f_d, force, st[S_LAM])
             te[T_MODE] = st[S_MODE] if kind == KIND_PV else M_FOURWAY
+            _shut(hp, mp, jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, monitor, any_moving)
             te[T_P_OFFSIDE_REF_PA] = st[S_PREF] if kind == KIND_PV else np.nan
-            if jp[J_EST] == EST_PREDICTION:
-                _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
+            if monitor:
+                _report_monitor(te, mon, stop)
             continue
         # T_n's rate per unit inertia, as k2's (docs/arc-derivation.md sec. 2): with a fixed N m/rad rate the loop
         # z2 -> T_n had its corner at sqrt(gamma / M), 38 rad/s at damping 0.33 on an empty stick (M 6.9 kg m^2)
         # against 13 rad/s on the boom, and the light stick oscillated at 5 Hz until the shared pump ran dry
-        st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * m_tot * z2, jp[J_DMIN]), jp[J_DMAX])
+        # (not while a fault stops the joint: it cannot follow, and T_n would wind up to its bound)
+        if not (monitor and mon[fmon.FM_MODE] < 0.0 and mon[fmon.FM_ALARM] != 0.0):
+            st[S_D] = min(max(st[S_D] + dt * jp[J_GD] * m_tot * z2, jp[J_DMIN]), jp[J_DMAX])
         if jp[J_GF] > 0.0:
             # A_f on its regressor S_f (Yao, Bu, Reedy and Chiu 2000), at T_n's rate per unit inertia: F_d holds
             # F_c S_f, so dF_d/dF_c = S_f, and the law is T_n's mapped through 1/r (docs/arc-derivation.md sec. 2)
@@ -621,6 +767,22 @@ def controller_step(t, sensors, state, params, volts, tele):
         p_regen = pt + f_rod / (a1 - a2)
         light = p_regen < pt + hp[H_RRES] * (ps - pt) * (1.0 if st[S_REGEN] > 0.0 else 0.8)
         mode, switched = _select_mode(hp, st, t, r_d * qd_dot, f_load, p1, p2, first, light)
+        if monitor and mon[fmon.FM_MASK] != 0.0:
+            # a cartridge is stuck shut: a route around it, or a controlled stop (_reconfigure)
+            # feasible on the static load the model predicts (gravity with the payload estimate, no T_n: the
+            # fault winds it up while the joint cannot follow), with the feedback's margin
+            f_static = (g0 + st[S_M] * GRAVITY * lg) / r + hp[H_FMARGIN]
+            mode = _reconfigure(mon, mode, pt + f_static / (a1 - a2), ps)
+            if mode < 0:
+                mon[fmon.FM_MODE] = -1.0
+                te[T_MODE] = st[S_MODE]
+                _shut(hp, mp, jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, monitor, any_moving)
+                te[T_P_OFFSIDE_REF_PA] = np.nan
+                _report_monitor(te, mon, True)
+                continue
+            switched = switched or mode != mon[fmon.FM_MODE]
+        if monitor:
+            mon[fmon.FM_MODE] = mode
         head_works = mode == M_ER or mode == M_RO or mode == M_ROR
         if switched:
             st[S_PREF] = p2 if head_works else p1                    # bumpless: start from the measured pressure
@@ -635,6 +797,14 @@ def controller_step(t, sensors, state, params, volts, tele):
         pref_dot = (max(hp[H_POFF], p_need) - st[S_PREF]) / hp[H_TAUREF]
         st[S_PREF] += dt * pref_dot
         te[T_MODE], te[T_P_OFFSIDE_REF_PA] = mode, st[S_PREF]
+        if mode == M_DIFF:
+            _differential(jp, vp, st, mon, volts, i, p1, p2, ps, pt, v1, v2, a1, a2, xdot_flow, fdot_target, beta,
+                          hp[H_QDZ])
+            te[T_P_OFFSIDE_REF_PA] = np.nan
+            _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
+            _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, any_moving)
+            _report_monitor(te, mon, False)
+            continue
         # working chamber flow (step 2) and off-side flow (pressure ARC, eqs. 10-12)
         if head_works:
             q_head = a1 * xdot_flow + v1 * (fdot_target + a2 * pref_dot) / (a1 * beta)
@@ -681,7 +851,9 @@ def controller_step(t, sensors, state, params, volts, tele):
             # the paper drains the head's excess over the rod's fill through valve 1 (rorv1); by default it goes
             # through valve 3 and out of the vented rod: one cartridge at a larger opening, farther from its
             # deadband than two small ones (controllers.arc.MODES: measured on the sweeps)
-            if hp[H_RORV1] != 0.0:
+            if monitor and fmon.masked(mon, CV1):
+                q3 = q_out                  # valve 1 stuck shut: all of it through valve 3 (_reconfigure)
+            elif hp[H_RORV1] != 0.0:
                 q3 = min(q_out, 1.2 * a2 * abs(xdot))
             else:       # valve 1 takes only what valve 3 cannot pass (its model's full-open flow, with headroom)
                 q3 = min(q_out, ROR_VALVE3_SHARE * _orifice_gain(inverse_row(vp, CV3), p1 - p2))
@@ -700,8 +872,15 @@ def controller_step(t, sensors, state, params, volts, tele):
             volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -q_rod, p2 - pt, qdz_ext, shape)
             volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -q_head, p1 - pt, qdz_ret, shape)
             volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_rod, ps - p2, qdz_ret, shape)
+        if monitor and mon[fmon.FM_MASK] != 0.0:
+            for c in range(5):
+                if fmon.masked(mon, c):
+                    volts[i, c] = 0.0
         if jp[J_EST] == EST_PREDICTION:
             _identify(jp, st, volts[i], p1, p2, ps, pt, v1, v2, a1, a2, xdot, qd_dot != 0.0)
+            if monitor:
+                _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, any_moving)
+                _report_monitor(te, mon, False)
         else:
             # the tracking law only while the working flow is realisable: well above the dead zone and no
             # cartridge saturated (flow the valves cannot deliver would read as a softer fluid)

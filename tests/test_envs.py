@@ -28,7 +28,7 @@ UNCERTAINTY = ROOT / "sweeps" / "plant_uncertainty.toml"
 #: the environment records the reference only, so these are the run's and not the episode's
 NOT_FROM_THE_PLANT = ("controller", "wall_time_s", "time_in_mode_s", "supply_cp_by_mode_J", "mode_switches",
                       "mode_switches_per_segment_max",
-                      "per_mode_cp_J")
+                      "per_mode_cp_J", "monitor")          # monitor: pv-arc's fault monitor, from its telemetry
 
 
 def _without(d, keys):

@@ -81,7 +81,9 @@ def test_every_3d_entity_reaches_the_urdf_root_and_the_boom_tab_is_open(tmp_path
             seen.add(frame)
             frame = edges[frame]
     tabs, active = _tabs(_blueprint(path))
-    assert set(tabs) == {"swing", "boom", "boom controller", "stick"} and active == "boom"
+    # "faults": pv-arc's fault monitor, its residuals and state (a fault-free run: how far from an alarm)
+    assert set(tabs) == {"swing", "boom", "boom controller", "stick", "faults"} and active == "boom"
+    assert {"/boom/monitor/residual", "/monitor/log"} <= set(tabs["faults"])
     assert {"/boom/mode/index", "/boom/force", "/boom/pressure", "/boom/flow"} <= set(tabs["boom"])
     assert {"/boom/estimates/beta_Pa", "/boom/mode"} <= set(tabs["boom controller"])      # a tab of their own
     # the paper's swing and stick are passive: the plant's panels, no empty controller panels
@@ -165,6 +167,17 @@ def test_each_mode_entered_is_named_in_a_text_log_beside_its_index(tmp_path):
                for v in bp.values())
 
 
+def text_log(path: Path, entity: str) -> list[tuple[float, str]]:
+    """(time [s], text) of every line an entity's TextLog got, in the order written."""
+    lines = []
+    for chunk in rerun.chunk.RrdReader(path).stream():
+        if chunk.entity_path == entity:
+            rb = chunk.to_record_batch()
+            lines += zip((t.total_seconds() for t in rb.column("sim_time").to_pylist()),
+                         (x[0] for x in rb.column("TextLog:text").to_pylist()))
+    return lines
+
+
 def _scalars(path: Path, entity: str) -> np.ndarray:
     rows = []
     for chunk in rerun.chunk.RrdReader(path).stream():
@@ -204,12 +217,7 @@ def test_a_faults_start_and_end_are_in_the_recording_and_its_faults_tab(tmp_path
     out = tmp_path / "p1"
     assert main(["run", str(SCENARIOS / "paper_boom_50lb_p1_dropout.toml"), "--set", "run.duration=5.0",
                  "--out", str(out), "--quiet"]) == 0
-    lines = []
-    for chunk in rerun.chunk.RrdReader(out / "recording.rrd").stream():
-        if chunk.entity_path == "/faults/log":
-            rb = chunk.to_record_batch()
-            lines += zip((t.total_seconds() for t in rb.column("sim_time").to_pylist()),
-                         (x[0] for x in rb.column("TextLog:text").to_pylist()))
+    lines = text_log(out / "recording.rrd", "/faults/log")
     assert sorted(lines) == [(4.0, "boom.p_head dropout starts"), (4.5, "boom.p_head dropout ends")]
     active = _scalars(out / "recording.rrd", "/faults/active")
     assert active.max() == 1.0 and active.min() == 0.0

@@ -364,6 +364,7 @@ class RunResult:
     plant: Plant = field(repr=False, default=None)
     telemetry_shown: tuple | None = None         # the controller's telemetry worth a panel (None: all)
     mode_names: tuple | None = None              # what `ctrl.<joint>.mode` indexes (None: no modes)
+    fault_names: tuple | None = None             # what `ctrl.<joint>.fault_isolated` indexes (None: no monitor)
 
     def column(self, name: str) -> np.ndarray:
         return self.signals[:, self.columns.index(name)]
@@ -572,7 +573,10 @@ class Episode:
                       rec, disturb, (plant.faults.events, plant.faults.at, plant.faults.rows, plant.faults.sf))
         self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
                               getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt,
-                              control_rows=max(1, sim.n_ctrl // n_row), fault_start=plant.faults.first_start())
+                              control_rows=max(1, sim.n_ctrl // n_row), fault_start=plant.faults.first_start(),
+                              fault_names=getattr(ctrl, "fault_names", None),
+                              fault_targets=getattr(ctrl, "fault_targets", None),
+                              fault_target=plant.faults.first_target())
         self.kept: list = []
         self.flushed = 0                                 # rows handed over so far
         self.status, self.message = None, ""             # None while the run goes on
@@ -711,7 +715,8 @@ class Episode:
                                                           [np.zeros((0, m.nq))], [np.zeros((0, m.nsite, 3))]]
         sim = self.sim
         result = RunResult(self.columns, *(np.concatenate(p) for p in parts), {}, sim.scenario, sim.plant,
-                           getattr(sim.controller, "telemetry_shown", None), getattr(sim.controller, "mode_names", None))
+                           getattr(sim.controller, "telemetry_shown", None), getattr(sim.controller, "mode_names", None),
+                           getattr(sim.controller, "fault_names", None))
         result.summary = summarize(result, self.status, self.message, wall, sim.controller, self.stats)
         return result
 
@@ -1006,6 +1011,7 @@ def summarize(result: RunResult, status: str, message: str, wall: float, control
     if s.faults:
         summary["faults"] = plant.faults.summary()
     stats.tracking(summary)
+    stats.monitor(summary)
     summary["guards"] = {
         "cavitation_steps": int(np.sum(e[:n, E_CAVITATION_STEPS])),
         "max_void_volume_m3": float(np.max(e[:n, E_CAVITATION_VOLUME])),

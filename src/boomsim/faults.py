@@ -455,6 +455,11 @@ class FaultSchedule:
         starts = [self.step_of(f.start) for f, (applied, _) in zip(self.faults, self.applied) if applied]
         return min(starts) * self.dt if starts else None
 
+    def first_target(self) -> str | None:
+        """The target of the first applied fault to act (None: none acts)."""
+        acting = [(self.step_of(f.start), f.target) for f, (applied, _) in zip(self.faults, self.applied) if applied]
+        return min(acting)[1] if acting else None
+
     def summary(self) -> list[dict]:
         out = []
         for fault, (applied, why) in zip(self.faults, self.applied):

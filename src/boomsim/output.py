@@ -207,7 +207,7 @@ def write_run(out_dir: Path, result, recording: bool = True) -> dict[str, Path]:
     """Write the files of a run held in memory (a `cosim.RunResult`, run with keep=True) into out_dir: the
     same writer a streaming run uses, fed once (files renamed into place, the summary last)."""
     writer = RunWriter(out_dir, result.scenario, result.plant, result.telemetry_shown, recording=recording,
-                       mode_names=result.mode_names)
+                       mode_names=result.mode_names, fault_names=result.fault_names)
     writer.start(result.columns)
     writer.write(result.signals, result.vis_time, result.vis_qpos, result.vis_sites)
     return writer.close(result.summary)
@@ -232,7 +232,7 @@ class RunWriter:
     whole. Without a summary (a sweep's worker: the driver writes it) only the signals and recording."""
 
     def __init__(self, out_dir: Path, scenario, plant, telemetry_shown=None, signals: bool = True,
-                 recording: bool = True, mode_names=None):
+                 recording: bool = True, mode_names=None, fault_names=None):
         self.out = Path(out_dir)
         self.out.mkdir(parents=True, exist_ok=True)
         partials = (SIGNALS_PARTIAL, RECORDING_PARTIAL)
@@ -242,7 +242,7 @@ class RunWriter:
         mark(self.out, add=[n for n, on in zip(partials, (signals, recording)) if on])
         self.signals, self.recording = signals, recording
         self.scenario, self.plant, self.telemetry_shown = scenario, plant, telemetry_shown
-        self.mode_names = mode_names
+        self.mode_names, self.fault_names = mode_names, fault_names
         self._schema = None
         self._ipc = self._file = self._rec = None
 
@@ -250,7 +250,8 @@ class RunWriter:
     def for_simulation(cls, out_dir: Path, sim, signals: bool = True, recording: bool = True) -> "RunWriter":
         """The writer of a `cosim.Simulation`'s run (the CLI's and a sweep worker's)."""
         return cls(out_dir, sim.scenario, sim.plant, getattr(sim.controller, "telemetry_shown", None),
-                   signals=signals, recording=recording, mode_names=getattr(sim.controller, "mode_names", None))
+                   signals=signals, recording=recording, mode_names=getattr(sim.controller, "mode_names", None),
+                   fault_names=getattr(sim.controller, "fault_names", None))
 
     def start(self, columns: list[str]) -> None:
         """Called by the run before its first chunk, with the signal column names."""
@@ -269,7 +270,8 @@ class RunWriter:
         if self.recording:
             from boomsim.recording import RecordingWriter      # rerun costs ~0.4 s of import: only when used
             self._rec = RecordingWriter(self.out / RECORDING_PARTIAL, self.scenario, self.plant, columns,
-                                        self.telemetry_shown, mode_names=self.mode_names)
+                                        self.telemetry_shown, mode_names=self.mode_names,
+                                        fault_names=self.fault_names)
 
     def write(self, rows: np.ndarray, vis_t: np.ndarray, vis_qpos: np.ndarray, vis_sites: np.ndarray) -> None:
         if self._ipc is not None and len(rows):

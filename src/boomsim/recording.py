@@ -89,6 +89,12 @@ _TELEMETRY_ROUTES = {
     **{f"flow_gain_v{k}": (f"estimates/flow_gain/v{k}", f"valve {k} flow gain (plant / nominal)") for k in range(1, 6)},
     "deadband_shift_V": ("estimates/deadband_shift_V", "deadband shift from the datasheet's [V]"),
     "opening_shape": ("estimates/opening_shape", "opening-curve shape c (0: linear)"),
+    "residual_head": ("monitor/residual/head", "head flow residual / modelled flow"),
+    "residual_rod": ("monitor/residual/rod", "rod flow residual / modelled flow"),
+    "fault_alarm": ("monitor/state/alarm", "alarm (1: a fault detected)"),
+    "fault_isolated": ("monitor/code/isolated", "fault named (index; the log names it)"),
+    "valves_unavailable": ("monitor/code/valves_unavailable", "cartridges no longer commanded (bit c-1)"),
+    "fault_stop": ("monitor/state/stop", "controlled stop (1: valves shut, no route)"),
 }
 
 
@@ -171,11 +177,23 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
             # 12 s, the same panels in rows full at 3 s (headless viewer, software rasterizer)
             rows = [rrb.Horizontal(*estimates[i:i + 2]) for i in range(0, len(estimates), 2)]
             tabs_in.append(rrb.Vertical(*rows, name=f"{c} controller"))
-    if faults:                               # what failed when: each fault's 0/1 and a line at each change
-        tabs_in.append(rrb.Horizontal(
-            rrb.TimeSeriesView(origin="/faults/active", name="faults acting [1]"),
+    monitored = [c for c in cylinders if f"{c}.residual_head" in telemetry]
+    if faults or monitored:
+        # what failed when (each fault's 0/1, a line at each change), and what the controller's monitor saw:
+        # its residuals, its state, and a line when it raised the alarm, named a fault or stopped a joint
+        logs = rrb.Horizontal(
             rrb.TextLogView(origin="/faults/log", name="faults started and ended", columns=_BODY_ONLY),
-            column_shares=[2, 1], name="faults"))
+            rrb.TextLogView(origin="/monitor/log", name="fault monitor: detected, named, stopped",
+                            columns=_BODY_ONLY))
+        views = [rrb.Horizontal(rrb.TimeSeriesView(origin="/faults/active", name="faults acting [1]"), logs,
+                                column_shares=[1, 2])]
+        for c in monitored:
+            views.append(rrb.Horizontal(
+                rrb.TimeSeriesView(origin=f"/{c}/monitor/residual", name=f"{c}: flow residuals [1]"),
+                rrb.TimeSeriesView(origin=f"/{c}/monitor/state", name=f"{c}: alarm, controlled stop [1]"),
+                rrb.TimeSeriesView(origin=f"/{c}/monitor/code", name=f"{c}: fault named, cartridges masked"),
+                column_shares=[2, 1, 1]))
+        tabs_in.append(rrb.Vertical(*views, name="faults"))
     tabs = rrb.Tabs(*tabs_in, active_tab=active_index)
     right = rrb.Vertical(
         tabs,
@@ -194,7 +212,7 @@ def blueprint(cylinders, has_urdf: bool, telemetry: list[str], active: str | Non
         direction /= np.linalg.norm(direction)
         eye = rrb.EyeControls3D(kind=rrb.Eye3DKind.Orbital, position=(centre + 1.4 * radius * direction).tolist(),
                                 look_target=centre.tolist(), eye_up=[0.0, 0.0, 1.0])
-    left = rrb.Spatial3DView(origin="/", name="arm", contents=["/**", "- /supply/**", "- /power/**", "- /faults/**"],
+    left = rrb.Spatial3DView(origin="/", name="arm", contents=["/**", "- /supply/**", "- /power/**", "- /faults/**", "- /monitor/**"],
                              eye_controls=eye)
     return rrb.Blueprint(rrb.Horizontal(left, right, column_shares=[2, 3]), collapse_panels=True)
 
@@ -210,7 +228,7 @@ class RecordingWriter:
     BATCH_ROWS = 4096
 
     def __init__(self, path: Path, scenario, plant, columns: list[str], telemetry_shown=None,
-                 application_id: str = "boomsim", mode_names=None):
+                 application_id: str = "boomsim", mode_names=None, fault_names=None):
         self.scenario, self.plant, self.columns = scenario, plant, list(columns)
         recorded = [c[len("ctrl."):] for c in columns if c.startswith("ctrl.")]
         # only what the controller produces gets a series and a panel (a PID has no estimates to show)
@@ -250,6 +268,10 @@ class RecordingWriter:
         # height of its index while it is the mode (NaN, a gap, elsewhere; the legend names them), and a
         # text line per mode entered
         self.mode_names = tuple(mode_names) if mode_names else ()
+        #: each monitored joint: [joint, alarm, isolated and stop columns, their last row's values]
+        self.fault_names = tuple(fault_names) if fault_names else ()
+        self.monitors = [[c, [self.columns.index(f"ctrl.{c}.{k}") for k in ("fault_alarm", "fault_isolated", "fault_stop")],
+                          None] for c in plant.names if self.fault_names and f"{c}.fault_alarm" in self.telemetry]
         self.modes = [[c, self.columns.index(f"ctrl.{c}.mode"), None] for c in plant.names
                       if self.mode_names and f"{c}.mode" in self.telemetry and f"ctrl.{c}.mode" in self.columns]
         for c, _, _ in self.modes:
@@ -310,6 +332,8 @@ class RecordingWriter:
                 self._send_modes(entry, rows)
             for entry in self.faults:
                 self._send_faults(entry, rows)
+            for entry in self.monitors:
+                self._send_monitor(entry, rows)
         if len(vis_t):
             index = [rr.TimeColumn(TIMELINE, duration=vis_t)]
             for joint, adr in self.joints:
@@ -344,6 +368,26 @@ class RecordingWriter:
         self.rec.send_columns(f"{c}/mode/log", indexes=[rr.TimeColumn(TIMELINE, duration=rows[at, 0])],
                               columns=rr.TextLog.columns(text=[f"{c}: {n}" for n in names],
                                                          level=["INFO"] * len(at)))
+
+    def _send_monitor(self, entry, rows: np.ndarray) -> None:
+        """A text line where a joint's monitor raises its alarm, names a fault, or starts or ends a stop."""
+        c, cols, last = entry
+        state = np.nan_to_num(rows[:, cols])
+        prev = np.vstack([np.zeros((1, 3)) if last is None else last[None, :], state[:-1]])
+        entry[2] = state[-1]
+        lines, times = [], []
+        for k in np.flatnonzero(np.any(state != prev, axis=1)):
+            alarm, code, stop = state[k]
+            if alarm != prev[k, 0] and alarm:
+                lines.append(f"{c}: alarm")
+            if code != prev[k, 1] and 0 < code < len(self.fault_names) - 1:      # the last: not yet isolated
+                lines.append(f"{c}: {self.fault_names[int(code)]}")
+            if stop != prev[k, 2]:
+                lines.append(f"{c}: controlled stop {'starts' if stop else 'ends'}")
+            times += [rows[k, 0]] * (len(lines) - len(times))
+        if lines:
+            self.rec.send_columns("monitor/log", indexes=[rr.TimeColumn(TIMELINE, duration=np.array(times))],
+                                  columns=rr.TextLog.columns(text=lines, level=["WARN"] * len(lines)))
 
     def _send_faults(self, entry, rows: np.ndarray) -> None:
         """A text line where a fault starts or ends."""
@@ -386,6 +430,6 @@ class RecordingWriter:
 def write_recording(path: Path, result, application_id: str = "boomsim") -> None:
     """Write `result` (a cosim.RunResult held in memory) to `path` as a .rrd file."""
     writer = RecordingWriter(path, result.scenario, result.plant, result.columns, result.telemetry_shown,
-                             application_id, mode_names=result.mode_names)
+                             application_id, mode_names=result.mode_names, fault_names=result.fault_names)
     writer.write(result.signals, result.vis_time, result.vis_qpos, result.vis_sites)
     writer.close()

@@ -7,7 +7,10 @@ the time in each working mode, the mode switches (in all, and the most in one mo
 of one move of the joint's reference to the start of the next) and the supply energy each joint's valves
 drew in each mode ((p_s - p_t)(Q_v2 + Q_v4), summed over rows times the row period). While every tracked
 joint's reference is at rest (unchanged over a control period) it averages the supply power: what a
-controller draws holding still, where a limit cycle shows. A NaN in a signal propagates to its
+controller draws holding still, where a limit cycle shows. For a controller with a fault monitor (its
+`fault_names`, indexed by `ctrl.<joint>.fault_isolated`) it keeps when the alarm was raised, what was named
+and when, where a controlled stop (`ctrl.<joint>.fault_stop`) began and how far the joint moved from there, and
+when the first fault's cartridge was first commanded after the fault started (`monitor`). A NaN in a signal propagates to its
 extreme, as a NumPy reduction over the whole run would; a joint whose reference is NaN throughout (passive)
 gets no tracking metrics.
 """
@@ -31,9 +34,13 @@ class RunStats:
     """Accumulates the statistics `cosim.summarize` reports (module doc). `update(rows)` per chunk."""
 
     def __init__(self, columns: list[str], cylinders, strokes, mode_names, p_tank: float, row_dt: float,
-                 control_rows: int = 1, fault_start: float | None = None):
+                 control_rows: int = 1, fault_start: float | None = None, fault_names=None,
+                 fault_targets=None, fault_target: str | None = None):
         """fault_start: the time [s] the first fault acts (None: a run without faults); the tracking errors
-        and the supply energy from then on are also kept (`tracking`: what the rest of the cycle cost)."""
+        and the supply energy from then on are also kept (`tracking`: what the rest of the cycle cost).
+        fault_names: the controller's monitor's names (None: no monitor), fault_targets: the component each
+        names (a fault target's part after the cylinder: "v2", "p_head", "q"; "supply"); fault_target: the
+        first fault's target."""
         self.columns = columns
         self.ix = {name: i for i, name in enumerate(columns)}
         self.cylinders = tuple(cylinders)
@@ -56,6 +63,15 @@ class RunStats:
         self.after = {c: {"err_max": -math.inf, "err_sq": 0.0, "n": 0} for c in self.track}
         self.energy_at_fault: tuple[float, float] | None = None      # cp and ls supply energy then [J]
         self.energy_last = (math.nan, math.nan)
+        self.fault_names = tuple(fault_names) if fault_names else None
+        self.fault_target = fault_target
+        self.fault_targets = tuple(fault_targets) if fault_targets else ()
+        self.mon = {c: {"alarm_s": math.nan, "code": 0, "isolated_s": math.nan, "stop_s": math.nan,
+                        "q_stop": math.nan, "drift": 0.0, "rmax": 0.0, "last_stop": 0.0}
+                    for c in self.track if self.fault_names and f"ctrl.{c}.fault_alarm" in self.ix}
+        cyl, _, part = (fault_target or "").partition(".")
+        self.cmd_col = ix_cmd = self.ix.get(f"{cyl}.u_{part}_V") if part[:1] == "v" else None
+        self.commanded_s = math.nan if ix_cmd is not None else None
 
     def update(self, rows: np.ndarray) -> None:
         if not len(rows):
@@ -81,6 +97,7 @@ class RunStats:
             j["ph_max"] = _nan_max(j["ph_max"], np.max(rows[:, ix[f"{c}.p_head_Pa"]]))
             j["pr_max"] = _nan_max(j["pr_max"], np.max(rows[:, ix[f"{c}.p_rod_Pa"]]))
             j["at_stop"] += int(np.count_nonzero((x < 0.0) | (x > self.strokes[c])))
+        self._monitor(rows, after)
         at_rest = None
         for c, tr in self.track.items():
             ref = rows[:, ix[f"ctrl.{c}.q_ref_rad"]]
@@ -129,6 +146,81 @@ class RunStats:
             h["n"] += int(np.count_nonzero(at_rest))
             h["cp"] += float(np.sum(rows[at_rest, ix["supply.power_cp_W"]]))
             h["ls"] += float(np.sum(rows[at_rest, ix["supply.power_ls_W"]]))
+
+    def _monitor(self, rows: np.ndarray, after) -> None:
+        ix, t = self.ix, rows[:, 0]
+        if self.cmd_col is not None and math.isnan(self.commanded_s) and after is not None:
+            hit = np.flatnonzero(after & (rows[:, self.cmd_col] > 0.0))
+            if len(hit):
+                self.commanded_s = float(t[hit[0]])
+        for c, m in self.mon.items():
+            alarm = rows[:, ix[f"ctrl.{c}.fault_alarm"]]
+            code = rows[:, ix[f"ctrl.{c}.fault_isolated"]]
+            stop = rows[:, ix[f"ctrl.{c}.fault_stop"]]
+            q = rows[:, ix[f"{c}.q_rad"]]
+            res = np.abs(np.concatenate([rows[:, ix[f"ctrl.{c}.residual_head"]], rows[:, ix[f"ctrl.{c}.residual_rod"]]]))
+            m["rmax"] = _nan_max(m["rmax"], float(np.nanmax(res)) if np.any(np.isfinite(res)) else 0.0)
+            if math.isnan(m["alarm_s"]):
+                k = np.flatnonzero(alarm > 0.0)
+                if len(k):
+                    m["alarm_s"] = float(t[k[0]])
+            named = np.flatnonzero((code > 0.0) & (code < len(self.fault_names) - 1))     # not "unisolated"
+            if math.isnan(m["isolated_s"]) and len(named):
+                m["isolated_s"] = float(t[named[0]])
+            if np.any(code > 0.0):
+                m["code"] = int(code[np.flatnonzero(code > 0.0)[-1]])
+            # each stop's drift from where it began (control may resume and stop again elsewhere)
+            prev = np.concatenate([[m["last_stop"]], stop[:-1]])
+            for k in np.flatnonzero((stop > 0.0) & (prev <= 0.0)):
+                if math.isnan(m["stop_s"]):
+                    m["stop_s"] = float(t[k])
+                m["q_stop"] = float(q[k])
+                end = np.flatnonzero(stop[k:] <= 0.0)
+                seg = q[k:k + (end[0] if len(end) else len(q) - k)]
+                m["drift"] = _nan_max(m["drift"], float(np.max(np.abs(seg - m["q_stop"]))))
+            if stop[0] > 0.0 and m["last_stop"] > 0.0:       # a stop carried over from the last chunk
+                end = np.flatnonzero(stop <= 0.0)
+                seg = q[:end[0] if len(end) else len(q)]
+                m["drift"] = _nan_max(m["drift"], float(np.max(np.abs(seg - m["q_stop"]))))
+            m["last_stop"] = float(stop[-1])
+
+    def monitor(self, summary: dict) -> None:
+        """summary["monitor"] for a controller with a fault monitor: per joint what it raised and named, and
+        for the run: the first alarm, whether it came before any fault (a false alarm), the delay from the
+        fault (a cartridge's: from its first command after the fault started) and whether the component
+        named is the faulty one."""
+        if not self.mon:
+            return
+        out: dict = {}
+        first = (math.inf, None)
+        for c, m in self.mon.items():
+            if not self.track[c]["any_ref"]:           # passive: nothing monitored
+                continue
+            out[c] = {"alarm_s": m["alarm_s"], "isolated": self.fault_names[m["code"]],
+                      "isolated_s": m["isolated_s"], "stop_s": m["stop_s"],
+                      "stop_drift_rad": m["drift"] if not math.isnan(m["stop_s"]) else math.nan,
+                      "max_residual": m["rmax"]}
+            if m["alarm_s"] < first[0]:
+                first = (m["alarm_s"], c)
+        t_alarm, joint = first
+        start = self.fault_start
+        out["alarm"] = 0 if joint is None else 1
+        out["false_alarm"] = int(joint is not None and (start is None or t_alarm < start - 5e-7))
+        onset = start if start is not None else math.nan
+        if self.commanded_s is not None:
+            onset = self.commanded_s if not math.isnan(self.commanded_s) else math.nan
+        out["fault_commanded_s"] = onset
+        out["detection_delay_s"] = (t_alarm - onset) if (joint is not None and start is not None) else math.nan
+        correct = math.nan
+        if start is not None and self.fault_target and self.fault_targets:
+            cyl, _, part = self.fault_target.partition(".")
+            named = [(c, self.fault_targets[self.mon[c]["code"]]) for c in self.mon]
+            if cyl == "supply":                     # the pump, its relief or its transducer: "supply"
+                correct = float(any(what == "supply" for _, what in named))
+            else:
+                correct = float(any(c == cyl and what == part for c, what in named))
+        out["isolated_correctly"] = correct
+        summary["monitor"] = out
 
     def joint_summary(self, c: str) -> dict:
         """q_min_rad, q_max_rad, end_stop_time_s, p_head_max_Pa, p_rod_max_Pa (NaN without rows)."""
