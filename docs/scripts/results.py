@@ -1,5 +1,6 @@
-"""Regenerate docs/results.md: the paper cycle at 0, 50 and 100 lb with every controller, and the three
-uncertainty sweeps' percentiles, all measured afresh (about 12 minutes on 2 cores).
+"""Regenerate docs/results.md: the paper cycle at 0, 50 and 100 lb with every controller, the three
+uncertainty sweeps' percentiles and pv-arc's false alarms over them, and the fault sweep's table, all
+measured afresh (about 14 minutes on 2 cores).
 
     uv run --extra report python docs/scripts/results.py [--runs DIR] [--out docs/results.md]
 
@@ -94,6 +95,8 @@ def sweep_table(runs: Path, name: str, reuse: bool) -> tuple[list[str], dict]:
             if c == "pv-arc" and col in t:
                 ratio = 1.0 - t[col][sel].astype(float) / 100.0
                 facts[c][kind] = _pct(ratio)
+        if c == "pv-arc" and "monitor.false_alarm" in t:
+            facts[c]["false_alarms"] = int(np.nansum(t["monitor.false_alarm"][sel].astype(float)))
         if c == "pv-arc":
             for j in joints:
                 err = t[f"joints.{j}.max_abs_error_rad"][sel].astype(float)
@@ -103,6 +106,52 @@ def sweep_table(runs: Path, name: str, reuse: bool) -> tuple[list[str], dict]:
                 if sw is not None:
                     facts[c][f"{j}_switches_max"] = int(np.nanmax(sw[sel].astype(float)))
     return rows, facts
+
+
+def fault_section(runs: Path, reuse: bool) -> list[str]:
+    """sweeps/faults_paper.toml: per fault (kind and target), over its onsets and plants, what pv-arc's
+    monitor detected and named, and what the rest of the cycle cost each controller."""
+    out = runs / "faults_paper"
+    if not (reuse and (out / "results.parquet").is_file()):
+        _boomsim("sweep", "sweeps/faults_paper.toml", "--out", str(out), "--quiet")
+    t = _table(out / "results.parquet")
+    kinds = list(dict.fromkeys(zip(t["faults.0.target"], t["faults.0.kind"])))
+    head = ["fault", "runs", "pv-arc detected", "delay median / worst [s]", "named correctly",
+            *(f"{c}: max error after, median / worst [rad]" for c in CONTROLLERS),
+            *(f"{c}: energy after [J]" for c in CONTROLLERS)]
+    rows = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for target, kind in sorted(kinds):
+        cells = [f"{target} {kind}"]
+        one = (t["faults.0.target"] == target) & (t["faults.0.kind"] == kind)
+        pv = one & (t["controller"] == "pv-arc")
+        delay = t["monitor.detection_delay_s"][pv].astype(float)
+        found = delay[np.isfinite(delay)]
+        cells += [str(int(np.count_nonzero(pv))), f"{len(found)}",
+                  f"{np.median(found):.3f} / {found.max():.3f}" if len(found) else "-",
+                  f"{int(np.nansum(t['monitor.isolated_correctly'][pv].astype(float)))}"]
+        errs, energies = [], []
+        for c in CONTROLLERS:
+            sel = one & (t["controller"] == c) & (t["status"] == "completed")
+            err = t["joints.boom.max_abs_error_after_fault_rad"][sel].astype(float)
+            en = t["energy.supply_cp_after_fault_J"][sel].astype(float)
+            ok = np.isfinite(err)
+            errs.append(f"{np.median(err[ok]):.4f} / {err[ok].max():.4f}" if ok.any() else "not applied")
+            energies.append(f"{np.median(en[ok]):.0f}" if ok.any() else "-")
+        rows.append("| " + " | ".join(cells + errs + energies) + " |")
+    pv = t["controller"] == "pv-arc"
+    false = int(np.nansum(t["monitor.false_alarm"][pv].astype(float)))
+    stops = t["monitor.boom.stop_drift_rad"][pv].astype(float)
+    stops = stops[np.isfinite(stops)]
+    return ["## `sweeps/faults_paper.toml`", "",
+            "One fault at a time on the 50 lb cycle, at three onsets (mid-extension 1.5 s, holding 4.5 s, "
+            "mid-lowering 7.0 s) on two plants of the uncertainty set; the baselines get each cartridge's fault "
+            "on the edge of their spool in its place (the cross port, v3, has none: not applied). Detection delay: "
+            "from a cartridge's first command after the fault started (other faults: from the start); a fault "
+            "pv-arc never commands through is not seen, and costs nothing. Errors and energy from the fault on.",
+            "", *rows, "",
+            f"Alarms before the fault: {false} of {int(np.count_nonzero(pv))} pv-arc runs. Controlled stops: "
+            f"{len(stops)}, the boom moved at most {stops.max() if len(stops) else 0.0:.4f} rad from where each "
+            "began.", ""]
 
 
 def main() -> None:
@@ -141,7 +190,11 @@ def main() -> None:
         switches = [f"{j} {pv[f'{j}_switches_max']}" for j in ("swing", "boom", "stick") if f"{j}_switches_max" in pv]
         if switches:
             notes.append("Most mode switches in one move: " + ", ".join(switches) + ".")
+        if "false_alarms" in pv:
+            notes.append(f"pv-arc's fault monitor raised an alarm on {pv['false_alarms']} of these "
+                         f"{pv.get('completed', 0)} fault-free plants.")
         lines += [" ".join(notes), ""]
+    lines += fault_section(args.runs, args.reuse)
     args.out.write_text("\n".join(lines))
     print(f"wrote {args.out}")
 
