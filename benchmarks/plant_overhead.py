@@ -1,13 +1,16 @@
 """Cost of the co-simulated plant per simulated second, as a ratio to bare MuJoCo stepping of the same model.
 
     uv run python benchmarks/plant_overhead.py [SCENARIO.toml] [--repeats N] [--with-files]
+                                               [--set KEY=VALUE ...] [--against KEY=VALUE ...]
 
 Numerator: `Simulation.run()` of the scenario (MuJoCo + hydraulics + sensors + controller + buffered
 recording) per simulated second, at the scenario's own plant step; with --with-files also writing
 signals.parquet and recording.rrd. Denominator: `mujoco.mj_step` of the same compiled model at the fixed
 1 ms reference step, per simulated second. Both are measured in this one process, interleaved, and the
 median of the repeats is printed (the machines are shared: never compare a wall-clock figure across runs).
-Target (issue 2): <= 2.0 for the open-loop arm.
+Target: <= 2.0 for the open-loop arm. --against runs the same scenario with those overrides as well,
+interleaved, and prints the first's cost over the second's: what a feature costs, e.g. pv-arc's fault monitor
+(`--against control.pv-arc.monitor.enabled=0`).
 """
 
 from __future__ import annotations
@@ -49,22 +52,34 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--with-files", action="store_true")
     ap.add_argument("--target", type=float, default=2.0)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scenario overrides")
+    ap.add_argument("--against", action="append", default=[], metavar="KEY=VALUE",
+                    help="also run with these overrides (on top of --set), interleaved: cost ratio of the two")
     args = ap.parse_args()
-    scenario = load_scenario(args.scenario)
-    Simulation(scenario).run()                    # warm-up: numba compilation / cache load
-    ratios, plant_costs, bare_costs = [], [], []
-    for _ in range(args.repeats):
-        sim = Simulation(scenario)
+    scenario = load_scenario(args.scenario, args.set)
+    other = load_scenario(args.scenario, args.set + args.against) if args.against else None
+    for s in (scenario, other):
+        if s is not None:
+            Simulation(s).run()                   # warm-up: numba compilation / cache load
+    ratios, plant_costs, bare_costs, against = [], [], [], []
+
+    def cost(s) -> tuple[float, Simulation]:
+        sim = Simulation(s)
         t0 = time.perf_counter()
         result = sim.run()
         if args.with_files:
             with tempfile.TemporaryDirectory() as tmp:
                 write_run(Path(tmp), result)
-        plant = (time.perf_counter() - t0) / result.summary["sim_time_s"]
+        return (time.perf_counter() - t0) / result.summary["sim_time_s"], sim
+
+    for _ in range(args.repeats):
+        plant, sim = cost(scenario)
         bare = bare_cost_per_sim_second(sim.plant.model, scenario.run.duration)
         plant_costs.append(plant)
         bare_costs.append(bare)
         ratios.append(plant / bare)
+        if other is not None:
+            against.append(cost(other)[0])
     ratio = statistics.median(ratios)
     print(f"scenario: {scenario.name} (plant dt {scenario.run.dt:g} s, control {scenario.run.control_rate:g} Hz, "
           f"{'with' if args.with_files else 'without'} file writing)")
@@ -72,6 +87,12 @@ def main() -> int:
     print(f"bare mj_step at 1 ms: {1e3 * statistics.median(bare_costs):.2f} ms per simulated second")
     print(f"ratio plant / bare: {ratio:.2f} (median of {args.repeats}; per repeat: "
           f"{', '.join(f'{r:.2f}' for r in ratios)}; target <= {args.target:g})")
+    if against:
+        # the fastest repeat of each: on a shared machine the least disturbed one (medians of the pairs' ratios
+        # swung 0.8-1.4 here)
+        print(f"plant / plant with {' '.join(args.against)}: {min(plant_costs) / min(against):.3f} (fastest of "
+              f"{args.repeats} each; median of the pairs' ratios "
+              f"{statistics.median(p / a for p, a in zip(plant_costs, against)):.3f})")
     return 0 if ratio <= args.target else 1
 
 
