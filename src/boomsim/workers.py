@@ -303,7 +303,11 @@ class DaskExecutor(cf.Executor):
                 continue
             if alive is None:
                 alive = set(self.client.scheduler_info().get("workers", {}))
-            if address not in alive:
+            if address not in alive and dfut.status == "finished":
+                # it finished there, and the worker died after (the next run on it killed it) before the result
+                # reached this process: Dask computes it again elsewhere; that is no crash of this run
+                held[3] = None
+            elif address not in alive:
                 # the worker died under it (Dask would run it again elsewhere, and again: a run that kills its
                 # worker would take down one after another): a crashed run, as on the local pool
                 del self._held[fut]
