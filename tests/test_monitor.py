@@ -119,7 +119,8 @@ def test_with_no_route_left_the_joint_stops_where_it_is_and_the_run_says_so():
               'faults=[{kind = "stuck_closed", target = "boom.v2", start = 1.2}]'])
     m = r.summary["monitor"]
     assert m["boom"]["isolated"] == "v2 stuck closed"
-    assert m["boom"]["stop_s"] > 1.2 and m["boom"]["stop_drift_rad"] < 0.01
+    # stopped as soon as it is named (no route), not later by monitor.stop_error as it fell behind
+    assert 0.0 < m["boom"]["stop_s"] - m["boom"]["isolated_s"] < 0.01 and m["boom"]["stop_drift_rad"] < 0.01
     t = r.column("time_s")
     stopped = r.column("ctrl.boom.fault_stop") == 1.0
     assert all(np.all(r.column(f"boom.u_v{c}_V")[stopped] == 0.0) for c in range(1, 6))
