@@ -194,9 +194,9 @@ def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
         fm[FM_OVER] += dt
     else:
         fm[FM_OVER] = 0.0
-    # which cartridges were commanded as the residual began to rise: only those can be stuck shut (a shut one
-    # that was never asked for flow shows nothing)
     if fm[FM_ALARM] == 0.0:
+        # which cartridges were commanded as the residual began to rise: only those can be stuck shut (a shut
+        # one that was never asked for flow shows nothing)
         if level > 0.5 * mp[MP_THRESHOLD] and fm[FM_RISING] == 0.0:
             fm[FM_RISING] = 1.0
             bits = 0
@@ -206,7 +206,6 @@ def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
             fm[FM_CMD] = bits
         elif level <= 0.5 * mp[MP_THRESHOLD]:
             fm[FM_RISING] = 0.0
-    if fm[FM_ALARM] == 0.0:
         if fm[FM_OVER] < mp[MP_CONFIRM]:
             return
         fm[FM_ALARM], fm[FM_T_ALARM], fm[FM_CODE] = 1.0, t, F_UNISOLATED

@@ -450,15 +450,20 @@ class FaultSchedule:
             out[:, m] = on
         return out
 
+    def _first_acting(self) -> tuple[int, str] | None:
+        """(step, target) of the first applied fault to act (None: none acts)."""
+        acting = [(self.step_of(f.start), f.target) for f, (applied, _) in zip(self.faults, self.applied) if applied]
+        return min(acting) if acting else None
+
     def first_start(self) -> float | None:
         """The time [s] of the step at which the first applied fault acts (None: none acts)."""
-        starts = [self.step_of(f.start) for f, (applied, _) in zip(self.faults, self.applied) if applied]
-        return min(starts) * self.dt if starts else None
+        first = self._first_acting()
+        return first[0] * self.dt if first else None
 
     def first_target(self) -> str | None:
         """The target of the first applied fault to act (None: none acts)."""
-        acting = [(self.step_of(f.start), f.target) for f, (applied, _) in zip(self.faults, self.applied) if applied]
-        return min(acting)[1] if acting else None
+        first = self._first_acting()
+        return first[1] if first else None
 
     def summary(self) -> list[dict]:
         out = []

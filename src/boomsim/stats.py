@@ -70,8 +70,8 @@ class RunStats:
                         "q_stop": math.nan, "drift": 0.0, "rmax": 0.0, "last_stop": 0.0}
                     for c in self.track if self.fault_names and f"ctrl.{c}.fault_alarm" in self.ix}
         cyl, _, part = (fault_target or "").partition(".")
-        self.cmd_col = ix_cmd = self.ix.get(f"{cyl}.u_{part}_V") if part[:1] == "v" else None
-        self.commanded_s = math.nan if ix_cmd is not None else None
+        self.cmd_col = self.ix.get(f"{cyl}.u_{part}_V") if part[:1] == "v" else None
+        self.commanded_s = math.nan if self.cmd_col is not None else None
 
     def update(self, rows: np.ndarray) -> None:
         if not len(rows):
@@ -208,7 +208,7 @@ class RunStats:
         out["false_alarm"] = int(joint is not None and (start is None or t_alarm < start - 5e-7))
         onset = start if start is not None else math.nan
         if self.commanded_s is not None:
-            onset = self.commanded_s if not math.isnan(self.commanded_s) else math.nan
+            onset = self.commanded_s                # NaN: never commanded after the fault began
         out["fault_commanded_s"] = onset
         out["detection_delay_s"] = (t_alarm - onset) if (joint is not None and start is not None) else math.nan
         correct = math.nan
