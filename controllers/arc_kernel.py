@@ -432,7 +432,8 @@ def _report_sensor_lost(te):
 
 @njit(cache=True)
 def _reconfigure(fm, mode, p_diff, ps):
-    """After a cartridge is found stuck shut (the monitor's mask): the mode among those that do not use it
+    """After a cartridge is found stuck shut or stuck open (the monitor's mask: either way it no longer does
+    what it is commanded to): the mode among those that do not use it
     and can still make the motion, or -1 (none: a controlled stop). `p_diff`: the pressure an extension needs
     with both chambers joined, F / (A1 - A2); entered below FEASIBLE_SUPPLY of the supply, left above it.
     Sec. 3.1's valve sets: ER / EO use 2 and 5, EOR / ERR 3 (rod -> head) and 2, RR / RO 4 and 1, ROR 3 and 5

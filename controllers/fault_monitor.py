@@ -133,8 +133,8 @@ def isolate(fm):
     named only if it fits AMBIGUITY times better than every free-size hypothesis: a cartridge stuck open and
     the one commanded against it being stuck shut give the same residual while the controller holds that
     correction (valve 2 stuck mid-extension: valve 1 shut fit 2.5, valve 2 open 7.7; a valve 2 truly stuck
-    shut fits 0.3-1.0 against 145-157 for its nearest other, measured), and naming the open one keeps every
-    cartridge in use, where masking the wrong one left no way to drain valve 2's flow. The encoder's
+    shut fits 0.3-1.0 against 145-157 for its nearest other, measured), and naming the open one keeps the
+    cartridge that drains its flow in use, where masking that one left no way to drain valve 2's flow. The encoder's
     hypothesis then against the winner on the misfit alone: its direction, (-A1, A2), is near valve 3's,
     (-1, 1), and with the factor a stick's valve 3 stuck shut was named a frozen encoder (measured)."""
     closed, k_closed, other, k_other = math.inf, 0, math.inf, 5
