@@ -469,7 +469,8 @@ def _reconfigure(fm, mode, p_diff, ps):
     return mode
 
 
-@njit(cache=True)
+# one signature: its constant flags' call sites would compile a specialisation each (cold start)
+@njit("void(" + ", ".join(["float64[::1]"] * 4 + ["float64"] * 9) + ", boolean)", cache=True)
 def _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving):
     """The fault monitor's sample (controllers.fault_monitor), after the estimator's: it reads its filters.
     The adaptive estimates a stuck cartridge wound up between the residual's crossing and the isolation (the
@@ -486,21 +487,6 @@ def _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving):
 
 
 @njit(cache=True)
-def _shut(hp, mp, jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, monitor, moving):
-    """Every cartridge of the joint shut (an in-position hold, a controlled stop): the off-side reference
-    restarts from the measured pressure when control resumes (bumpless, as at a switch), the estimator's
-    valve observer sees them shut, the monitor goes on."""
-    mode = int(st[S_MODE])
-    st[S_PREF] = p2 if (mode == M_ER or mode == M_RO or mode == M_ROR) else p1
-    for c in range(5):
-        volts_i[c] = 0.0
-    if jp[J_EST] == EST_PREDICTION:
-        _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
-        if monitor:
-            _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving)
-
-
-@njit(cache=True)
 def _differential(jp, vp, st, fm, volts, i, p1, p2, ps, pt, v1, v2, a1, a2, xdot_flow, fdot_target, beta, qdz):
     """Extension with both chambers joined (M_DIFF, beyond the paper: valve 2 stuck shut): valve 3 fully open,
     so P1 ~ P2 = P and F = (P - P_t)(A1 - A2); eq. 2 of the joined volume, (V1 + V2) P' / beta = Q - (A1 - A2)
@@ -510,14 +496,15 @@ def _differential(jp, vp, st, fm, volts, i, p1, p2, ps, pt, v1, v2, a1, a2, xdot
     q_net = area * xdot_flow + (v1 + v2) * fdot_target / (beta * area)
     volts[i, CV3] = inverse_row(vp, CV3)[VM_UMAX]
     if q_net > 0.0:
-        volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_net, ps - p2, qdz)
+        volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), q_net, ps - p2, qdz, 0.0)
     elif not fmon.masked(fm, CV5):
-        volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -q_net, p2 - pt, qdz)
+        volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -q_net, p2 - pt, qdz, 0.0)
     else:
-        volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -q_net, p1 - pt, qdz)
+        volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -q_net, p1 - pt, qdz, 0.0)
 
 
-@njit(cache=True)
+# one signature: its constant flags' call sites would compile a specialisation each (cold start)
+@njit("void(float64[::1], float64[::1], boolean)", cache=True)
 def _report_monitor(te, fm, stop):
     te[T_RESIDUAL_HEAD], te[T_RESIDUAL_ROD] = fm[fmon.FM_RH], fm[fmon.FM_RR]
     te[T_FAULT_ALARM], te[T_FAULT_ISOLATED] = fm[fmon.FM_ALARM], fm[fmon.FM_CODE]
@@ -1027,6 +1014,22 @@ def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
     he = st[S_HE:S_HE + hest.HS_SIZE]
     hest.step(jp[J_HE:J_HE + hest.HP_SIZE], he, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn)
     st[S_B] = hest.beta_hat(jp[J_HE:J_HE + hest.HP_SIZE], he)
+
+
+# after _identify, which it calls (compiled at import); one signature: see _monitor
+@njit("void(" + ", ".join(["float64[::1]"] * 5 + ["float64"] * 10) + ", boolean, boolean)", cache=True)
+def _shut(hp, mp, jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, monitor, moving):
+    """Every cartridge of the joint shut (an in-position hold, a controlled stop): the off-side reference
+    restarts from the measured pressure when control resumes (bumpless, as at a switch), the estimator's
+    valve observer sees them shut, the monitor goes on."""
+    mode = int(st[S_MODE])
+    st[S_PREF] = p2 if (mode == M_ER or mode == M_RO or mode == M_ROR) else p1
+    for c in range(5):
+        volts_i[c] = 0.0
+    if jp[J_EST] == EST_PREDICTION:
+        _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, False)
+        if monitor:
+            _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving)
 
 
 @njit("void(float64[::1], float64[::1], int64, int64, float64, float64, float64)", cache=True)   # one: see filters.filter2

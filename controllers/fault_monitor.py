@@ -148,7 +148,8 @@ def isolate(fm):
     return 10 if fm[FM_COST + 10] < fm[FM_COST + k_best] else k_best
 
 
-@njit(cache=True)
+# one signature: each constant code's call site would compile a specialisation (cold start)
+@njit("void(float64[::1], int64, float64)", cache=True)
 def name_fault(fm, code, t):
     """Raise the alarm (if not yet) and latch `code` as the isolated fault (if none yet); a cartridge's fault
     masks it."""
@@ -218,7 +219,8 @@ def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
         name_fault(fm, F_CLOSED + isolate(fm), t)
 
 
-@njit(cache=True)
+# one signature: each constant cartridge's call site would compile a specialisation (cold start)
+@njit("boolean(float64[::1], int64)", cache=True)
 def masked(fm, c):
     """True if cartridge c (0-based) is not to be commanded."""
     return (int(fm[FM_MASK]) >> c) & 1 == 1

@@ -124,8 +124,9 @@ def inverse_row(rows, c):
     return rows[IM_SIZE * c:IM_SIZE * (c + 1)]
 
 
-@njit(cache=True)
-def flow_to_volts(row, flow, dp, flow_deadzone, shape=0.0):
+# one signature (`shape` has no default: a call that left it out compiled a second one)
+@njit("float64(float64[::1], float64, float64, float64, float64)", cache=True)
+def flow_to_volts(row, flow, dp, flow_deadzone, shape):
     """Pressure-compensated inverse of the model: flow [m^3/s] at drop dp [Pa] -> command [V].
 
     `shape` c bends the command map into x = s + c (s^2 - s) (s the command fraction past the deadband; 0:

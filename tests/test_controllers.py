@@ -64,7 +64,7 @@ def test_inverse_valve_map_delivers_the_flow(flow, dp):
     """flow -> volts -> the plant's static map and orifice law -> the same flow (nominal valve)."""
     k, p_tr, v_db, v_max = 3.3e-4 / 1e3, 2.0e3, 0.5, 10.0
     vp = np.array([k, p_tr, v_db, v_max])
-    volts = flow_to_volts(vp, flow, dp, 0.0)
+    volts = flow_to_volts(vp, flow, dp, 0.0, 0.0)
     opening = (volts - v_db) / (v_max - v_db)
     delivered = orifice_flow(k, min(opening, 1.0), dp, p_tr)[0]
     if volts < v_max:
@@ -75,9 +75,9 @@ def test_inverse_valve_map_delivers_the_flow(flow, dp):
 
 def test_inverse_valve_map_closes_for_wrong_sign_or_dead_zone():
     vp = np.array([3.3e-7, 2e3, 0.5, 10.0])
-    assert flow_to_volts(vp, 1e-4, -1e5, 0.0) == 0.0      # the drop would push flow the other way
-    assert flow_to_volts(vp, -1e-4, 1e5, 0.0) == 0.0
-    assert flow_to_volts(vp, 5e-6, 1e6, 1e-5) == 0.0      # inside the dead zone
+    assert flow_to_volts(vp, 1e-4, -1e5, 0.0, 0.0) == 0.0    # the drop would push flow the other way
+    assert flow_to_volts(vp, -1e-4, 1e5, 0.0, 0.0) == 0.0
+    assert flow_to_volts(vp, 5e-6, 1e6, 1e-5, 0.0) == 0.0      # inside the dead zone
 
 
 def test_the_inverse_map_inverts_the_identified_opening_curve():

@@ -114,17 +114,17 @@ def held_step(t, sensors, state, params, volts, tele):
                 volts[i, 0] = np.nan
                 continue
             if qh > 0.0:
-                volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), qh, ps - p1, dz)
+                volts[i, CV2] = flow_to_volts(inverse_row(vp, CV2), qh, ps - p1, dz, 0.0)
             elif qh < 0.0:
-                volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -qh, p1 - pt, dz)
+                volts[i, CV1] = flow_to_volts(inverse_row(vp, CV1), -qh, p1 - pt, dz, 0.0)
             if qr > 0.0:
-                volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), qr, ps - p2, dz)
+                volts[i, CV4] = flow_to_volts(inverse_row(vp, CV4), qr, ps - p2, dz, 0.0)
             elif qr < 0.0:
-                volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -qr, p2 - pt, dz)
+                volts[i, CV5] = flow_to_volts(inverse_row(vp, CV5), -qr, p2 - pt, dz, 0.0)
             if qx > 0.0:
-                volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), qx, p1 - p2, dz)
+                volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), qx, p1 - p2, dz, 0.0)
             elif qx < 0.0:
-                volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), -qx, p2 - p1, dz)
+                volts[i, CV3] = flow_to_volts(inverse_row(vp, CV3), -qx, p2 - p1, dz, 0.0)
             continue
         if params[P_SPOOL] > 0.0:               # a four-way spool: its signed command in column 0
             u, smax = a[0], params[P_SPOOL]
