@@ -10,7 +10,10 @@ Both run as child processes, alternated, median of the repeats (issue 7: target 
 Beside it:
 - the floor any numba-compiled program has: the same imports plus calling one trivial `@njit(cache=True)`
   function from its cache (numba sets up its typing registries on the first compiled call);
-- the cold first run after install: every numba kernel compiled (a fresh NUMBA_CACHE_DIR).
+- the cold first run after install: every numba kernel compiled (a fresh NUMBA_CACHE_DIR), as a user's first
+  command runs it (the controller's kernel compiled in a second process while the loop compiles here, on a
+  machine with two cores: `boomsim.jit_cache`), and in one process (BOOMSIM_NO_AHEAD=1: what a one-core
+  machine gets).
 
 "Warm" means what a user's install has after its first command: Python's bytecode caches written and
 numba's kernels cached. The children run without PYTHONDONTWRITEBYTECODE (this machine sets it, which
@@ -59,15 +62,16 @@ def main() -> int:
             runs.append(_timed(run, env, ROOT))
             bases.append(_timed(BASE, env, ROOT))
             floors.append(_timed(floor, floor_env, ROOT))
-        cold_env = dict(env, NUMBA_CACHE_DIR=str(tmp / "numba-cold"))
-        cold = _timed(run, cold_env, ROOT)
+        cold = _timed(run, dict(env, NUMBA_CACHE_DIR=str(tmp / "numba-cold")), ROOT)
+        cold_one = _timed(run, dict(env, NUMBA_CACHE_DIR=str(tmp / "numba-cold-one"), BOOMSIM_NO_AHEAD="1"), ROOT)
     r, b, f = statistics.median(runs), statistics.median(bases), statistics.median(floors)
     print(f"boomsim run paper_boom_50lb --no-recording: {r:.2f} s (median of {args.repeats}, warm caches)")
     print(f"python -c 'import mujoco, numba, numpy':    {b:.2f} s")
     print(f"ratio run / imports: {r / b:.2f} (target <= 1.6; per repeat "
           f"{', '.join(f'{x / y:.2f}' for x, y in zip(runs, bases))})")
     print(f"floor, the imports + one cached numba function: {f:.2f} s = {f / b:.2f} x the imports")
-    print(f"cold first run (every kernel compiled): {cold:.1f} s = {cold / b:.1f} x the imports")
+    print(f"cold first run (every kernel compiled): {cold:.1f} s = {cold / b:.1f} x the imports "
+          f"(target <= 10 s, <= 20 x); in one process: {cold_one:.1f} s = {cold_one / b:.1f} x")
     return 0 if r / b <= 1.6 else 1
 
 

@@ -111,8 +111,20 @@ class Kernel(types.WrapperAddressProtocol):
     @property
     def cfunc(self):
         if self._cfunc is None:
-            self._cfunc = cfunc(KERNEL_SIGNATURE, cache=True)(self._source)
+            from boomsim.jit_cache import wait_ahead
+            wait_ahead(self._source)        # a child process compiling it (a cold cache): load what it wrote
+            self._cfunc = compile_kernel(self._source)
         return self._cfunc
+
+    @property
+    def source(self):
+        """The plain function compiled (None for a Kernel made from a compiled cfunc)."""
+        return self._source
+
+    @property
+    def loaded(self) -> bool:
+        """True once compiled or loaded in this process."""
+        return self._cfunc is not None
 
     def __wrapper_address__(self) -> int:
         return self.cfunc.address
@@ -129,6 +141,12 @@ class Kernel(types.WrapperAddressProtocol):
 
 
 _KERNEL_TYPE = FunctionType(KERNEL_SIGNATURE)
+
+
+def compile_kernel(source):
+    """`source` compiled as a kernel (or loaded from numba's cache): the one place a Kernel is compiled, in this
+    process or in the child that compiles it ahead (`boomsim.jit_cache.compile_ahead`)."""
+    return cfunc(KERNEL_SIGNATURE, cache=True)(source)
 
 
 @typeof_impl.register(Kernel)

@@ -80,3 +80,31 @@ def test_old_digests_are_pruned_beyond_the_newest_few(tmp_path, monkeypatch):
     finally:
         monkeypatch.undo()
         jit_cache.configure()                  # this process's own folder back, for the tests after this one
+
+
+AHEAD_PROBE = """
+from boomsim import jit_cache
+from boomsim.cosim import _advance
+from controllers.scripted import CONSTANT_KERNEL
+started = jit_cache.compile_ahead(CONSTANT_KERNEL.source, _advance)
+print(int(started), CONSTANT_KERNEL.cfunc.cache_hits)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(os.name != "posix" or (os.cpu_count() or 1) < 2, reason="compiles ahead on POSIX with two cores")
+def test_a_cold_kernel_compiles_in_a_second_process_and_is_loaded_from_the_cache(tmp_path):
+    """A cold cache: the kernel is compiled by a child process while this one would compile the loop;
+    `Kernel.cfunc` waits for the child and loads its machine code (a cache hit) instead of compiling it
+    again. Once cached, no child is started."""
+    env = {k: v for k, v in os.environ.items() if k not in ("BOOMSIM_NUMBA_CACHE_DIR", "BOOMSIM_NO_AHEAD")}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")
+
+    def probe() -> list[int]:
+        out = subprocess.run([sys.executable, "-c", AHEAD_PROBE], env=env, capture_output=True, text=True)
+        assert out.returncode == 0, out.stderr
+        return [int(x) for x in out.stdout.split()]
+
+    assert probe() == [1, 1]            # a child compiled it; this process loaded it
+    assert probe() == [0, 1]            # cached: loaded, no child
+    assert list((tmp_path / "cache").glob("*/ahead-*.lock"))

@@ -44,6 +44,7 @@ from numba.experimental import structref
 import controllers
 from boomsim.errors import ControllerExit, HardStop, InputError, describe
 from boomsim.faults import FaultSchedule, apply_events, sensor_faults
+from boomsim.jit_cache import compile_ahead
 from boomsim.usercode import user_code
 from boomsim.hydraulics.network import (E_CAVITATION, E_CAVITATION_STEPS, E_COMPRESSION, ES_COMPRESSION, E_CAVITATION_VOLUME, E_FRICTION, E_LEAK,
                                         ES_LS, ES_NEWTON_MAX, ES_NOT_CONVERGED, ES_P_MAX, ES_P_MIN, E_PISTON, E_PORT, E_PORT_RELIEF_VOLUME,
@@ -545,6 +546,9 @@ class Episode:
             raise ValueError("hold > 0 needs a controller with a compiled kernel")
         if compiled:
             _check_kernel(ctrl)
+            if ctrl.kernel.source is not None and not ctrl.kernel.loaded:
+                # a cold cache: the kernel compiles in a second process while this one compiles the loop
+                compile_ahead(ctrl.kernel.source, _advance_packed if hold else _advance)
         kernel = ctrl.kernel if compiled else NO_KERNEL
         kstate = ctrl.kernel_state if compiled else np.zeros(0)
         kparams = ctrl.kernel_params if compiled else np.zeros(0)

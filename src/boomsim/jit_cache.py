@@ -11,6 +11,9 @@ The folder is `$NUMBA_CACHE_DIR/<digest>` when the user set NUMBA_CACHE_DIR, els
 `$XDG_CACHE_HOME/boomsim/numba/<digest>` (`~/.cache/...`). Older digests' folders beyond the newest
 KEEP_DIGESTS are removed. A user's own kernel is cached there too; numba itself notices edits to the file it
 is defined in, and this digest edits to boomsim's.
+
+With a cold cache, `compile_ahead` compiles a run's controller kernel in a second process while this one
+compiles the loop (below).
 """
 
 from __future__ import annotations
@@ -106,3 +109,131 @@ def configure() -> Path | None:
         from numba.core import config
         config.CACHE_DIR = str(folder)
     return folder
+
+
+# ------------------------------------------------------------------------------- compiling in a second process
+# A cold first run compiles two large, independent pieces: the co-simulation loop (`cosim._advance`, with the
+# hydraulics) and the controller's kernel (a cfunc the loop calls through a pointer). numba compiles in one
+# thread, so on a machine with a second core the kernel is compiled by a child process into the same cache
+# while this process compiles the loop; `Kernel.cfunc` then waits for the child and loads the kernel from
+# the cache. The child holds an flock on a file beside the cache while it compiles, so that another process
+# (a second test worker, a second sweep worker) waits for it rather than compiling the same kernel again.
+
+_AHEAD: dict[str, object] = {}          # "module:qualname" -> the child process compiling it (this process's)
+
+
+def is_cached(py_func) -> bool:
+    """True when numba's cache (the folder `configure()` chose) holds an index for py_func."""
+    try:
+        from numba.core.caching import FunctionCache
+        return os.path.exists(FunctionCache(py_func)._cache_file._index_path)
+    except Exception:                   # not cacheable (no source file, a lambda): nothing to load
+        return False
+
+
+def _name(py_func) -> str:
+    return f"{py_func.__module__}:{py_func.__qualname__}"
+
+
+def _lock_path(name: str) -> Path | None:
+    folder = os.environ.get(_MARK)
+    return Path(folder) / f"ahead-{name.replace(':', '.')}.lock" if folder else None
+
+
+def compile_ahead(kernel_source, busy_with) -> bool:
+    """Start compiling the controller kernel `kernel_source` (the plain function a `controllers.base.Kernel`
+    compiles) in a child process, when that helps: neither it nor `busy_with` (the dispatcher this process
+    compiles next) is in the cache, the function is boomsim's own (importable by name in the child), the
+    machine has a second core, and no other process is compiling it already. Returns True when a child was
+    started (or one of this process's is running)."""
+    import importlib.util
+    import subprocess
+
+    name = _name(kernel_source)
+    if name in _AHEAD:
+        return True
+    if (os.name != "posix" or (os.cpu_count() or 1) < 2 or os.environ.get("BOOMSIM_NO_AHEAD")
+            # an interpreter embedded in another program (an FMU's host) has no python to start
+            or not Path(sys.executable or "-").name.lower().startswith("python")
+            or kernel_source.__module__.split(".")[0] not in ("boomsim", "controllers")
+            or importlib.util.find_spec(kernel_source.__module__) is None
+            or is_cached(getattr(busy_with, "py_func", busy_with)) or is_cached(kernel_source)):
+        return False
+    lock = _lock_path(name)
+    if lock is None or _locked(lock):
+        return False
+    roots = {str(p.parent) for p in _package_dirs()}
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([*sorted(roots), os.environ.get("PYTHONPATH", "")]))
+    try:
+        proc = subprocess.Popen([sys.executable, "-m", "boomsim.jit_cache", name], env=env,
+                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    except OSError:
+        return False
+    _AHEAD[name] = proc
+    import atexit
+    atexit.register(_stop, proc)        # this process ended first (an error, a Ctrl-C): the child is not needed
+    return True
+
+
+def _stop(proc) -> None:
+    if proc.poll() is None:
+        proc.kill()
+        proc.wait()
+
+
+def _locked(lock: Path) -> bool:
+    """True when another process holds `lock` (it compiles that kernel now)."""
+    import fcntl
+
+    try:
+        with open(lock, "a") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                return True
+            fcntl.flock(f, fcntl.LOCK_UN)
+    except OSError:
+        pass
+    return False
+
+
+def wait_ahead(kernel_source) -> None:
+    """Before compiling `kernel_source`: wait for a process compiling it into the cache (this process's child,
+    or another's), so that numba loads it instead of compiling it a second time. A child that failed leaves
+    nothing in the cache, and the caller compiles it as it would have."""
+    name = _name(kernel_source)
+    proc = _AHEAD.pop(name, None)
+    if proc is not None:
+        proc.wait()
+    lock = _lock_path(name)
+    if os.name == "posix" and lock is not None and lock.exists():
+        import fcntl
+        try:
+            with open(lock, "a") as f:
+                fcntl.flock(f, fcntl.LOCK_SH)       # blocks while a compiling process holds it
+        except OSError:
+            pass
+
+
+def _compile_child(name: str) -> int:
+    """The child's work: compile the kernel `name` ("module:qualname") into the cache, holding its lock."""
+    import fcntl
+    import importlib
+
+    module, qualname = name.split(":")
+    lock = _lock_path(name)
+    with open(lock, "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return 0                    # another process compiles it already
+        func = importlib.import_module(module)
+        for part in qualname.split("."):
+            func = getattr(func, part)
+        from controllers.base import compile_kernel
+        compile_kernel(func)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(_compile_child(sys.argv[1]))
