@@ -8,7 +8,10 @@ recording) per simulated second, at the scenario's own plant step; with --with-f
 signals.parquet and recording.rrd. Denominator: `mujoco.mj_step` of the same compiled model at the fixed
 1 ms reference step, per simulated second. Both are measured in this one process, interleaved, and the
 median of the repeats is printed (the machines are shared: never compare a wall-clock figure across runs).
-Target: <= 2.0 for the open-loop arm. --against runs the same scenario with those overrides as well,
+Target: <= 2.0 for the open-loop arm. Printed beside it, where the time goes: bare MuJoCo, the plant with
+its valves held shut by a compiled held action (MuJoCo, hydraulics, sensors, recording: the loop without a
+controller's work; a moving arm's Newton iterations cost somewhat more) and the controller (the rest).
+--against runs the same scenario with those overrides as well,
 interleaved, and prints the first's cost over the second's: what a feature costs, e.g. pv-arc's fault monitor
 (`--against control.pv-arc.monitor.enabled=0`).
 """
@@ -63,8 +66,8 @@ def main() -> int:
             Simulation(s).run()                   # warm-up: numba compilation / cache load
     ratios, plant_costs, bare_costs, against = [], [], [], []
 
-    def cost(s) -> tuple[float, Simulation]:
-        sim = Simulation(s)
+    def cost(s, controller=None) -> tuple[float, Simulation]:
+        sim = Simulation(s, controller=controller)
         t0 = time.perf_counter()
         result = sim.run()
         if args.with_files:
@@ -72,9 +75,21 @@ def main() -> int:
                 write_run(Path(tmp), result)
         return (time.perf_counter() - t0) / result.summary["sim_time_s"], sim
 
+    def held():
+        import controllers
+        from boomsim.cosim import valve_block_for
+        from boomsim.held import HeldAction
+        block = valve_block_for(scenario, controllers.controller_class(scenario.controller))
+        return HeldAction(scenario.task, scenario.cylinder_names, "volts", valve_block=block)
+
+    alone = [] if scenario.kind == "arm" else None
+    if alone is not None:
+        cost(scenario, held())                    # warm-up of the held action's kernel
     for _ in range(args.repeats):
         plant, sim = cost(scenario)
         bare = bare_cost_per_sim_second(sim.plant.model, scenario.run.duration)
+        if alone is not None:
+            alone.append(cost(scenario, held())[0])
         plant_costs.append(plant)
         bare_costs.append(bare)
         ratios.append(plant / bare)
@@ -87,6 +102,11 @@ def main() -> int:
     print(f"bare mj_step at 1 ms: {1e3 * statistics.median(bare_costs):.2f} ms per simulated second")
     print(f"ratio plant / bare: {ratio:.2f} (median of {args.repeats}; per repeat: "
           f"{', '.join(f'{r:.2f}' for r in ratios)}; target <= {args.target:g})")
+    if alone is not None:
+        p, b, a = (statistics.median(x) for x in (plant_costs, bare_costs, alone))
+        print(f"where the time goes (medians, per simulated second): MuJoCo {1e3 * b:.2f} ms ({b / p:.0%}); "
+              f"hydraulics, sensors and recording {1e3 * (a - b):.2f} ms ({(a - b) / p:.0%}; the plant with a held "
+              f"action, {a / b:.2f} x bare); the controller {1e3 * (p - a):.2f} ms ({(p - a) / p:.0%})")
     if against:
         # the fastest repeat of each: on a shared machine the least disturbed one (medians of the pairs' ratios
         # swung 0.8-1.4 here)
