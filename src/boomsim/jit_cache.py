@@ -157,7 +157,7 @@ def compile_ahead(kernel_source, busy_with) -> bool:
             or not Path(sys.executable or "-").name.lower().startswith("python")
             or kernel_source.__module__.split(".")[0] not in ("boomsim", "controllers")
             or importlib.util.find_spec(kernel_source.__module__) is None
-            or is_cached(getattr(busy_with, "py_func", busy_with)) or is_cached(kernel_source)):
+            or is_cached(busy_with.py_func) or is_cached(kernel_source)):
         return False
     lock = _lock_path(name)
     if lock is None or _locked(lock):
@@ -181,20 +181,24 @@ def _stop(proc) -> None:
         proc.wait()
 
 
-def _locked(lock: Path) -> bool:
-    """True when another process holds `lock` (it compiles that kernel now)."""
+def _take(f) -> bool:
+    """Take the exclusive flock on the open lock file f without waiting; False when another process holds it."""
     import fcntl
 
     try:
-        with open(lock, "a") as f:
-            try:
-                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                return True
-            fcntl.flock(f, fcntl.LOCK_UN)
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:
-        pass
-    return False
+        return False
+    return True
+
+
+def _locked(lock: Path) -> bool:
+    """True when another process holds `lock` (it compiles that kernel now)."""
+    try:
+        with open(lock, "a") as f:
+            return not _take(f)             # closing the file releases it
+    except OSError:
+        return False
 
 
 def wait_ahead(kernel_source) -> None:
@@ -217,15 +221,11 @@ def wait_ahead(kernel_source) -> None:
 
 def _compile_child(name: str) -> int:
     """The child's work: compile the kernel `name` ("module:qualname") into the cache, holding its lock."""
-    import fcntl
     import importlib
 
     module, qualname = name.split(":")
-    lock = _lock_path(name)
-    with open(lock, "a") as f:
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
+    with open(_lock_path(name), "a") as f:
+        if not _take(f):
             return 0                    # another process compiles it already
         func = importlib.import_module(module)
         for part in qualname.split("."):
