@@ -1,5 +1,6 @@
 """boomsim.workers.WorkerPool on its own: results and exceptions come back, a worker that dies fails only its
-task, an overrun task has its worker killed, and each lost worker is replaced."""
+task, an overrun task has its worker killed, and each lost worker is replaced. And DaskExecutor: a run that
+finished keeps its result when its worker dies before the driver fetched it."""
 
 import os
 import signal
@@ -35,6 +36,11 @@ def clocked_hang(seconds):
 
 def pid():
     return os.getpid()
+
+
+def clocked_echo(task):
+    start_clock(task["clock_key"])
+    return {"run_id": task["run_id"]}
 
 
 @pytest.fixture
@@ -84,3 +90,33 @@ def test_exit_descriptions():
     assert describe_exit(3) == "exited with code 3"
     assert describe_exit(-9) == "killed by signal 9 (SIGKILL)"
     assert describe_exit(None) == "ended without an exit code"
+
+
+@pytest.mark.slow
+def test_a_dask_run_that_finished_keeps_its_result_when_its_worker_dies_before_it_was_fetched(monkeypatch):
+    """The worker's next task may kill it (os._exit) before the driver fetched the result it holds: Dask then
+    computes the finished task again, and the driver must not call that run crashed. Fetching is held off
+    here (no settling from the Dask future), so the order is certain; the worker is then killed."""
+    from distributed import Client, LocalCluster
+
+    import boomsim.workers as workers
+
+    monkeypatch.setenv("PYTHONPATH", str(Path(__file__).parent))
+    monkeypatch.setattr(workers, "_settle", lambda dfut, fut: None)
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None,
+                      silence_logs=50) as cluster, Client(cluster) as client:
+        executor = workers.DaskExecutor(client)
+        fut = executor.submit(clocked_echo, {"run_id": 7}, deadline_s=600.0)
+        key = executor._held[fut][1]
+        deadline = time.monotonic() + 120
+        while client.get_metadata([workers._RESULTS, key], default=None) is None:
+            assert time.monotonic() < deadline, "the task never finished"
+            time.sleep(0.05)
+        executor.overdue()                                  # sees where its clock started
+        (address, worker_pid), = client.run(os.getpid).items()
+        os.kill(worker_pid, signal.SIGKILL)
+        while address in client.scheduler_info()["workers"]:
+            assert time.monotonic() < deadline, "the killed worker never left"
+            time.sleep(0.05)
+        executor.overdue()
+        assert fut.result(timeout=0) == {"run_id": 7}

@@ -15,8 +15,10 @@ A task's deadline counts from `start_clock()`, which the task calls in the worke
 (imports, numba compilation) is done; before that it has `PREPARE_S` more.
 
 On a Dask cluster (`DaskExecutor`) the same deadline holds: the task tells the scheduler where and when its
-clock started, and a task past its deadline is cancelled and its worker restarted by its nanny. A worker that
-dies there is Dask's to retry; once Dask gives up (KilledWorker), the future fails with that error.
+clock started, and a task past its deadline is cancelled and its worker restarted by its nanny. A task whose
+worker leaves the cluster while it runs fails with `WorkerCrashed` (Dask would run it again elsewhere, and a
+task that kills its worker would take down one after another). Each task also leaves its result with the
+scheduler, so a finished task whose worker dies before the driver fetched the result is no crash.
 """
 
 from __future__ import annotations
@@ -83,6 +85,21 @@ def start_clock(key: str | None = None) -> None:
 
 
 _CLOCKS = "boomsim-clock"
+_RESULTS = "boomsim-result"
+
+
+def _run_and_leave_result(fn, task: dict):
+    """In a Dask worker: run the task, and leave its (small) result with the scheduler as well. A result lives
+    on the worker that computed it until the driver fetches it; the worker's next task may kill the process
+    first (a user controller calling os._exit), and Dask would then run the finished task again elsewhere,
+    which the driver would see as a run whose worker died under it."""
+    result = fn(task)
+    try:
+        from distributed import get_client
+        get_client().set_metadata([_RESULTS, task["clock_key"]], result)
+    except (ImportError, ValueError):      # not in a Dask worker (a test calling it directly)
+        pass
+    return result
 
 
 def _watch_parent() -> None:
@@ -279,7 +296,7 @@ class DaskExecutor(cf.Executor):
 
     def submit(self, fn, task, deadline_s: float | None = None) -> cf.Future:
         key = uuid.uuid4().hex
-        dfut = self.client.submit(fn, {**task, "clock_key": key}, pure=False)
+        dfut = self.client.submit(_run_and_leave_result, fn, {**task, "clock_key": key}, pure=False)
         fut: cf.Future = cf.Future()
         fut.set_running_or_notify_cancel()
         dfut.add_done_callback(lambda f: _settle(f, fut))
@@ -293,6 +310,7 @@ class DaskExecutor(cf.Executor):
             dfut, key, deadline, t0, address = held
             if fut.done():
                 del self._held[fut]
+                self.client.set_metadata([_RESULTS, key], None)     # the scheduler holds no more than in flight
                 continue
             if deadline is None:
                 continue
@@ -303,15 +321,17 @@ class DaskExecutor(cf.Executor):
                 continue
             if alive is None:
                 alive = set(self.client.scheduler_info().get("workers", {}))
-            if address not in alive and dfut.status == "finished":
-                # it finished there, and the worker died after (the next run on it killed it) before the result
-                # reached this process: Dask computes it again elsewhere; that is no crash of this run
-                held[3] = None
-            elif address not in alive:
-                # the worker died under it (Dask would run it again elsewhere, and again: a run that kills its
-                # worker would take down one after another): a crashed run, as on the local pool
+            if address not in alive:
                 del self._held[fut]
-                _set(fut, exc=WorkerCrashed(None, f"(Dask worker {address}) left the cluster while running it"))
+                done = self.client.get_metadata([_RESULTS, key], default=None)
+                if done is not None:
+                    # it finished there, and the worker died after (the next run on it killed it) before the
+                    # result reached this process: the result the task left with the scheduler is the run's
+                    _set(fut, result=done)
+                else:
+                    # the worker died under it (Dask would run it again elsewhere, and again: a run that kills
+                    # its worker would take down one after another): a crashed run, as on the local pool
+                    _set(fut, exc=WorkerCrashed(None, f"(Dask worker {address}) left the cluster while running it"))
                 dfut.cancel()
             elif now - t0 > deadline:
                 del self._held[fut]
@@ -330,12 +350,15 @@ class DaskExecutor(cf.Executor):
 
 
 def _settle(dfut, fut: cf.Future) -> None:
-    if dfut.status == "finished":
-        _set(fut, result=dfut.result())
-    elif dfut.status == "cancelled":
-        _set(fut, exc=cf.CancelledError())
-    else:
-        _set(fut, exc=dfut.exception())
+    try:
+        if dfut.status == "finished":
+            _set(fut, result=dfut.result())
+        elif dfut.status == "cancelled":
+            _set(fut, exc=cf.CancelledError())
+        else:
+            _set(fut, exc=dfut.exception())
+    except BaseException as exc:  # noqa: BLE001  (cancelled or lost while its result was fetched)
+        _set(fut, exc=exc)
 
 
 def _set(fut: cf.Future, result=None, exc: BaseException | None = None) -> None:
