@@ -63,7 +63,7 @@ class PlantSlave(Fmi2Slave):
         self.description = spec["description"]
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=spec["duration"],
                                                     step_size=spec["control_dt"])
-        self._u = np.zeros(len(spec["inputs"]))
+        self._u = [0.0] * len(spec["inputs"])     # a list: a master sets them at every step
         self._y = np.full(len(spec["sensors"]) + len(spec["signals"]), np.nan)
         self._par = {p["name"]: p["start"] for p in spec["parameters"]}
         self._units = {}
@@ -84,6 +84,7 @@ class PlantSlave(Fmi2Slave):
                           setter=lambda v, name=name: self._par.__setitem__(name, v)),
                       p["unit"], p["min"], p["max"])
         self._stop_time = None
+        self._h, self._m = None, 0                 # a communication step size checked, in control periods
         self.episode = None
         self._failed = ""                          # why the plant cannot step (module doc)
         self._n_in = len(spec["inputs"])          # value references: inputs, outputs, then parameters
@@ -92,6 +93,7 @@ class PlantSlave(Fmi2Slave):
         self._sensors = self._y[:self._ns]         # after initialization: the episode's readings themselves
         self._dest = [(self._u, i) for i in range(self._n_in)]    # where each input is written
         self._stale = False                        # the signals outputs wait for the next read
+        self._read: dict = {}                      # get_real's value references -> where in the sensors
 
     def _add(self, var, unit, lo=None, hi=None) -> None:
         self.register_variable(var, nested=False)
@@ -138,7 +140,7 @@ class PlantSlave(Fmi2Slave):
     # these at every step); parameters and anything unexpected go through pythonfmu's own checks
     def set_real(self, vrs, values):
         n, u, dest = self._n_in, self._u, self._dest
-        if all(vr < n for vr in vrs):
+        if not vrs or max(vrs) < n:
             for vr, v in zip(vrs, values):
                 u[vr] = v
                 a, i = dest[vr]
@@ -150,6 +152,15 @@ class PlantSlave(Fmi2Slave):
                 self.log(f"setReal: {exc}", Fmi2Status.error)
 
     def get_real(self, vrs):
+        key = tuple(vrs)
+        try:
+            sensors = self._read[key]
+        except KeyError:
+            if len(self._read) > 64:               # a master reading ever other sets: keep a few
+                self._read.clear()
+            sensors = self._read[key] = self._sensor_index(key)
+        if sensors is not None:                    # the rig's readings alone: what a controller reads
+            return self._sensors[sensors].tolist()
         n, ns, ny = self._n_in, self._ns, self._n_y
         out = []
         for vr in vrs:
@@ -169,6 +180,16 @@ class PlantSlave(Fmi2Slave):
                     self.log(f"getReal: {exc}", Fmi2Status.error)
                     return [float("nan")] * len(vrs)
         return out
+
+    def _sensor_index(self, vrs: tuple) -> slice | np.ndarray | None:
+        """Where these value references are in the sensor readings: a slice (consecutive, in order) or an
+        index array; None if any of them is not a sensor output."""
+        n = self._n_in
+        if not vrs or not all(n <= vr < n + self._ns for vr in vrs):
+            return None
+        if list(vrs) == list(range(vrs[0], vrs[-1] + 1)):
+            return slice(vrs[0] - n, vrs[-1] - n + 1)
+        return np.array(vrs, dtype=np.int64) - n
 
     # ------------------------------------------------------------------------------------------- running
     def _fail(self, why: str) -> bool:
@@ -205,7 +226,7 @@ class PlantSlave(Fmi2Slave):
         held = HeldAction(scenario.task, cylinders, "volts", valve_block=spec["valve_block"])
         self.sim = Simulation(scenario, controller=held)
         _PLANTS.append(self.sim)
-        ep = self.episode = self.sim.start(keep=False, hold=1)
+        ep = self.episode = self.sim.start(keep=False, hold=1, statistics=False)    # no summary: outputs only
         # each input straight into where the loop reads it: the held action's command slots (row-major,
         # ACTION_WIDTH per active joint; a spool's command in the first), then the tip force
         off = action_offset(len(cylinders))
@@ -233,15 +254,20 @@ class PlantSlave(Fmi2Slave):
         ep = self.episode
         if self._failed or ep is None:
             return self._fail(self._failed or "doStep before initialization ended")
-        if abs(current_time - ep.t) > 1e-9 * max(1.0, ep.t):
-            self.log(f"doStep from t = {current_time:.9g} s, but the plant is at t = {ep.t:.9g} s", Fmi2Status.error)
+        t = ep.t
+        if abs(current_time - t) > 1e-9 * max(1.0, t):
+            self.log(f"doStep from t = {current_time:.9g} s, but the plant is at t = {t:.9g} s", Fmi2Status.error)
             return False
-        samples = step_size / self._dt
-        m = round(samples)
-        if m < 1 or abs(samples - m) > 1e-6:
-            self.log(f"communication step {step_size:g} s; allowed: a whole number of control periods "
-                     f"({self._dt:g} s, the scenario's run.control_rate)", Fmi2Status.error)
-            return False
+        if step_size == self._h:                  # the step size last checked
+            m = self._m
+        else:
+            samples = step_size / self._dt
+            m = round(samples)
+            if m < 1 or abs(samples - m) > 1e-6:
+                self.log(f"communication step {step_size:g} s; allowed: a whole number of control periods "
+                         f"({self._dt:g} s, the scenario's run.control_rate)", Fmi2Status.error)
+                return False
+            self._h, self._m = step_size, m
         try:
             for _ in range(m):
                 if ep.status is not None or not ep.advance():
@@ -259,8 +285,8 @@ class PlantSlave(Fmi2Slave):
 
     def terminate(self):
         try:
-            if self.episode is not None and self.episode.status is None:
-                self.episode.finish("interrupted", "the FMU was terminated")
+            if self.episode is not None:
+                self.episode.stop("interrupted", "the FMU was terminated")
         except Exception as exc:
             self.log(f"terminate: {exc}", Fmi2Status.warning)
         self._release()
