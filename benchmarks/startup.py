@@ -69,7 +69,8 @@ def main() -> int:
     print(f"python -c 'import mujoco, numba, numpy':    {b:.2f} s")
     print(f"ratio run / imports: {r / b:.2f} (target <= 1.6; per repeat "
           f"{', '.join(f'{x / y:.2f}' for x, y in zip(runs, bases))})")
-    print(f"floor, the imports + one cached numba function: {f:.2f} s = {f / b:.2f} x the imports")
+    print(f"floor, the imports + one cached numba function: {f:.2f} s = {f / b:.2f} x the imports; warm run / floor: "
+          f"{r / f:.2f} (target <= 1.15; per repeat {', '.join(f'{x / y:.2f}' for x, y in zip(runs, floors))})")
     print(f"cold first run (every kernel compiled): {cold:.1f} s = {cold / b:.1f} x the imports "
           f"(target <= 10 s, <= 20 x); in one process: {cold_one:.1f} s = {cold_one / b:.1f} x")
     return 0 if r / b <= 1.6 else 1

@@ -176,3 +176,19 @@ def test_compare_fails_when_any_controller_fails(tmp_path, capsys):
     err = capsys.readouterr().err
     assert code == 1 and "valve driver fault" in err
     assert json.loads((tmp_path / "pid" / "summary.json").read_text())["status"] == "completed"
+
+
+@pytest.mark.parametrize("blas", [None, "3"])
+def test_the_command_runs_with_the_collector_on_and_one_blas_thread_unless_the_user_set_it(tmp_path, blas):
+    """`boomsim` turns Python's collector off for its imports only, and numpy's BLAS to one thread only
+    where the user has not set OPENBLAS_NUM_THREADS: a controller that checks both, in the run itself."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
+    env.pop("OPENBLAS_NUM_THREADS", None)
+    if blas is not None:
+        env["OPENBLAS_NUM_THREADS"] = env["PROBE_BLAS"] = blas
+    proc = subprocess.run([sys.executable, "-m", "boomsim.cli", "run", str(SCENARIOS / "paper_boom_50lb.toml"),
+                           "--out", str(tmp_path / "out"), "--quiet", "--no-recording", "--set", "run.duration=0.1",
+                           "--set", 'control.controller="user_controllers:ProcessProbe"'],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["status"] == "completed"

@@ -164,3 +164,20 @@ class DuplicateTelemetry(_Base):
 
     def step(self, t, sensors, volts):
         volts[:] = 0.0
+
+
+class ProcessProbe(_Base):
+    """Raises in step() unless Python's collector is on (the command turns it off only for its imports) and
+    OPENBLAS_NUM_THREADS is $PROBE_BLAS (default "1", the command's own default) (tests/test_cli.py)."""
+
+    name = "process-probe"
+
+    def step(self, t, sensors, volts):
+        import gc
+        import os
+        volts[:] = 0.0
+        if not gc.isenabled():
+            raise RuntimeError("the garbage collector is off while the run goes on")
+        want, got = os.environ.get("PROBE_BLAS", "1"), os.environ.get("OPENBLAS_NUM_THREADS")
+        if got != want:
+            raise RuntimeError(f"OPENBLAS_NUM_THREADS is {got!r}, expected {want!r}")

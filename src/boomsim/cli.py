@@ -21,6 +21,7 @@ the process in compiled code past a second interrupt or its --time-limit is kill
 from __future__ import annotations
 
 import argparse
+import gc
 import os
 import signal
 import sys
@@ -28,6 +29,11 @@ import time
 from pathlib import Path
 
 from boomsim.errors import InputError, describe
+
+# numpy's and scipy's OpenBLAS each start a pool of one thread per core, which spin between calls: on a run's
+# 3x3 to 7x7 matrices they only burn the other core (0.3-0.5 s of CPU in a warm 2 s `boomsim run`, measured).
+# Set before numpy is first imported; a user's own setting stands. Sweep workers inherit it
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 class _EmptyPath(Path().__class__):
@@ -342,6 +348,8 @@ def _dispatch(args) -> int:
     from boomsim.cosim import Simulation
     from boomsim.scenario import load_scenario
 
+    _imports_done()
+
     _checked_out(getattr(args, "out", None))      # before anything is built or run
     _checked_time_limit(getattr(args, "time_limit", None))
     if args.command == "report":
@@ -531,8 +539,27 @@ def _sweep_report(folder: Path) -> int:
     return 0
 
 
+def _imports_done() -> None:
+    """The collector back on after the imports (`console_main` turned it off), what they built frozen:
+    numba's, MuJoCo's and boomsim's modules are some hundred thousand objects that live as long as the
+    process, and the collector's passes over them as they were built were a tenth of a warm run's CPU
+    (measured with perf); frozen, no later pass visits them."""
+    global _GC_HELD
+    if _GC_HELD:
+        _GC_HELD = False
+        gc.freeze()
+        gc.enable()
+
+
+_GC_HELD = False                      # the command turned the collector off for its imports
+
+
 def console_main() -> None:
     """The `boomsim` command (and `python -m boomsim.cli`)."""
+    global _GC_HELD
+    if gc.isenabled():
+        gc.disable()                  # through the imports (`_imports_done`)
+        _GC_HELD = True
     code = main()
     if _INTERRUPTED_AT_START:
         # a Ctrl-C that landed inside an extension's import code is flagged by CPython as unhandled, and the
