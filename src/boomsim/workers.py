@@ -312,6 +312,16 @@ class DaskExecutor(cf.Executor):
                 del self._held[fut]
                 self.client.set_metadata([_RESULTS, key], None)     # the scheduler holds no more than in flight
                 continue
+            done = self.client.get_metadata([_RESULTS, key], default=None)
+            if done is not None:
+                # it finished, but its result has not come from Dask: the worker holding it died before this
+                # process fetched it (the next run on it killed it), and Dask runs the task again elsewhere,
+                # queued behind other runs maybe. The result the task left with the scheduler is the run's
+                del self._held[fut]
+                _set(fut, result=done)
+                dfut.cancel()
+                self.client.set_metadata([_RESULTS, key], None)
+                continue
             if deadline is None:
                 continue
             if t0 is None:
@@ -322,25 +332,25 @@ class DaskExecutor(cf.Executor):
             if alive is None:
                 alive = set(self.client.scheduler_info().get("workers", {}))
             if address not in alive:
+                # the worker died under it (Dask would run it again elsewhere, and again: a run that kills its
+                # worker would take down one after another): a crashed run, as on the local pool
                 del self._held[fut]
-                done = self.client.get_metadata([_RESULTS, key], default=None)
-                if done is not None:
-                    # it finished there, and the worker died after (the next run on it killed it) before the
-                    # result reached this process: the result the task left with the scheduler is the run's
-                    _set(fut, result=done)
-                else:
-                    # the worker died under it (Dask would run it again elsewhere, and again: a run that kills
-                    # its worker would take down one after another): a crashed run, as on the local pool
-                    _set(fut, exc=WorkerCrashed(None, f"(Dask worker {address}) left the cluster while running it"))
+                _set(fut, exc=WorkerCrashed(None, f"(Dask worker {address}) left the cluster while running it"))
                 dfut.cancel()
             elif now - t0 > deadline:
                 del self._held[fut]
                 _set(fut, exc=WorkerOverran(now - t0))      # before the cancel's own callback settles it
                 dfut.cancel()
-                try:                              # the thread running it cannot be stopped: its process can
-                    self.client.restart_workers([address], raise_for_error=False)
-                except Exception:                 # noqa: BLE001  (no nanny: the worker stays busy)
-                    pass
+                # the thread running it cannot be stopped: its process can, by its nanny. In a thread of its
+                # own: the call waits for the worker to come back (up to 40 s), and the other runs' deadlines
+                # and results are not to wait with it
+                threading.Thread(target=self._restart, args=(address,), daemon=True).start()
+
+    def _restart(self, address: str) -> None:
+        try:
+            self.client.restart_workers([address], raise_for_error=False)
+        except Exception:                         # noqa: BLE001  (no nanny: the worker stays busy; closed)
+            pass
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         if cancel_futures:
