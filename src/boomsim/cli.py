@@ -30,11 +30,6 @@ from pathlib import Path
 
 from boomsim.errors import InputError, describe
 
-# numpy's and scipy's OpenBLAS each start a pool of one thread per core, which spin between calls: on a run's
-# 3x3 to 7x7 matrices they only burn the other core (0.3-0.5 s of CPU in a warm 2 s `boomsim run`, measured).
-# Set before numpy is first imported; a user's own setting stands. Sweep workers inherit it
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-
 
 class _EmptyPath(Path().__class__):
     """An --out given as '' (kept apart from '.', which Path('') would silently become)."""
@@ -557,6 +552,11 @@ _GC_HELD = False                      # the command turned the collector off for
 def console_main() -> None:
     """The `boomsim` command (and `python -m boomsim.cli`)."""
     global _GC_HELD
+    # numpy's and scipy's OpenBLAS each start a pool of one thread per core, which spin between calls: on a
+    # run's 3x3 to 7x7 matrices they only burn the other core (0.3-0.5 s of CPU in a warm 2 s `boomsim run`,
+    # measured). Before numpy is first imported (this module imports none); a user's own setting stands, and
+    # sweep workers inherit it. Here, not at import: importing boomsim.cli changes nothing in a caller's process
+    os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
     if gc.isenabled():
         gc.disable()                  # through the imports (`_imports_done`)
         _GC_HELD = True

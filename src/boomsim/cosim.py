@@ -579,14 +579,14 @@ class Episode:
         self._args = (mj_step1, mj_step2, m._address, d._address, dt, rates, plant_io, net.kernel_args(), sense,
                       self.noise, self.counters, kernel, kstate, kparams, compiled, self.volts, self.cmds, self.tele,
                       rec, disturb, (plant.faults.events, plant.faults.at, plant.faults.rows, plant.faults.sf))
-        self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
-                              getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt,
-                              control_rows=max(1, sim.n_ctrl // n_row), fault_start=plant.faults.first_start(),
-                              fault_names=getattr(ctrl, "fault_names", None),
-                              fault_targets=getattr(ctrl, "fault_targets", None),
-                              fault_target=plant.faults.first_target())
-        if not statistics:                               # nobody reads them (`start`)
-            self.stats = None
+        self.stats = None                                # statistics=False: nobody reads them (`start`)
+        if statistics:
+            self.stats = RunStats(columns, plant.names, [c.stroke for c in net.cylinders],
+                                  getattr(ctrl, "mode_names", None), net.fluid.tank_pressure, n_row * dt,
+                                  control_rows=max(1, sim.n_ctrl // n_row), fault_start=plant.faults.first_start(),
+                                  fault_names=getattr(ctrl, "fault_names", None),
+                                  fault_targets=getattr(ctrl, "fault_targets", None),
+                                  fault_target=plant.faults.first_target())
         self.kept: list = []
         self.flushed = 0                                 # rows handed over so far
         self.status, self.message = None, ""             # None while the run goes on

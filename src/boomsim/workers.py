@@ -308,19 +308,17 @@ class DaskExecutor(cf.Executor):
         alive = None
         for fut, held in list(self._held.items()):
             dfut, key, deadline, t0, address = held
+            if not fut.done():
+                done = self.client.get_metadata([_RESULTS, key], default=None)
+                if done is not None:
+                    # it finished, but its result has not come from Dask: the worker holding it died before
+                    # this process fetched it (the next run on it killed it), and Dask runs the task again
+                    # elsewhere, queued behind other runs maybe. The result it left with the scheduler is the run's
+                    _set(fut, result=done)
+                    dfut.cancel()
             if fut.done():
                 del self._held[fut]
                 self.client.set_metadata([_RESULTS, key], None)     # the scheduler holds no more than in flight
-                continue
-            done = self.client.get_metadata([_RESULTS, key], default=None)
-            if done is not None:
-                # it finished, but its result has not come from Dask: the worker holding it died before this
-                # process fetched it (the next run on it killed it), and Dask runs the task again elsewhere,
-                # queued behind other runs maybe. The result the task left with the scheduler is the run's
-                del self._held[fut]
-                _set(fut, result=done)
-                dfut.cancel()
-                self.client.set_metadata([_RESULTS, key], None)
                 continue
             if deadline is None:
                 continue

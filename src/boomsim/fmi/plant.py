@@ -156,7 +156,7 @@ class PlantSlave(Fmi2Slave):
         try:
             sensors = self._read[key]
         except KeyError:
-            if len(self._read) > 64:               # a master reading ever other sets: keep a few
+            if len(self._read) > 64:               # a master reading ever new sets: keep a few
                 self._read.clear()
             sensors = self._read[key] = self._sensor_index(key)
         if sensors is not None:                    # the rig's readings alone: what a controller reads
