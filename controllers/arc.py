@@ -258,6 +258,8 @@ MONITOR = {
     "stop_error": (fmon.MP_STOPERR, "rad", 0.15, 0.0, 10.0,
                    "after a fault is named, a joint this far from its reference is stopped (valves shut) until "
                    "the reference comes back within half of it"),
+    "stale_angle": (fmon.MP_STALE, "rad", 0.01, 0.0, 1.0,
+                    "an encoder reading unchanged while the reference travels this far raises the alarm (0: off)"),
 }
 
 

@@ -599,6 +599,8 @@ def controller_step(t, sensors, state, params, volts, tele):
             continue
         qd, qd_dot, _ = reference(jp, st[S_Q0], t)
         te[T_Q_REF_RAD] = qd
+        if monitor:
+            fmon.watch_encoder(mp, mon, q[i], qd, ps, pt, hp[H_PSNOM])
         filter2(hp[H_FHOLD:H_FHOLD + 6], st, S_ZF, q[i] - qd)
         holding = _hold(hp, jp, st, q[i] - qd, qd_dot, t) and not first   # first: the mode is chosen
         te[T_HOLDING] = 1.0 if holding else 0.0

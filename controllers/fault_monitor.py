@@ -13,7 +13,9 @@ differentiated). A healthy plant leaves what the nominal model misses (flow gain
 slower poppets, friction, leakage): r is that fraction of the chamber's modelled flow. Each is normalised by
 the chamber's modelled flow plus a floor (`monitor.flow_floor`), low-passed over `monitor.filter_time`; the
 alarm is raised when either passes `monitor.threshold` for `monitor.confirm_time`. A chamber below
-hydraulic_estimator.P_VALID (it may hold vapour) gives no residual.
+hydraulic_estimator.P_VALID (it may hold vapour) gives no residual. The encoder's watch raises it too: a
+reading unchanged while the reference travels `monitor.stale_angle`, with the residual past half the
+threshold, raises it at once (`watch_encoder`).
 
 Isolation. Each hypothesis predicts a direction of (r_head, r_rod), in each cartridge's port direction
 (Fig. 1: v1 head->tank, v2 supply->head, v3 head->rod, v4 supply->rod, v5 rod->tank):
@@ -54,6 +56,7 @@ FAULT_TARGETS = ("", "v1", "v2", "v3", "v4", "v5", "v1", "v2", "v3", "v4", "v5",
 N_HYP = 11                                      # closed 1-5, open 1-5, encoder: the residual hypotheses
 OPEN_PENALTY = 0.05                             # per sample, times |r|^2 (module doc)
 AMBIGUITY = 10.0                                # a stuck-shut cartridge must fit this much better (`isolate`)
+STALE_PRIOR = 2.0                               # ... and any other than the encoder after its watch's alarm
 SUPPLY_MOVING = 0.15                            # the supply check's fraction while a joint moves (`step`) ...
 SUPPLY_MOVING_TIME = 0.5                        # s: ... and how long it must last
 
@@ -63,6 +66,7 @@ PARAMS = Layout("MP_", [
     ("floor", 1, "m^3/s", "monitor.flow_floor"), ("tf", 1, "s", "monitor.filter_time"),
     ("confirm", 1, "s", "monitor.confirm_time"), ("iso", 1, "s", "monitor.isolation_time"),
     ("supply", 1, "1", "monitor.supply_fraction"), ("stoperr", 1, "rad", "monitor.stop_error"),
+    ("stale", 1, "rad", "monitor.stale_angle"),
 ])
 globals().update(PARAMS.constants())
 STATE = Layout("FM_", [
@@ -79,6 +83,10 @@ STATE = Layout("FM_", [
     ("cmd", 1, "1", "bit c: cartridge c carried modelled flow when the residual rose past half the threshold"),
     ("rising", 1, "1", "1: the residual is past half the threshold"),
     ("halt", 1, "1", "1: after a named fault the joint fell monitor.stop_error behind: stopped"),
+    ("qlast", 1, "rad", "the encoder's reading when it last changed"),
+    ("qdlast", 1, "rad", "the joint's reference then"),
+    ("stale", 1, "1", "1: the encoder's reading has not changed while the reference moved (`watch_encoder`)"),
+    ("watched", 1, "1", "1: that raised the alarm, before the residual's confirm_time"),
 ])
 globals().update(STATE.constants())
 
@@ -136,7 +144,10 @@ def isolate(fm):
     shut fits 0.3-1.0 against 145-157 for its nearest other, measured), and naming the open one keeps the
     cartridge that drains its flow in use, where masking that one left no way to drain valve 2's flow. The encoder's
     hypothesis then against the winner on the misfit alone: its direction, (-A1, A2), is near valve 3's,
-    (-1, 1), and with the factor a stick's valve 3 stuck shut was named a frozen encoder (measured)."""
+    (-1, 1), and with the factor a stick's valve 3 stuck shut was named a frozen encoder (measured); unless
+    the encoder's watch raised the alarm: a reading that stopped changing is evidence of its own, and the
+    encoder is named unless another fits STALE_PRIOR times better (lowering by regeneration, the rod vented,
+    the head's residual alone fits valve 2 stuck open exactly as well: measured, a tie)."""
     closed, k_closed, other, k_other = math.inf, 0, math.inf, 5
     for k in range(10):
         c = fm[FM_COST + k]
@@ -145,7 +156,29 @@ def isolate(fm):
         elif k >= 5 and c < other:
             other, k_other = c, k
     k_best = k_closed if AMBIGUITY * closed < other else k_other
-    return 10 if fm[FM_COST + 10] < fm[FM_COST + k_best] else k_best
+    prior = STALE_PRIOR if fm[FM_WATCHED] != 0.0 else 1.0
+    return 10 if fm[FM_COST + 10] < prior * fm[FM_COST + k_best] else k_best
+
+
+# one signature (filters.filter2)
+@njit("void(float64[::1], float64[::1], " + ", ".join(["float64"] * 5) + ")", cache=True)
+def watch_encoder(mp, fm, q, qd, ps, pt, psnom):
+    """The encoder's plausibility, each sample before `step`: FM_STALE is 1 while its reading has not changed
+    by one count as the joint's reference travelled `monitor.stale_angle` (an encoder that holds its last
+    count, or a joint that does not move), with the supply above `monitor.supply_fraction` of its setting
+    (below it nothing moves the joint: the supply check's to name). `step` raises the alarm on it as soon as
+    the residual passes half its threshold (the pressures say something is wrong), not after confirm_time:
+    a frozen encoder mid-extension leaves the law blind to the motion, and by the residuals' own alarm (0.13 s
+    after the fault) it had driven the boom to 1.4 rad/s; its stop drifted 0.057 rad (measured). A reading
+    that changes after such an alarm rules the encoder out of the isolation: it is counting."""
+    if mp[MP_ON] == 0.0 or mp[MP_STALE] <= 0.0:
+        return
+    if q != fm[FM_QLAST]:
+        fm[FM_QLAST], fm[FM_QDLAST], fm[FM_STALE] = q, qd, 0.0
+        if fm[FM_WATCHED] != 0.0 and fm[FM_CODE] == F_UNISOLATED:
+            fm[FM_COST + 10] = 1e30
+    elif abs(qd - fm[FM_QDLAST]) > mp[MP_STALE] and ps >= pt + mp[MP_SUPPLY] * (psnom - pt):
+        fm[FM_STALE] = 1.0
 
 
 # one signature: each constant code's call site would compile a specialisation (cold start)
@@ -207,9 +240,11 @@ def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
             fm[FM_CMD] = bits
         elif level <= 0.5 * mp[MP_THRESHOLD]:
             fm[FM_RISING] = 0.0
-        if fm[FM_OVER] < mp[MP_CONFIRM]:
+        watched = fm[FM_STALE] != 0.0 and fm[FM_RISING] != 0.0         # the encoder's watch (`watch_encoder`)
+        if fm[FM_OVER] < mp[MP_CONFIRM] and not watched:
             return
         fm[FM_ALARM], fm[FM_T_ALARM], fm[FM_CODE] = 1.0, t, F_UNISOLATED
+        fm[FM_WATCHED] = 1.0 if fm[FM_OVER] < mp[MP_CONFIRM] else 0.0
         for k in range(N_HYP):
             fm[FM_COST + k] = 0.0
     drops = (p1 - pt, ps - p1, p1 - p2, ps - p2, p2 - pt)

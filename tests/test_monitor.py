@@ -80,6 +80,65 @@ def test_a_frozen_encoder_reads_as_the_motion_the_pressures_show():
     assert _isolated(A1 * v, -A2 * v) == "encoder frozen"
 
 
+def _watch(readings, references, ps=7e6, stale=0.01, fm=None):
+    """The encoder watch over a sequence of samples (supply setting 7 MPa): FM_STALE after each."""
+    mp = np.zeros(fmon.MP_SIZE)
+    mp[fmon.MP_ON], mp[fmon.MP_STALE], mp[fmon.MP_SUPPLY] = 1.0, stale, 0.6
+    fm = np.zeros(fmon.FM_SIZE) if fm is None else fm
+    flags = []
+    for q, qd in zip(readings, references):
+        fmon.watch_encoder(mp, fm, q, qd, ps, 0.0, 7e6)
+        flags.append(fm[fmon.FM_STALE])
+    return np.array(flags)
+
+
+def test_the_encoder_watch_flags_a_reading_that_stops_counting_while_the_reference_moves():
+    """The reference moves 0.35 rad/s (1 ms samples): a reading held from sample 10 is flagged once the
+    reference has gone stale_angle (0.01 rad, 29 samples) past it, and no longer once it counts again; a
+    reading that follows the motion on a 16-bit encoder's counts, one held while the reference rests, a held
+    reading with the supply gone (the supply check's) and the watch turned off are not flagged."""
+    ref = -0.15 + 3.5e-4 * np.arange(200)
+    counts = np.round(ref / 9.59e-5) * 9.59e-5
+    held = np.where((np.arange(200) < 10) | (np.arange(200) >= 150), counts, counts[9])
+    flags = _watch(held, ref)
+    k = int(np.flatnonzero(flags)[0])
+    assert abs((ref[k] - ref[9]) - 0.01) <= 3.5e-4 and np.all(flags[k:150] == 1.0) and np.all(flags[150:] == 0.0)
+    assert not np.any(_watch(counts, ref))
+    assert not np.any(_watch(np.full(200, -0.15), np.full(200, -0.1)))
+    assert not np.any(_watch(held, ref, ps=1e6)) and not np.any(_watch(held, ref, stale=0.0))
+    # after the watch's alarm, a reading that changes rules the encoder out of the isolation
+    fm = np.zeros(fmon.FM_SIZE)
+    _watch(held[:50], ref[:50], fm=fm)
+    fm[fmon.FM_WATCHED], fm[fmon.FM_CODE] = 1.0, fmon.F_UNISOLATED
+    _watch(held[50:100], ref[50:100], fm=fm)
+    assert fm[fmon.FM_COST + 10] == 0.0
+    _watch(held[100:], ref[100:], fm=fm)
+    assert fm[fmon.FM_COST + 10] >= 1e30
+
+
+def test_after_the_watch_a_tie_with_the_encoder_names_the_encoder():
+    """Lowering by regeneration with the rod vented (its residual weight 0), a frozen encoder's head residual
+    fits valve 2 stuck open exactly as well: the residuals' alarm names the first, the watch's the encoder."""
+    fm = np.zeros(fmon.FM_SIZE)
+    for _ in range(50):
+        fmon._misfits(fm, _estimator_state(), 0.5, 0.0, 1.0, 0.0, (1.6e6, 5.4e6, 1.0e6, 6.0e6, 4.0e5), A1, A2)
+    assert fm[fmon.FM_COST + 6] == fm[fmon.FM_COST + 10]            # v2 open and the encoder: a tie
+    assert fmon.FAULT_NAMES[fmon.F_CLOSED + fmon.isolate(fm)] == "v2 stuck open"
+    fm[fmon.FM_WATCHED] = 1.0
+    assert fmon.FAULT_NAMES[fmon.F_CLOSED + fmon.isolate(fm)] == "encoder frozen"
+
+
+def test_a_frozen_encoder_mid_extension_is_a_controlled_stop_within_0_05_rad():
+    """The encoder holds its count at 1.5 s as the boom rises at 0.35 rad/s: the watch raises the alarm
+    within 0.05 s, the encoder is named, and the boom, driven by a law that sees no motion, is stopped with
+    its cartridges shut within 0.05 rad of where it was stopped (by the residuals alone: 0.057 rad, the
+    boom at 1.4 rad/s when stopped)."""
+    r = _run(['faults=[{kind = "dropout", target = "boom.q", start = 1.5}]', "run.duration=2.5"])
+    m = r.summary["monitor"]
+    assert m["boom"]["isolated"] == "encoder frozen" and m["isolated_correctly"] == 1.0
+    assert m["detection_delay_s"] < 0.05 and m["boom"]["stop_drift_rad"] < 0.05
+
+
 def _run(sets=(), path=PAPER):
     sim = Simulation(load_scenario(path, list(sets)))
     return sim.run()
