@@ -1,6 +1,7 @@
 """boomsim.workers.WorkerPool on its own: results and exceptions come back, a worker that dies fails only its
 task, an overrun task has its worker killed, and each lost worker is replaced. And DaskExecutor: a run that
-finished keeps its result when its worker dies before the driver fetched it."""
+finished keeps its result when its worker dies before the driver fetched it, and one that started is not
+run again after its worker died."""
 
 import os
 import signal
@@ -120,3 +121,31 @@ def test_a_dask_run_that_finished_keeps_its_result_when_its_worker_dies_before_i
             time.sleep(0.05)
         executor.overdue()
         assert fut.result(timeout=0) == {"run_id": 7}
+
+
+@pytest.mark.slow
+def test_dask_does_not_run_again_a_run_that_started_on_a_worker_that_died():
+    """Dask runs a task again when its worker dies under it: a run that crashed its worker would crash the
+    next one too. A run whose clock stands already is crashed, not run; one that left its result returns it."""
+    from distributed import Client, LocalCluster
+
+    import boomsim.workers as workers
+
+    def task(t):
+        if t["run_id"] != 3:
+            raise AssertionError(f"run {t['run_id']} ran again")
+        return {"run_id": 3}
+
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None,
+                      silence_logs=50) as cluster, Client(cluster) as client:
+        client.set_metadata([workers._CLOCKS, "started"], "tcp://gone:1")
+        client.set_metadata([workers._CLOCKS, "finished"], "tcp://gone:1")
+        client.set_metadata([workers._RESULTS, "finished"], {"run_id": 2})
+        crashed = client.submit(workers._run_and_leave_result, task, {"run_id": 1, "clock_key": "started"})
+        assert isinstance(crashed.exception(timeout=60), WorkerCrashed)
+        assert "tcp://gone:1" in str(crashed.exception()) and crashed.exception().exitcode is None
+        assert client.submit(workers._run_and_leave_result, task,
+                             {"run_id": 2, "clock_key": "finished"}).result(timeout=60) == {"run_id": 2}
+        assert client.submit(workers._run_and_leave_result, task,
+                             {"run_id": 3, "clock_key": "new"}).result(timeout=60) == {"run_id": 3}
+        assert client.get_metadata([workers._RESULTS, "new"]) == {"run_id": 3}

@@ -46,6 +46,9 @@ class WorkerCrashed(Exception):
         self.exitcode = exitcode
         super().__init__(detail or describe_exit(exitcode))
 
+    def __reduce__(self):                  # raised in a Dask worker, it travels back pickled
+        return WorkerCrashed, (self.exitcode, str(self))
+
 
 class WorkerOverran(Exception):
     """A task ran past its deadline; its worker was killed."""
@@ -92,13 +95,25 @@ def _run_and_leave_result(fn, task: dict):
     """In a Dask worker: run the task, and leave its (small) result with the scheduler as well. A result lives
     on the worker that computed it until the driver fetches it; the worker's next task may kill the process
     first (a user controller calling os._exit), and Dask would then run the finished task again elsewhere,
-    which the driver would see as a run whose worker died under it."""
-    result = fn(task)
+    which the driver would see as a run whose worker died under it.
+
+    Dask runs a task again when its worker dies under it; a run that started before (its clock is with the
+    scheduler) is not run twice: what it left is its result, else it crashed its worker, and run again it
+    would take down one worker after another before the driver's next poll cancels it."""
     try:
         from distributed import get_client
-        get_client().set_metadata([_RESULTS, task["clock_key"]], result)
+        client = get_client()
     except (ImportError, ValueError):      # not in a Dask worker (a test calling it directly)
-        pass
+        return fn(task)
+    key = task["clock_key"]
+    done = client.get_metadata([_RESULTS, key], default=None)
+    if done is not None:
+        return done
+    started = client.get_metadata([_CLOCKS, key], default=None)
+    if started is not None:
+        raise WorkerCrashed(None, f"(Dask worker {started}) left the cluster while running it")
+    result = fn(task)
+    client.set_metadata([_RESULTS, key], result)
     return result
 
 
@@ -308,14 +323,6 @@ class DaskExecutor(cf.Executor):
         alive = None
         for fut, held in list(self._held.items()):
             dfut, key, deadline, t0, address = held
-            if not fut.done():
-                done = self.client.get_metadata([_RESULTS, key], default=None)
-                if done is not None:
-                    # it finished, but its result has not come from Dask: the worker holding it died before
-                    # this process fetched it (the next run on it killed it), and Dask runs the task again
-                    # elsewhere, queued behind other runs maybe. The result it left with the scheduler is the run's
-                    _set(fut, result=done)
-                    dfut.cancel()
             if fut.done():
                 del self._held[fut]
                 self.client.set_metadata([_RESULTS, key], None)     # the scheduler holds no more than in flight
@@ -329,14 +336,26 @@ class DaskExecutor(cf.Executor):
                 continue
             if alive is None:
                 alive = set(self.client.scheduler_info().get("workers", {}))
-            if address not in alive:
+            dead = address not in alive
+            if not dead and now - t0 <= deadline:
+                continue
+            del self._held[fut]
+            # asked only here, not of every run at every poll (a round trip to the scheduler each)
+            done = self.client.get_metadata([_RESULTS, key], default=None)
+            if done is not None:
+                # it finished, but its result has not come from Dask: the worker holding it died before this
+                # process fetched it (the next run on it killed it), and Dask runs the task again elsewhere,
+                # queued behind other runs maybe, past its deadline. The result it left with the scheduler is
+                # the run's
+                _set(fut, result=done)
+                self.client.set_metadata([_RESULTS, key], None)
+                dfut.cancel()
+            elif dead:
                 # the worker died under it (Dask would run it again elsewhere, and again: a run that kills its
                 # worker would take down one after another): a crashed run, as on the local pool
-                del self._held[fut]
                 _set(fut, exc=WorkerCrashed(None, f"(Dask worker {address}) left the cluster while running it"))
                 dfut.cancel()
-            elif now - t0 > deadline:
-                del self._held[fut]
+            else:
                 _set(fut, exc=WorkerOverran(now - t0))      # before the cancel's own callback settles it
                 dfut.cancel()
                 # the thread running it cannot be stopped: its process can, by its nanny. In a thread of its
