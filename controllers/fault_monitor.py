@@ -241,10 +241,11 @@ def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
         elif level <= 0.5 * mp[MP_THRESHOLD]:
             fm[FM_RISING] = 0.0
         watched = fm[FM_STALE] != 0.0 and fm[FM_RISING] != 0.0         # the encoder's watch (`watch_encoder`)
-        if fm[FM_OVER] < mp[MP_CONFIRM] and not watched:
+        confirmed = fm[FM_OVER] >= mp[MP_CONFIRM]
+        if not confirmed and not watched:
             return
         fm[FM_ALARM], fm[FM_T_ALARM], fm[FM_CODE] = 1.0, t, F_UNISOLATED
-        fm[FM_WATCHED] = 1.0 if fm[FM_OVER] < mp[MP_CONFIRM] else 0.0
+        fm[FM_WATCHED] = 0.0 if confirmed else 1.0
         for k in range(N_HYP):
             fm[FM_COST + k] = 0.0
     drops = (p1 - pt, ps - p1, p1 - p2, ps - p2, p2 - pt)
