@@ -6,13 +6,15 @@ period inside `boomsim run`.
 The scenario's plant is exported (`boomsim fmu export`) and stepped the way an FMI master steps it: per
 communication step (one control period) fmi2SetReal of the active joints' commands, fmi2DoStep, fmi2GetReal
 of the rig's sensor readings (what a controller reads), replaying the commands its own controller gave in
-a `boomsim run` of the scenario. Against: a control period of `boomsim run` itself (the whole run's wall
-time over its control samples: plant and compiled controller, no Python per sample), and, printed beside
-it, a run of the same plant with the held action alone (the plant's share), and the floor of the FMI
-layers themselves: a pythonfmu FMU with the same inputs and outputs whose step does nothing, stepped the
-same way (FMPy's ctypes calls and pythonfmu's C++ and Python wrappers, which boomsim does not control).
-Interleaved in this process, median of the repeats. Target (the FMI issue): FMU step / `boomsim run`
-period <= 3.
+a `boomsim run` of the scenario. Two masters: one calling FMI's C functions through FMPy with its value
+arrays made once (what a compiled master, Simulink's or a Modelica tool's, does: the ratio of record), and
+one through FMPy's Python methods (`setReal`, `getReal`), which build C arrays from Python lists at every
+call (the Python master's own cost, printed beside). Against: a control period of `boomsim run` itself (the
+whole run's wall time over its control samples: plant and compiled controller, no Python per sample), and,
+printed beside it, a run of the same plant with the held action alone (the plant's share), and the floor of
+the FMI layers themselves: a pythonfmu FMU with the same inputs and outputs whose step does nothing,
+stepped the same way (pythonfmu's C++ and Python wrappers, which boomsim does not control). Interleaved in
+this process, median of the repeats. Target (the FMI issue): FMU step / `boomsim run` period <= 3.
 """
 
 from __future__ import annotations
@@ -63,10 +65,12 @@ def null_fmu(folder: Path, inputs: list[str], outputs: list[str]) -> Path:
     return FmuBuilder.build_FMU(script, dest=folder / "NullStep.fmu")
 
 
-def fmu_step_cost(path: Path, commands: np.ndarray, names: list[str], sensors: list[str], dt: float) -> float:
-    """Seconds per communication step of dt over the rows of `commands` (one instance, from t = 0)."""
+def fmu_step_cost(path: Path, commands: np.ndarray, names: list[str], sensors: list[str], dt: float,
+                  python_api: bool = False) -> float:
+    """Seconds per communication step of dt over the rows of `commands` (one instance, from t = 0): FMI's C
+    functions called with arrays made once, or (`python_api`) FMPy's setReal / getReal on Python lists."""
     import fmpy
-    from fmpy.fmi2 import FMU2Slave
+    from fmpy.fmi2 import FMU2Slave, fmi2Real, fmi2True, fmi2ValueReference
 
     md = fmpy.read_model_description(str(path))
     vr = {v.name: v.valueReference for v in md.modelVariables}
@@ -77,12 +81,24 @@ def fmu_step_cost(path: Path, commands: np.ndarray, names: list[str], sensors: l
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
     u_vr, y_vr = [vr[n] for n in names], [vr[n] for n in sensors]
-    rows = [r.tolist() for r in commands]
-    t0 = time.perf_counter()
-    for k, u in enumerate(rows):
-        fmu.setReal(u_vr, u)
-        fmu.doStep(currentCommunicationPoint=k * dt, communicationStepSize=dt)
-        fmu.getReal(y_vr)
+    if python_api:
+        rows = [r.tolist() for r in commands]
+        t0 = time.perf_counter()
+        for k, u in enumerate(rows):
+            fmu.setReal(u_vr, u)
+            fmu.doStep(currentCommunicationPoint=k * dt, communicationStepSize=dt)
+            fmu.getReal(y_vr)
+    else:
+        nu, ny = len(u_vr), len(y_vr)
+        c_u_vr, c_y_vr = (fmi2ValueReference * nu)(*u_vr), (fmi2ValueReference * ny)(*y_vr)
+        c_y = (fmi2Real * ny)()
+        rows = [(fmi2Real * nu)(*r) for r in commands]      # the master's own buffers, as a C master has
+        component, set_real, do_step, get_real = fmu.component, fmu.fmi2SetReal, fmu.fmi2DoStep, fmu.fmi2GetReal
+        t0 = time.perf_counter()
+        for k, u in enumerate(rows):
+            set_real(component, c_u_vr, nu, u)
+            do_step(component, k * dt, dt, fmi2True)
+            get_real(component, c_y_vr, ny, c_y)
     cost = (time.perf_counter() - t0) / len(rows)
     fmu.terminate()
     fmu.freeInstance()
@@ -126,26 +142,32 @@ def main() -> int:
         null = null_fmu(Path(tmp), names, sensors)
         fmu_step_cost(path, commands[:200], names, sensors, spec["control_dt"])          # warm-up: imports, numba caches
         run_period(scenario)
-        fmu, run, held, floor = [], [], [], []
+        fmu, python_api, run, held, floor = [], [], [], [], []
         for _ in range(args.repeats):
             fmu.append(fmu_step_cost(path, commands, names, sensors, spec["control_dt"]))
+            python_api.append(fmu_step_cost(path, commands, names, sensors, spec["control_dt"], python_api=True))
             floor.append(fmu_step_cost(null, commands, names, sensors, spec["control_dt"]))
             run.append(run_period(scenario))
             held.append(run_period(scenario, HeldAction(scenario.task, scenario.cylinder_names, "volts",
                                                         valve_block=spec["valve_block"])))
     ratios = [a / b for a, b in zip(fmu, run)]
     ratio = statistics.median(ratios)
+    med = {k: statistics.median(v) for k, v in (("fmu", fmu), ("python_api", python_api), ("run", run),
+                                                 ("held", held), ("floor", floor))}
     print(f"scenario: {scenario.name}, communication step = control period {spec['control_dt']:g} s "
           f"({round(spec['control_dt'] / scenario.run.dt)} plant steps), {len(names)} inputs, {len(sensors)} "
           "sensor outputs read per step")
-    print(f"FMU step from FMPy (setReal, doStep, getReal): {1e6 * statistics.median(fmu):.1f} us; boomsim run's "
-          f"control period ({scenario.controller}): {1e6 * statistics.median(run):.1f} us; the plant alone "
-          f"(held action, compiled loop): {1e6 * statistics.median(held):.1f} us")
+    print(f"FMU step from FMPy (fmi2SetReal, fmi2DoStep, fmi2GetReal on arrays made once): {1e6 * med['fmu']:.1f} us; "
+          f"boomsim run's control period ({scenario.controller}): {1e6 * med['run']:.1f} us; the plant alone "
+          f"(held action, compiled loop): {1e6 * med['held']:.1f} us")
     print(f"ratio FMU step / boomsim run period: {ratio:.2f} (median of {args.repeats}; per repeat: "
           f"{', '.join(f'{x:.2f}' for x in ratios)}; target <= {args.target:g})")
-    print(f"where the FMU step goes: FMPy and pythonfmu's layers (the same calls on an FMU that does nothing) "
-          f"{1e6 * statistics.median(floor):.1f} us = {statistics.median(floor) / statistics.median(run):.2f} x the "
-          f"run period; boomsim's own step (the rest) {1e6 * (statistics.median(fmu) - statistics.median(floor)):.1f} us")
+    print(f"through FMPy's Python methods (setReal, doStep, getReal: C arrays built from lists at each call): "
+          f"{1e6 * med['python_api']:.1f} us = {statistics.median(a / b for a, b in zip(python_api, run)):.2f} x "
+          "the run period")
+    print(f"where the FMU step goes: pythonfmu's layers (the same calls on an FMU that does nothing) "
+          f"{1e6 * med['floor']:.1f} us = {med['floor'] / med['run']:.2f} x the run period; boomsim's own step "
+          f"(the rest) {1e6 * (med['fmu'] - med['floor']):.1f} us")
     return 0 if ratio <= args.target else 1
 
 
