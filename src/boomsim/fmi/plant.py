@@ -24,6 +24,7 @@ variable list, written by `boomsim.fmi.export`) and `model/` (the arm's URDF and
 
 from __future__ import annotations
 
+import ctypes
 import json
 from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement
@@ -37,12 +38,13 @@ from boomsim.fmi.interface import BASE_UNITS
 
 SPEC_FILE = "boomsim_fmu.json"
 
-_KEPT: list = []
-
 
 def keep_alive(namespace: dict) -> None:
-    """Hold one more reference to an FMU script's namespace each time the script runs (see the script)."""
-    _KEPT.append(namespace)
+    """One more reference to an FMU script's namespace each time the script runs (see the script), never
+    given back. pythonfmu gives back one it never held, so the namespace has one holder more than references:
+    held in a list it would be freed once finalization had released the list and its module both
+    (refcount 2 with three holders, measured), and the last of the three releases would touch freed memory."""
+    ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
 #: every plant an FMU instance built, kept for the life of the process: freeing one (its MuJoCo model and
