@@ -50,6 +50,11 @@ class WorkerCrashed(Exception):
         return WorkerCrashed, (self.exitcode, str(self))
 
 
+def left_the_cluster(address: str) -> WorkerCrashed:
+    """A Dask run whose worker (at `address`) died under it: a crashed run, as on the local pool."""
+    return WorkerCrashed(None, f"(Dask worker {address}) left the cluster while running it")
+
+
 class WorkerOverran(Exception):
     """A task ran past its deadline; its worker was killed."""
 
@@ -98,20 +103,21 @@ def _run_and_leave_result(fn, task: dict):
     which the driver would see as a run whose worker died under it.
 
     Dask runs a task again when its worker dies under it; a run that started before (its clock is with the
-    scheduler) is not run twice: what it left is its result, else it crashed its worker, and run again it
-    would take down one worker after another before the driver's next poll cancels it."""
+    scheduler: a task starts it before it can return, as sweep.execute does) is not run twice: what it left
+    is its result, else it crashed its worker, and run again it would take down one worker after another
+    before the driver's next poll cancels it."""
     try:
         from distributed import get_client
         client = get_client()
     except (ImportError, ValueError):      # not in a Dask worker (a test calling it directly)
         return fn(task)
     key = task["clock_key"]
-    done = client.get_metadata([_RESULTS, key], default=None)
-    if done is not None:
-        return done
     started = client.get_metadata([_CLOCKS, key], default=None)
-    if started is not None:
-        raise WorkerCrashed(None, f"(Dask worker {started}) left the cluster while running it")
+    if started is not None:              # one round trip at a first attempt: a result comes after the clock
+        done = client.get_metadata([_RESULTS, key], default=None)
+        if done is not None:
+            return done
+        raise left_the_cluster(started)
     result = fn(task)
     client.set_metadata([_RESULTS, key], result)
     return result
@@ -353,7 +359,7 @@ class DaskExecutor(cf.Executor):
             elif dead:
                 # the worker died under it (Dask would run it again elsewhere, and again: a run that kills its
                 # worker would take down one after another): a crashed run, as on the local pool
-                _set(fut, exc=WorkerCrashed(None, f"(Dask worker {address}) left the cluster while running it"))
+                _set(fut, exc=left_the_cluster(address))
                 dfut.cancel()
             else:
                 _set(fut, exc=WorkerOverran(now - t0))      # before the cancel's own callback settles it
