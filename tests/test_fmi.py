@@ -14,11 +14,13 @@ fmpy = pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")
 
 from fmpy.fmi2 import FMU2Slave  # noqa: E402
+from fmpy.fmi3 import FMU3Slave, fmi3LogMessageCallback  # noqa: E402
 from fmpy.validation import validate_fmu  # noqa: E402
 from pythonfmu import FmuBuilder  # noqa: E402
 
 import controllers  # noqa: E402
 from boomsim.cli import main  # noqa: E402
+from boomsim.errors import InputError  # noqa: E402
 from boomsim.cosim import Simulation  # noqa: E402
 from boomsim.fmi.export import export_plant  # noqa: E402
 from boomsim.output import read_signals  # noqa: E402
@@ -68,9 +70,48 @@ class Plant:
         self.fmu.freeInstance()
 
 
+class Plant3(Plant):
+    """The FMI 3.0 export driven through FMPy's FMU3Slave: the same calls under FMI 3.0's names."""
+
+    def __init__(self, path: Path, name: str = "plant", start_values: dict | None = None):
+        md = fmpy.read_model_description(str(path), validate=True)
+        self.md = md
+        self.vr = {v.name: v.valueReference for v in md.modelVariables}
+        self.dt = float(md.defaultExperiment.stepSize)
+        self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=fmpy.extract(str(path)),
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.messages = []
+        self.fmu.instantiate(loggingOn=True, logMessage=fmi3LogMessageCallback(self._log))
+        self.start(start_values)
+
+    def _log(self, env, status, category, message):
+        if status >= 2:
+            self.messages.append(message.decode("utf-8", "replace").strip())
+
+    def start(self, start_values=None, stop_time=None):
+        self.fmu.enterInitializationMode(startTime=0.0, stopTime=stop_time)
+        for name, value in (start_values or {}).items():
+            (self.fmu.setInt64 if name == "run.seed" else self.fmu.setFloat64)([self.vr[name]], [value])
+        self.fmu.exitInitializationMode()
+        self.fmu.enterStepMode()
+
+    def get(self, names) -> np.ndarray:
+        return np.array(self.fmu.getFloat64([self.vr[n] for n in names]))
+
+    def step(self, t: float, inputs: dict) -> None:
+        if inputs:
+            self.fmu.setFloat64([self.vr[n] for n in inputs], list(inputs.values()))
+        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=self.dt)
+
+
 @pytest.fixture(scope="module")
 def paper_fmu(tmp_path_factory) -> Path:
     return export_plant(PAPER, tmp_path_factory.mktemp("fmu") / "arm.fmu")
+
+
+@pytest.fixture(scope="module")
+def paper_fmu3(tmp_path_factory) -> Path:
+    return export_plant(PAPER, tmp_path_factory.mktemp("fmu3") / "arm3.fmu", fmi_version="3")
 
 
 @pytest.fixture(scope="module")
@@ -112,6 +153,88 @@ def test_model_description_passes_fmpy_validation_with_units_and_ranges(paper_fm
     from boomsim.cosim import signal_names
     columns = [c for c in signal_names(("swing", "boom", "stick"), ()) if c != "time_s" and ".u_v" not in c]
     assert [n[len("signals."):] for n in _signal_names(md)] == columns
+
+
+def test_fmi3_model_description_passes_fmpy_validation_with_time_units_and_ranges(paper_fmu3, paper_fmu):
+    """The FMI 3.0 export: the same variables as the FMI 2.0 one, after FMI 3.0's independent variable."""
+    assert validate_fmu(str(paper_fmu3)) == []
+    md = fmpy.read_model_description(str(paper_fmu3), validate=True)
+    assert md.fmiVersion == "3.0" and md.coSimulation is not None
+    assert md.coSimulation.canHandleVariableCommunicationStepSize
+    assert float(md.defaultExperiment.stepSize) == 1e-3 and float(md.defaultExperiment.stopTime) == 10.0
+    time, *rest = md.modelVariables
+    assert (time.name, time.causality, time.valueReference, time.unit) == ("time", "independent", 0, "s")
+    md2 = fmpy.read_model_description(str(paper_fmu))
+    assert [(v.name, v.causality, v.variability, v.unit, v.description) for v in rest] == \
+        [(v.name, v.causality, v.variability, v.unit, v.description) for v in md2.modelVariables]
+    defined = {u.name for u in md.unitDefinitions}
+    assert all(v.unit is None or v.unit in defined for v in md.modelVariables)
+    by_name = {v.name: v for v in md.modelVariables}
+    payload = by_name["plant.payload"]
+    assert (payload.type, float(payload.min), float(payload.max), float(payload.start)) == ("Float64", 0, 200, 22.68)
+    seed = by_name["run.seed"]                   # FMI 3.0's Int64: the declaration's whole range
+    assert (seed.type, int(seed.start), int(seed.max)) == ("Int64", 1, 2**63 - 1)
+
+
+def test_fmi3_export_replays_the_run_bit_for_bit_and_resets(paper_fmu3, paper_run):
+    """FMPy's FMU3Slave with pv-arc's commands of `boomsim run`: every true-state output equals the run's
+    signal at every sample; after fmi3Reset the first samples again, bit for bit."""
+    cols = paper_run.columns
+    rows = paper_run.signals
+    plant = Plant3(paper_fmu3)
+    names = _signal_names(plant.md)
+    at = [cols.index(n[len("signals."):]) for n in names]
+    cmd = [cols.index(f"boom.u_v{k}_V") for k in range(1, 6)]
+    inputs = [f"boom.u_v{k}_V" for k in range(1, 6)]
+
+    def replay(n):
+        mismatched = []
+        for k, row in enumerate(rows[:n]):
+            if not np.array_equal(plant.get(names), row[at]):
+                mismatched.append(k)
+            assert plant.fmu.getFloat64([0])[0] == pytest.approx(row[0], abs=1e-12)
+            if k < len(rows) - 1:
+                plant.step(row[0], dict(zip(inputs, row[cmd].tolist())))
+        return mismatched
+
+    assert replay(len(rows)) == []
+    plant.fmu.reset()
+    plant.start()
+    assert replay(1500) == []                    # through the start of the extension
+    with pytest.raises(Exception, match="fmi3DoStep"):
+        plant.fmu.doStep(currentCommunicationPoint=1.5, communicationStepSize=1.5e-3)
+    assert "whole number of control periods" in plant.messages[-1]
+    plant.close()
+
+
+def test_fmi3_parameters_reach_the_plant_and_bad_ones_fail_the_step(paper_fmu3):
+    held = Plant3(paper_fmu3, "held")
+    light = Plant3(paper_fmu3, "light", start_values={"plant.payload": 0.0})
+    p = [plant.get(["signals.boom.p_head_Pa"])[0] for plant in (held, light)]
+    assert p[1] < p[0] - 3e5                     # a lighter payload needs less head pressure to hold
+    held.close()
+    light.close()
+    bad = Plant3(paper_fmu3, "bad", start_values={"plant.payload": 500.0})
+    with pytest.raises(Exception, match="fmi3DoStep"):
+        bad.step(0.0, {})
+    assert "plant.payload" in bad.messages[-1] and "[0, 200] kg" in bad.messages[-1]
+    bad.close()
+
+
+def test_fmi3_from_the_command_line_and_its_bad_input(paper_fmu3, tmp_path, capsys):
+    out = tmp_path / "arm3.fmu"
+    assert main(["fmu", "export", str(PAPER), "--out", str(out), "--fmi-version", "3"]) == 0
+    assert "FMI 3.0" in capsys.readouterr().out
+    assert fmpy.read_model_description(str(out)).fmiVersion == "3.0"
+    with pytest.raises(SystemExit) as bad:
+        main(["fmu", "export", str(PAPER), "--out", str(out), "--fmi-version", "4"])
+    assert bad.value.code == 2 and "--fmi-version" in capsys.readouterr().err
+    with pytest.raises(InputError, match="--fmi-version"):
+        export_plant(PAPER, out, fmi_version="3.0")
+    # an FMI 3.0 FMU is not taken as a controller: boomsim runs FMI 2.0 controller FMUs
+    message = assert_input_error(main(["check", str(PAPER), "--set", f'control.controller="fmu:{paper_fmu3}"']),
+                                 capsys, "control.controller")
+    assert "FMI 3.0" in message
 
 
 def test_exported_plant_replays_the_run_bit_for_bit(paper_fmu, paper_run):

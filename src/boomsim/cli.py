@@ -7,8 +7,9 @@
     boomsim report RUN_DIR [RUN_DIR ...] [--out DIR]       figures; a comparison for several runs
     boomsim sweep SWEEP.toml [--out DIR] [--workers N] [--scheduler ADDRESS] [--limit N] [--dry-run]
     boomsim sweep-report DIR                               redraw a sweep's figures from its results table
-    boomsim fmu export SCENARIO.toml [--out FILE.fmu] [--set key=value ...] [--valve-block B]
-                                                           the scenario's plant as an FMI 2.0 co-simulation FMU
+    boomsim fmu export SCENARIO.toml [--out FILE.fmu] [--set key=value ...] [--valve-block B] [--fmi-version 2|3]
+                                                           the scenario's plant as an FMI 2.0 (or 3.0)
+                                                           co-simulation FMU
 
 Exit status: 0 completed (a sweep: every run has its row, whatever its status); 1 the run diverged or was
 interrupted (its files are still written; a sweep: interrupted, the finished runs are kept);
@@ -90,7 +91,7 @@ def _parser() -> argparse.ArgumentParser:
                        help="override a scenario field before validation (repeatable)")
     fmu = sub.add_parser("fmu", help="FMI co-simulation: export a scenario's plant as an FMU")
     fmu_sub = fmu.add_subparsers(dest="fmu_command", required=True)
-    exp = fmu_sub.add_parser("export", help="the scenario's plant as an FMI 2.0 co-simulation FMU (needs the "
+    exp = fmu_sub.add_parser("export", help="the scenario's plant as an FMI 2.0 or 3.0 co-simulation FMU (needs the "
                              "fmi extra); the machine that loads it needs Python with boomsim")
     exp.add_argument("scenario", type=Path, help="scenario file (TOML) of an arm")
     exp.add_argument("--out", type=_out_path, default=None, help="the .fmu file (default <scenario name>.fmu)")
@@ -99,6 +100,8 @@ def _parser() -> argparse.ArgumentParser:
     exp.add_argument("--valve-block", default=None, choices=("programmable", "four_way_spool"),
                      help="the valve block whose commands are the inputs (default: the scenario's "
                           "hydraulics.valve_block, or the block its controller drives)")
+    exp.add_argument("--fmi-version", default="2", choices=("2", "3"),
+                     help="FMI 2.0 (pythonfmu, default) or 3.0 (pythonfmu3) co-simulation")
     return p
 
 
@@ -379,8 +382,8 @@ def _fmu_export(args) -> int:
     if out is None:
         name = read_toml(args.scenario, "scenario").get("name")
         out = Path(f"{name if isinstance(name, str) and name.strip() else args.scenario.stem}.fmu")
-    path = export_plant(args.scenario, out, args.overrides, args.valve_block)
-    print(f"wrote {path} (FMI 2.0 co-simulation; loading it needs Python with boomsim installed)")
+    path = export_plant(args.scenario, out, args.overrides, args.valve_block, args.fmi_version)
+    print(f"wrote {path} (FMI {args.fmi_version}.0 co-simulation; loading it needs Python with boomsim installed)")
     return 0
 
 

@@ -1,6 +1,8 @@
-"""FMI 2.0 co-simulation, both ways (the `fmi` extra: `pip install 'boomsim[fmi]'`, i.e. pythonfmu and FMPy).
+"""FMI co-simulation, both ways (the `fmi` extra: `pip install 'boomsim[fmi]'`, i.e. pythonfmu, pythonfmu3 and
+FMPy).
 
     boomsim fmu export scenarios/paper_boom_50lb.toml --out arm.fmu     the plant of a scenario as an FMU
+                                                                         (FMI 2.0; --fmi-version 3: FMI 3.0)
     [control] controller = "fmu:path/to/controller.fmu"                  an FMU as a boomsim controller
 
 One set of variable names serves both directions (`interface`), so a plant FMU's outputs connect to a
@@ -12,5 +14,5 @@ controller FMU's inputs by name, and back:
     signals.<column>                                                        the plant's true state and energy
                                                                             ledger, as signals.parquet names them
 
-The FMUs embed Python (pythonfmu): the machine that loads one needs Python with boomsim installed.
+The FMUs embed Python (pythonfmu, pythonfmu3): the machine that loads one needs Python with boomsim installed.
 """

@@ -1,9 +1,11 @@
-"""`boomsim fmu export`: a scenario's plant as an FMI 2.0 co-simulation FMU (built with pythonfmu).
+"""`boomsim fmu export`: a scenario's plant as an FMI 2.0 co-simulation FMU (built with pythonfmu) or an FMI 3.0
+one (`--fmi-version 3`, built with pythonfmu3).
 
 The FMU carries the scenario (its table with the overrides applied, without its [control] table: the FMU's
 master is the controller), the arm's model folder (URDF and hydraulics file, so that the FMU's plant does
 not change with the installed model files) and the variable list (`boomsim.fmi.interface`); its code is
-`boomsim.fmi.plant`, which the loading machine's Python must import: the FMU needs boomsim installed.
+`boomsim.fmi.plant` (FMI 2.0) or `boomsim.fmi.plant3` (FMI 3.0), which the loading machine's Python must
+import: the FMU needs boomsim installed.
 """
 
 from __future__ import annotations
@@ -19,25 +21,35 @@ from boomsim.errors import InputError
 #: the FMU's model name: pythonfmu names its binaries and model identifier after it
 MODEL_NAME = "BoomsimArm"
 
-_SCRIPT = '''"""boomsim's plant as an FMU: the slave is boomsim.fmi.plant.PlantSlave (boomsim must be installed)."""
-from boomsim.fmi.plant import PlantSlave, keep_alive
+#: the FMU's script, by FMI version: its head, and its model class's bases. pythonfmu's loader (0.7) releases
+#: the script's namespace once more than it holds it at every instantiation (refcount 2, then freed memory,
+#: measured; pythonfmu3's stays at 2), hence `keep_alive`. pythonfmu3 finds the model class by a base named
+#: Fmi3Slave in its class statement, so that base is written out
+_SLAVES = {
+    "2": ("from boomsim.fmi.plant import PlantSlave, keep_alive\n\nkeep_alive(globals())", "PlantSlave"),
+    "3": ("from pythonfmu3 import Fmi3Slave\n\nfrom boomsim.fmi.plant3 import PlantSlave3", "PlantSlave3, Fmi3Slave"),
+}
 
-# pythonfmu's loader (0.7) releases this module's namespace once more than it holds it at every
-# instantiation; a module without functions of its own then loses it at the second one
-keep_alive(globals())
+_SCRIPT = '''"""boomsim's plant as an FMU: its slave is boomsim's (boomsim must be installed)."""
+{head}
 
 
-class {name}(PlantSlave):
+class {name}({bases}):
     pass
 '''
 
+#: the allowed `--fmi-version`s
+FMI_VERSIONS = tuple(_SLAVES)
 
-def _require_pythonfmu():
+
+def _require_builder(fmi_version: str):
+    """The FmuBuilder of the library that builds an FMU of that FMI version."""
+    library = "pythonfmu" if fmi_version == "2" else "pythonfmu3"
     try:
-        from pythonfmu import FmuBuilder
+        module = __import__(library)
     except ImportError:
-        raise InputError("fmu export", "needs pythonfmu: pip install 'boomsim[fmi]'") from None
-    return FmuBuilder
+        raise InputError("fmu export", f"needs {library}: pip install 'boomsim[fmi]'") from None
+    return module.FmuBuilder
 
 
 def plant_spec(path: Path, overrides=(), valve_block: str | None = None) -> tuple[dict, Path]:
@@ -90,27 +102,39 @@ def plant_spec(path: Path, overrides=(), valve_block: str | None = None) -> tupl
     return spec, model
 
 
-def export_plant(path: Path, out: Path, overrides=(), valve_block: str | None = None) -> Path:
-    """Write the FMU of the scenario file's plant to `out` (a .fmu file); returns its path."""
-    FmuBuilder = _require_pythonfmu()
+def export_plant(path: Path, out: Path, overrides=(), valve_block: str | None = None,
+                 fmi_version: str = "2") -> Path:
+    """Write the FMU of the scenario file's plant to `out` (a .fmu file), FMI 2.0 or 3.0 ("2", "3"); returns
+    its path."""
+    if fmi_version not in FMI_VERSIONS:
+        raise InputError("--fmi-version", f"got {fmi_version!r}; allowed: {', '.join(FMI_VERSIONS)}")
+    FmuBuilder = _require_builder(fmi_version)
     out = Path(out)
     if out.suffix != ".fmu":
         raise InputError("--out", f"got {str(out)!r}; allowed: a file name ending in .fmu")
     if out.is_dir():
         raise InputError("--out", f"{out} is a folder; allowed: a file name ending in .fmu")
     spec, model = plant_spec(Path(path), overrides, valve_block)
-    from boomsim.fmi.plant import SPEC_FILE
+    from boomsim.fmi.slave import SPEC_FILE
 
+    head, bases = _SLAVES[fmi_version]
     with tempfile.TemporaryDirectory(prefix="boomsim_fmu_") as tmp:
         tmp = Path(tmp)
         script = tmp / f"{MODEL_NAME}.py"
-        script.write_text(_SCRIPT.format(name=MODEL_NAME), encoding="utf-8")
+        script.write_text(_SCRIPT.format(name=MODEL_NAME, head=head, bases=bases), encoding="utf-8")
         (tmp / SPEC_FILE).write_text(json.dumps(spec, indent=1), encoding="utf-8")
         shutil.copytree(model, tmp / "model", ignore=shutil.ignore_patterns("__pycache__"))
         out.parent.mkdir(parents=True, exist_ok=True)
         path_before = list(sys.path)
         try:
-            FmuBuilder.build_FMU(script, dest=out, project_files=[tmp / SPEC_FILE, tmp / "model"])
+            if fmi_version == "2":
+                FmuBuilder.build_FMU(script, dest=out, project_files=[tmp / SPEC_FILE, tmp / "model"])
+            else:        # pythonfmu3 names the file after the model (dest: a folder), and writes the
+                         # step-size flag false unless told: the plant takes any whole number of periods
+                built = FmuBuilder.build_FMU(script, dest=tmp / "built", project_files=[tmp / SPEC_FILE,
+                                                                                      tmp / "model"],
+                                             canHandleVariableCommunicationStepSize=True)
+                shutil.move(built, out)
         finally:
             sys.path[:] = path_before                # the builder puts its script's folder on sys.path
             sys.modules.pop(MODEL_NAME, None)
