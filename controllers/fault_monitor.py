@@ -13,9 +13,10 @@ differentiated). A healthy plant leaves what the nominal model misses (flow gain
 slower poppets, friction, leakage): r is that fraction of the chamber's modelled flow. Each is normalised by
 the chamber's modelled flow plus a floor (`monitor.flow_floor`), low-passed over `monitor.filter_time`; the
 alarm is raised when either passes `monitor.threshold` for `monitor.confirm_time`. A chamber below
-hydraulic_estimator.P_VALID (it may hold vapour) gives no residual. The encoder's watch raises it too: a
-reading unchanged while the reference travels `monitor.stale_angle`, with the residual past half the
-threshold, raises it at once (`watch_encoder`).
+hydraulic_estimator.P_VALID (it may hold vapour) gives no residual, unless the model has it filling: then
+the vapour says the inflow is missing (valve 3 stuck shut as the boom lowers by regeneration). The
+encoder's watch raises it too: a reading unchanged while the reference travels `monitor.stale_angle`, with
+the residual past half the threshold, raises it at once (`watch_encoder`).
 
 Isolation. Each hypothesis predicts a direction of (r_head, r_rod), in each cartridge's port direction
 (Fig. 1: v1 head->tank, v2 supply->head, v3 head->rod, v4 supply->rod, v5 rod->tank):
@@ -170,12 +171,14 @@ def watch_encoder(mp, fm, q, qd, ps, pt, psnom):
     the residual passes half its threshold (the pressures say something is wrong), not after confirm_time:
     a frozen encoder mid-extension leaves the law blind to the motion, and by the residuals' own alarm (0.13 s
     after the fault) it had driven the boom to 1.4 rad/s; its stop drifted 0.057 rad (measured). A reading
-    that changes after such an alarm rules the encoder out of the isolation: it is counting."""
+    that changes after an alarm, whichever raised it, rules the encoder out of the isolation: it is counting
+    (a boom stalled by valve 3 stuck shut mid-lowering, its residual on the encoder's direction, was named a
+    frozen encoder while its reading moved: measured)."""
     if mp[MP_ON] == 0.0 or mp[MP_STALE] <= 0.0:
         return
     if q != fm[FM_QLAST]:
         fm[FM_QLAST], fm[FM_QDLAST], fm[FM_STALE] = q, qd, 0.0
-        if fm[FM_WATCHED] != 0.0 and fm[FM_CODE] == F_UNISOLATED:
+        if fm[FM_CODE] == F_UNISOLATED:
             fm[FM_COST + 10] = 1e30
     elif abs(qd - fm[FM_QDLAST]) > mp[MP_STALE] and ps >= pt + mp[MP_SUPPLY] * (psnom - pt):
         fm[FM_STALE] = 1.0
@@ -218,8 +221,10 @@ def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
         return                                                     # one fault at a time: it is named
     r_h, r_r, q_h, q_r = residuals(he, b0, p1, p2, v1, v2, a1, a2)
     floor = mp[MP_FLOOR] / hest.FLOW_SCALE
-    w_h = 1.0 if p1 > hest.P_VALID else 0.0
-    w_r = 1.0 if p2 > hest.P_VALID else 0.0
+    # a chamber below P_VALID may hold vapour (eq. 2 fails there) and gives no residual, unless the model has
+    # it filling (r < 0: more inflow than the chamber took): vapour then says that inflow is missing
+    w_h = 1.0 if p1 > hest.P_VALID or r_h < 0.0 else 0.0
+    w_r = 1.0 if p2 > hest.P_VALID or r_r < 0.0 else 0.0
     a = 1.0 - math.exp(-dt / mp[MP_TF])
     fm[FM_RH] += a * (w_h * r_h / (q_h + floor) - fm[FM_RH])
     fm[FM_RR] += a * (w_r * r_r / (q_r + floor) - fm[FM_RR])

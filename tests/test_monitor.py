@@ -106,14 +106,16 @@ def test_the_encoder_watch_flags_a_reading_that_stops_counting_while_the_referen
     assert not np.any(_watch(counts, ref))
     assert not np.any(_watch(np.full(200, -0.15), np.full(200, -0.1)))
     assert not np.any(_watch(held, ref, ps=1e6)) and not np.any(_watch(held, ref, stale=0.0))
-    # after the watch's alarm, a reading that changes rules the encoder out of the isolation
-    fm = np.zeros(fmon.FM_SIZE)
-    _watch(held[:50], ref[:50], fm=fm)
-    fm[fmon.FM_WATCHED], fm[fmon.FM_CODE] = 1.0, fmon.F_UNISOLATED
-    _watch(held[50:100], ref[50:100], fm=fm)
-    assert fm[fmon.FM_COST + 10] == 0.0
-    _watch(held[100:], ref[100:], fm=fm)
-    assert fm[fmon.FM_COST + 10] >= 1e30
+    # after an alarm, the watch's or the residuals', a reading that changes rules the encoder out of the
+    # isolation; one that stays frozen keeps it in
+    for watched in (1.0, 0.0):
+        fm = np.zeros(fmon.FM_SIZE)
+        _watch(held[:50], ref[:50], fm=fm)
+        fm[fmon.FM_WATCHED], fm[fmon.FM_CODE] = watched, fmon.F_UNISOLATED
+        _watch(held[50:100], ref[50:100], fm=fm)
+        assert fm[fmon.FM_COST + 10] == 0.0
+        _watch(held[100:], ref[100:], fm=fm)
+        assert fm[fmon.FM_COST + 10] >= 1e30
 
 
 def test_after_the_watch_a_tie_with_the_encoder_names_the_encoder():
@@ -168,6 +170,20 @@ def test_a_stuck_valve_2_is_named_and_the_extension_finished_through_valves_4_an
     assert np.max(np.abs(q - ref)[after]) < 0.02
     assert np.all(r.column("boom.u_v2_V")[t > m["boom"]["isolated_s"] + 0.002] == 0.0)   # not commanded again
     assert np.isnan(m["boom"]["stop_s"])
+
+
+def test_valve_3_stuck_shut_mid_lowering_is_named_within_0_3_s_though_the_rod_cavitates():
+    """Valve 3 (head -> rod) jams shut at 7.0 s as the boom lowers by regeneration: the rod, fed by nothing,
+    falls to vapour, where eq. 2 does not hold; but the model has it filling through valve 3, and the missing
+    inflow is the rod's residual: pv-arc names valve 3 within 0.3 s (0.254 s on this plant of the fault
+    sweep; 0.904 s with the rod's residual dropped whenever the rod is below P_VALID)."""
+    r = _run(['faults=[{kind = "stuck_closed", target = "boom.v3", start = 7.0}]',
+              "plant.payload=33.079683009577955", "hydraulics.fluid.bulk_modulus=1011850041.1865652", "run.seed=2"])
+    m = r.summary["monitor"]
+    assert m["boom"]["isolated"] == "v3 stuck closed" and m["isolated_correctly"] == 1.0
+    assert 0.0 <= m["detection_delay_s"] <= 0.3, m
+    t = r.column("time_s")
+    assert np.min(r.column("boom.p_rod_Pa")[(t > 7.0) & (t < 7.0 + m["detection_delay_s"])]) < hest.P_VALID
 
 
 def test_with_no_route_left_the_joint_stops_where_it_is_and_the_run_says_so():
