@@ -232,6 +232,9 @@ class _FmuController:
             self.instance = fmu
             self._call("instantiate", fmu.instantiate, callbacks=self.log.callbacks, loggingOn=True)
             _INSTANCES[self.key] = (fmu, self.log)
+            from boomsim.fmi.unload import finalize_fmu_binaries_at_exit
+
+            finalize_fmu_binaries_at_exit(folder)    # a pythonfmu binary's exit-time fault (boomsim.fmi.unload)
         self._call("setupExperiment", fmu.setupExperiment, startTime=0.0)
         self._call("enterInitializationMode", fmu.enterInitializationMode)
         for v, value in self.parameters:

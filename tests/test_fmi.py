@@ -499,29 +499,33 @@ def test_fmu_parameters_from_the_scenario_reach_the_fmu(pid_fmu, tmp_path, capsy
 
 
 @pytest.mark.slow
-def test_a_plain_fmpy_script_exits_cleanly(paper_fmu, tmp_path):
+def test_a_plain_fmpy_script_exits_cleanly(paper_fmu, paper_fmu3, tmp_path):
     """The FMU in a process of its own that imports only FMPy: instantiated, run, freed; the process prints
-    its results and exits 0. Such a host still aborts at exit in 1-3 of 100 processes, after its results are
-    out (docs/limits.md; cause not found): one abort in six is let pass, which fails 1 run of this test in 80
-    at 3 in 100, and 9 in 10 at an abort rate of one half."""
+    its results and exits 0, FMI 2.0 and 3.0. pythonfmu's binary resets a static it has already destroyed
+    at exit (a count decremented in freed memory; it aborted 1-3 hosts in 100): the slave has the binary
+    release that state while Python is still up (boomsim.fmi.unload), which the script checks was done."""
     import subprocess
     import sys
 
-    script = tmp_path / "plain.py"
-    script.write_text(textwrap.dedent(f"""
-        import fmpy
-        r = fmpy.simulate_fmu({str(paper_fmu)!r}, stop_time=0.2, step_size=1e-3, output_interval=1e-3,
-                              output=["sensors.boom.q_rad"])
-        print(len(r), flush=True)
-    """))
-    aborted = []
-    for _ in range(6):
-        out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
-        assert out.stdout.strip() == "201", (out.returncode, out.stderr[-500:])
-        if out.returncode != 0:
-            assert out.returncode == -6 and "corrupted" in out.stderr, (out.returncode, out.stderr[-500:])
-            aborted.append(out.stderr.strip()[-200:])
-    assert len(aborted) <= 1, aborted
+    for fmu, runs in ((paper_fmu, 4), (paper_fmu3, 2)):
+        script = tmp_path / "plain.py"
+        script.write_text(textwrap.dedent(f"""
+            import fmpy
+            r = fmpy.simulate_fmu({str(fmu)!r}, stop_time=0.2, step_size=1e-3, output_interval=1e-3,
+                                  output=["sensors.boom.q_rad"])
+            from boomsim.fmi.unload import _registered
+            print(len(r), len(_registered), flush=True)
+        """))
+        for _ in range(runs):
+            out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
+            assert (out.returncode, out.stdout.strip()) == (0, "201 1"), (out.returncode, out.stderr[-500:])
+
+
+def test_the_exit_release_takes_only_a_loaded_pythonfmu_binary(tmp_path):
+    from boomsim.fmi.unload import finalize_at_exit
+
+    assert not finalize_at_exit(tmp_path / "none.so")          # not loaded: nothing is loaded for it
+    assert not finalize_at_exit("libc.so.6")                  # loaded, but not pythonfmu's
 
 
 @pytest.mark.slow

@@ -73,6 +73,9 @@ class PlantCore:
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
         self.spec = spec = json.loads((Path(self.resources) / SPEC_FILE).read_text(encoding="utf-8"))
+        from boomsim.fmi.unload import finalize_fmu_binaries_at_exit
+
+        finalize_fmu_binaries_at_exit(Path(self.resources).parent)    # its binary's exit-time fault (there)
         self.description = spec["description"]
         self._u = [0.0] * len(spec["inputs"])     # a list: a master sets them at every step
         self._y = np.full(len(spec["sensors"]) + len(spec["signals"]), np.nan)
