@@ -335,8 +335,9 @@ MUJOCO_FOR_CONTROLLERS = {"MjSpec", "from_file", "mju_quat2Mat"}
 
 def test_controllers_never_touch_the_plant():
     """Architecture: the controller package imports nothing of the plant (boomsim's hydraulics, model,
-    co-simulation: of boomsim only its InputError, the array-layout bookkeeping and numba's cache folder, where
-    a kernel compiled in a second process is waited for), and uses mujoco only to
+    co-simulation: of boomsim only its InputError, the array-layout bookkeeping, numba's cache folder, where
+    a kernel compiled in a second process is waited for, and the exit-time release of a pythonfmu FMU's
+    binary, which an FMU controller loads), and uses mujoco only to
     read the nominal URDF (no MjModel, MjData, compile or step)."""
     for path in (ROOT / "controllers").glob("*.py"):
         tree = ast.parse(path.read_text())
@@ -344,7 +345,7 @@ def test_controllers_never_touch_the_plant():
         names |= {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module}
         # of boomsim only the one-line input errors: no plant code (hydraulics, model, co-simulation), so the
         # controllers' valve and fluid model is their own datasheet model (controllers/valve_model.py)
-        allowed = {"boomsim.errors", "boomsim.layout", "boomsim.jit_cache"}
+        allowed = {"boomsim.errors", "boomsim.layout", "boomsim.jit_cache", "boomsim.fmi.unload"}
         assert all(n in allowed for n in names if n.split(".")[0] == "boomsim"), \
             f"{path.name} imports {sorted(n for n in names if n.startswith('boomsim') and n not in allowed)}"
         assert not any(isinstance(n, ast.ImportFrom) and n.module and n.module.startswith("mujoco")
