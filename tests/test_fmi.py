@@ -207,6 +207,18 @@ def test_fmi3_export_replays_the_run_bit_for_bit_and_resets(paper_fmu3, paper_ru
     plant.close()
 
 
+def test_an_fmi2_and_an_fmi3_plant_step_side_by_side_in_one_host(paper_fmu, paper_fmu3):
+    """Each FMU's script is a module of its own name: the second loaded does not get the first's slave."""
+    plants = [Plant(paper_fmu, "two"), Plant3(paper_fmu3, "three")]
+    for k in range(100):
+        for plant in plants:
+            plant.step(k * 1e-3, {"boom.u_v2_V": 6.0, "boom.u_v5_V": 6.0})
+    q = [plant.get(["signals.boom.q_rad"])[0] for plant in plants]
+    for plant in plants:
+        plant.close()
+    assert q[0] == q[1] and q[0] > -0.3 + 1e-3                 # the same plant, moved the same
+
+
 def test_fmi3_parameters_reach_the_plant_and_bad_ones_fail_the_step(paper_fmu3):
     held = Plant3(paper_fmu3, "held")
     light = Plant3(paper_fmu3, "light", start_values={"plant.payload": 0.0})

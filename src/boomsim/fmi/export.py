@@ -18,8 +18,10 @@ from pathlib import Path
 
 from boomsim.errors import InputError
 
-#: the FMU's model name: pythonfmu names its binaries and model identifier after it
-MODEL_NAME = "BoomsimArm"
+#: the FMU's model name, by FMI version: pythonfmu names its binaries, model identifier and script module
+#: after it, and a process imports a module name once: an FMI 2.0 and an FMI 3.0 plant loaded in one host
+#: under one name would both get the first one's slave class
+MODEL_NAMES = {"2": "BoomsimArm", "3": "BoomsimArm3"}
 
 #: the FMU's script, by FMI version: its head, and its model class's bases. pythonfmu's loader (0.7) releases
 #: the script's namespace once more than it holds it at every instantiation (refcount 2, then freed memory,
@@ -120,8 +122,9 @@ def export_plant(path: Path, out: Path, overrides=(), valve_block: str | None = 
     head, bases = _SLAVES[fmi_version]
     with tempfile.TemporaryDirectory(prefix="boomsim_fmu_") as tmp:
         tmp = Path(tmp)
-        script = tmp / f"{MODEL_NAME}.py"
-        script.write_text(_SCRIPT.format(name=MODEL_NAME, head=head, bases=bases), encoding="utf-8")
+        name = MODEL_NAMES[fmi_version]
+        script = tmp / f"{name}.py"
+        script.write_text(_SCRIPT.format(name=name, head=head, bases=bases), encoding="utf-8")
         (tmp / SPEC_FILE).write_text(json.dumps(spec, indent=1), encoding="utf-8")
         shutil.copytree(model, tmp / "model", ignore=shutil.ignore_patterns("__pycache__"))
         out.parent.mkdir(parents=True, exist_ok=True)
@@ -137,5 +140,5 @@ def export_plant(path: Path, out: Path, overrides=(), valve_block: str | None = 
                 shutil.move(built, out)
         finally:
             sys.path[:] = path_before                # the builder puts its script's folder on sys.path
-            sys.modules.pop(MODEL_NAME, None)
+            sys.modules.pop(name, None)
     return out
