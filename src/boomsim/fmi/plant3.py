@@ -14,7 +14,8 @@ from __future__ import annotations
 
 from xml.etree.ElementTree import Element
 
-from pythonfmu3 import DefaultExperiment, Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3Variability, Float64, Int64
+from pythonfmu3 import (DefaultExperiment, Fmi3Causality, Fmi3Slave, Fmi3Status, Fmi3StepResult, Fmi3Variability,
+                        Float64, Int64)
 
 from boomsim.fmi.slave import PlantCore
 
@@ -40,6 +41,15 @@ class PlantSlave3(PlantCore, Fmi3Slave):
     @staticmethod
     def _typed(sv: Element) -> Element:
         return sv
+
+    #: doStep's results, made once: pythonfmu3 reads `status` and `terminateSimulation` from what do_step
+    #: returns, and on a bool both lookups fail, raising and clearing an AttributeError each (measured: 30.7
+    #: against 24.2 us for FMI 2.0's step)
+    _OK = Fmi3StepResult(status=Fmi3Status.ok)
+    _DISCARD = Fmi3StepResult(status=Fmi3Status.discard)
+
+    def do_step(self, current_time, step_size):
+        return self._OK if PlantCore.do_step(self, current_time, step_size) else self._DISCARD
 
     def set_float64(self, vrs, values):
         self._set(vrs, values, Fmi3Slave.set_float64)
