@@ -512,10 +512,11 @@ def test_fmu_parameters_from_the_scenario_reach_the_fmu(pid_fmu, tmp_path, capsy
 
 @pytest.mark.slow
 def test_a_plain_fmpy_script_exits_cleanly(paper_fmu, paper_fmu3, tmp_path):
-    """The FMU in a process of its own that imports only FMPy: instantiated, run, freed; the process prints
-    its results and exits 0, FMI 2.0 and 3.0. pythonfmu's binary resets a static it has already destroyed
-    at exit (a count decremented in freed memory; it aborted 1-3 hosts in 100): the slave has the binary
-    release that state while Python is still up (boomsim.fmi.unload), which the script checks was done."""
+    """The FMU in a process of its own that imports only FMPy: run twice (instantiated, run, freed: the
+    first plant freed before the second is built), the process prints its results and exits 0, FMI 2.0 and
+    3.0. pythonfmu's binary resets a static it has already destroyed at exit (a count decremented in freed
+    memory): without the release boomsim.fmi.unload registers, 5 of 10 such hosts aborted (1-3 in 100 with
+    one run); the script also checks that the release was registered."""
     import subprocess
     import sys
 
@@ -523,14 +524,15 @@ def test_a_plain_fmpy_script_exits_cleanly(paper_fmu, paper_fmu3, tmp_path):
         script = tmp_path / "plain.py"
         script.write_text(textwrap.dedent(f"""
             import fmpy
-            r = fmpy.simulate_fmu({str(fmu)!r}, stop_time=0.2, step_size=1e-3, output_interval=1e-3,
-                                  output=["sensors.boom.q_rad"])
+            for _ in range(2):
+                r = fmpy.simulate_fmu({str(fmu)!r}, stop_time=0.2, step_size=1e-3, output_interval=1e-3,
+                                      output=["sensors.boom.q_rad"])
             from boomsim.fmi.unload import _registered
             print(len(r), len(_registered), flush=True)
         """))
         for _ in range(runs):
             out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=300)
-            assert (out.returncode, out.stdout.strip()) == (0, "201 1"), (out.returncode, out.stderr[-500:])
+            assert (out.returncode, out.stdout.strip()) == (0, "201 2"), (out.returncode, out.stderr[-500:])
 
 
 def test_the_exit_release_takes_only_a_loaded_pythonfmu_binary(tmp_path):

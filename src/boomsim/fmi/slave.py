@@ -46,12 +46,6 @@ def keep_alive(namespace: dict) -> None:
     ctypes.pythonapi.Py_IncRef(ctypes.py_object(namespace))
 
 
-#: every plant an FMU instance built, kept for the life of the process: freeing one (its MuJoCo model and
-#: data, its network) after pythonfmu has run it made FMPy's host abort at exit in up to 5 of 8 runs
-#: ("corrupted double-linked list"), never when kept (measured). Its run's buffers are freed at terminate
-_PLANTS: list = []
-
-
 class PlantCore:
     """The slave's model, whichever FMI version wraps it. A wrapper subclasses it before its library's slave
     class and names that library's pieces (the class attributes below); it routes the library's getters and
@@ -253,7 +247,6 @@ class PlantCore:
         cylinders = scenario.cylinder_names
         held = HeldAction(scenario.task, cylinders, "volts", valve_block=spec["valve_block"])
         self.sim = Simulation(scenario, controller=held)
-        _PLANTS.append(self.sim)
         ep = self.episode = self.sim.start(keep=False, hold=1, statistics=False)    # no summary: outputs only
         # each input straight into where the loop reads it: the held action's command slots (row-major,
         # ACTION_WIDTH per active joint; a spool's command in the first), then the tip force
@@ -320,7 +313,7 @@ class PlantCore:
         self._release()
 
     def _release(self) -> None:
-        """Free the run's buffers; the plant stays (`_PLANTS`)."""
+        """Free the run and its plant (the last outputs stay readable)."""
         if self.episode is not None:
             if self._stale:
                 self._signals()
@@ -329,3 +322,4 @@ class PlantCore:
             self._dest = [(self._u, i) for i in range(self._n_in)]
             self._t_end = self.episode.t
             self.sim.episode = self.episode = None
+            self.sim = None
