@@ -38,17 +38,22 @@ PID_NO_HOLD = ['control.controller="pid"', "control.pid.modes.hold_band=0.0"]
 class Plant:
     """The exported plant driven through FMPy's FMU2Slave, as any FMI master drives it."""
 
+    SLAVE = FMU2Slave
+
     def __init__(self, path: Path, name: str = "plant", start_values: dict | None = None,
                  stop_time: float | None = None):
         md = fmpy.read_model_description(str(path), validate=True)
         self.md = md
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
         self.dt = md.defaultExperiment.stepSize and float(md.defaultExperiment.stepSize)
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=fmpy.extract(str(path)),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu = self.SLAVE(guid=md.guid, unzipDirectory=fmpy.extract(str(path)),
+                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.instantiate()
+        self.start(start_values, stop_time)
+
+    def instantiate(self):
         self.log = FmuLog(fmpy)
         self.fmu.instantiate(callbacks=self.log.callbacks, loggingOn=True)
-        self.start(start_values, stop_time)
 
     def start(self, start_values=None, stop_time=None):
         self.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
@@ -73,16 +78,11 @@ class Plant:
 class Plant3(Plant):
     """The FMI 3.0 export driven through FMPy's FMU3Slave: the same calls under FMI 3.0's names."""
 
-    def __init__(self, path: Path, name: str = "plant", start_values: dict | None = None):
-        md = fmpy.read_model_description(str(path), validate=True)
-        self.md = md
-        self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.dt = float(md.defaultExperiment.stepSize)
-        self.fmu = FMU3Slave(guid=md.guid, unzipDirectory=fmpy.extract(str(path)),
-                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+    SLAVE = FMU3Slave
+
+    def instantiate(self):
         self.messages = []
         self.fmu.instantiate(loggingOn=True, logMessage=fmi3LogMessageCallback(self._log))
-        self.start(start_values)
 
     def _log(self, env, status, category, message):
         if status >= 2:

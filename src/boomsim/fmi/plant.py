@@ -17,12 +17,7 @@ class PlantSlave(PlantCore, Fmi2Slave):
     """The FMU's model class; the exported script subclasses it under the FMU's model name."""
 
     REAL, INTEGER, CAUSALITY, VARIABILITY, STATUS = Real, Integer, Fmi2Causality, Fmi2Variability, Fmi2Status
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        spec = self.spec
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=spec["duration"],
-                                                    step_size=spec["control_dt"])
+    DEFAULT_EXPERIMENT = DefaultExperiment
 
     def to_xml(self, model_options=dict()) -> Element:
         """With the initial unknowns: the outputs are calculated at initialization too (FMI 2.0 sec. 2.2.8)."""

@@ -27,12 +27,7 @@ class PlantSlave3(PlantCore, Fmi3Slave):
     REAL_TAG = "Float64"
     VR0 = 1
     GET_NAME, SET_NAME = "getFloat64", "setFloat64"
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        spec = self.spec
-        self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=spec["duration"],
-                                                    step_size=spec["control_dt"])
+    DEFAULT_EXPERIMENT = DefaultExperiment
 
     def _register_first(self) -> None:
         self._add(Float64("time", causality=Fmi3Causality.independent, variability=Fmi3Variability.continuous,

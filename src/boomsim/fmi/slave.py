@@ -52,8 +52,8 @@ class PlantCore:
     setters of reals through `_get` and `_set` (with the library's own, unbound, for what is not an input or
     output), and its experiment set-up through `_setup`."""
 
-    #: the library's variable classes, enumerations and status, set by the wrapper
-    REAL = INTEGER = CAUSALITY = VARIABILITY = STATUS = None
+    #: the library's variable classes, enumerations, status and default-experiment class, set by the wrapper
+    REAL = INTEGER = CAUSALITY = VARIABILITY = STATUS = DEFAULT_EXPERIMENT = None
     #: the element tag of a real variable's type in the model description ("Real", "Float64")
     REAL_TAG = "Real"
     #: value references before the inputs (FMI 3.0's independent variable, time)
@@ -71,6 +71,8 @@ class PlantCore:
 
         finalize_fmu_binaries_at_exit(Path(self.resources).parent)    # its binary's exit-time fault (there)
         self.description = spec["description"]
+        self.default_experiment = self.DEFAULT_EXPERIMENT(start_time=0.0, stop_time=spec["duration"],
+                                                          step_size=spec["control_dt"])
         self._u = [0.0] * len(spec["inputs"])     # a list: a master sets them at every step
         self._y = np.full(len(spec["sensors"]) + len(spec["signals"]), np.nan)
         self._par = {p["name"]: p["start"] for p in spec["parameters"]}
@@ -182,9 +184,9 @@ class PlantCore:
         n, ns, ny, v0 = self._n_in, self._ns, self._n_y, self.VR0
         out = []
         for vr in vrs:
-            j = vr - n - v0
             if vr < v0:
                 break
+            j = vr - n - v0
             if j < 0:
                 out.append(self._u[vr - v0])
             elif j < ns:
