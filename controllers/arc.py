@@ -39,7 +39,7 @@ from controllers.arc_kernel import (ARC_KERNEL, H_FMON, H_RRES, H_TDP, H_DPOFF, 
                                     J_D0, J_DMAX, J_DMIN, J_EST, J_FEST, J_FIL, J_FOSC, J_OSCBAND, J_OSCMIN, J_OSCMOVE, J_OSCP, J_OSCT, J_OSCW, J_GB, J_GME, J_HE, J_UFG, J_WE, J_WH, J_GD, J_GM, J_GQ, J_INDEX, J_K1, J_K2, J_K3, J_KD,
                                     J_KI, J_KP, J_KS2, J_KS3, J_KV, J_M0, J_MMAX, J_MMIN, J_QMAX, J_QMIN,
                                     J_SPOOL, J_SPOOLDB, J_SPOOLMAX, J_SPOOLO, J_UDB, J_VALVES, J_VALVES_SIZE, J_W23, J_FVB, J_FVR, J_FC, J_FCV, J_GF, J_FCMAX, J_SHU, J_WF, J_WP, J_ZF, KIND_FOUR_WAY,
-                                    EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, S_SIZE, TELEMETRY, T_SIZE)
+                                    EST_PREDICTION, EST_TRACKING, KIND_PID, KIND_PV, MODE_NAMES, RB_SIZE, TELEMETRY, T_SIZE, state_size)
 from controllers import hydraulic_estimator as hest
 from controllers import fault_monitor as fmon
 from controllers.filters import coefficients as filter_coefficients
@@ -367,7 +367,7 @@ class ArcController:
                                                                             sp.command_max)
             blocks.append(jp)
         self.kernel_params = np.concatenate([header] + blocks)
-        self.kernel_state = np.zeros(n * S_SIZE)
+        self.kernel_state = np.zeros(state_size(n))
         self.kernel = ARC_KERNEL
         self.telemetry_names = tuple(f"{j}.{t}" for j in info.cylinders for t in TELEMETRY)   # the kernel's layout
         # what this kind actually produces, for the recording's panels (passive joints: none); the rest is NaN

@@ -159,6 +159,21 @@ STATE = Layout("S_", [
     ("fm", fmon.FM_SIZE, "-", "the fault monitor's state (controllers.fault_monitor, FM_*)"),
 ])
 globals().update(STATE.constants())
+#: after the joint blocks: the sample's working arrays (written before read at every sample, never carried
+#: from one to the next), so that controller_step allocates nothing (an allocation each cost ~40 ns)
+WORK = Layout("W_", [
+    ("edges", 5, "1", "a four-way command's edge openings, for the estimator (_four_way)"),
+    ("valves", 5 * IM_SIZE, "-", "the joint's inverse-map rows with the identified gains and deadband"),
+])
+globals().update(WORK.constants())
+
+
+def state_size(n: int) -> int:
+    """Length of the kernel's state array for n joints: n joint blocks, the work block, and three angle
+    vectors of n (the configurations the force command is evaluated at: q +- h qdot, q on the reference)."""
+    return n * S_SIZE + W_SIZE + 3 * n
+
+
 S_QDF, S_EQD, S_EUD, S_EGD, S_RLPD, S_ZFD = S_QF + 1, S_EQ + 1, S_EU + 1, S_EG + 1, S_RLP + 1, S_ZF + 1   # rates
 TELE = Layout("T_", [
     ("q_ref_rad", 1, "rad", "reference angle"), ("mode", 1, "1", "working mode (M_*)"),
@@ -536,7 +551,12 @@ def controller_step(t, sensors, state, params, volts, tele):
     for i in range(n):
         angles_ok = angles_ok and math.isfinite(q[i])
     dm_payload, m_lo, m_hi, m_shared_at = 0.0, -np.inf, np.inf, -1
-    edges = np.zeros(5)              # a four-way command's edge openings, for the estimator (_four_way)
+    work = state[n * S_SIZE:]
+    edges = work[W_EDGES:W_EDGES + 5]    # a four-way command's edge openings, for the estimator (_four_way)
+    edges[:] = 0.0
+    qp = work[W_SIZE:W_SIZE + n]
+    qm = work[W_SIZE + n:W_SIZE + 2 * n]
+    q_on_ref = work[W_SIZE + 2 * n:W_SIZE + 3 * n]
     for i in range(n):
         jp = params[H_SIZE + i * J_SIZE:H_SIZE + (i + 1) * J_SIZE]
         st = state[i * S_SIZE:(i + 1) * S_SIZE]
@@ -622,7 +642,9 @@ def controller_step(t, sensors, state, params, volts, tele):
         if jp[J_EST] == EST_PREDICTION and jp[J_UFG] != 0.0:
             # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known) and
             # the identified deadband (its shift stays 0 with gains.identification_deadband_variance = 0)
-            vp = vp.copy()
+            vp_own = work[W_VALVES:W_VALVES + 5 * IM_SIZE]
+            vp_own[:] = vp
+            vp = vp_own
             he = st[S_HE:S_HE + hest.HS_SIZE]
             shift = hest.deadband_shift_hat(he)
             for c in range(5):
@@ -689,8 +711,8 @@ def controller_step(t, sensors, state, params, volts, tele):
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
         qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
         h = 1e-4
-        qp = q.copy()
-        qm = q.copy()
+        qp[:] = q
+        qm[:] = q
         for k in range(n):          # every joint moves along its estimated velocity (the boom moves the stick's load)
             vk = qdot if k == i else state[k * S_SIZE + S_QDF]
             qp[k] += h * vk
@@ -747,7 +769,7 @@ def controller_step(t, sensors, state, params, volts, tele):
         # = 0). Not F_d itself: its feedback terms answer the transient a switch causes, and near zero load the
         # selector then switches back at the dwell rate (a limit cycle through the mode logic)
         _, r_d = cylinder_length(ck, qd)
-        q_on_ref = q.copy()
+        q_on_ref[:] = q
         q_on_ref[i] = qd
         f_load = force_command(jp, rb, joint, q_on_ref, qd_dot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other,
                                st[S_FC])[0]
@@ -1105,6 +1127,7 @@ def layout_doc() -> str:
         "rewrite it: `python -c \"from controllers.arc_kernel import layout_doc; "
         "open('controllers/KERNEL_LAYOUT.md', 'w').write(layout_doc())\"`.",
         "Offsets within each array; the parameter array is the header, then one joint block per joint; the",
-        "state and telemetry arrays are one block per joint."], (
+        "state and telemetry arrays are one block per joint (the state then has a work block)."], (
         ("Parameter header (H_)", HEADER), ("Joint parameter block (J_)", JOINT), ("Joint state block (S_)", STATE),
-        ("Joint telemetry (T_): the `ctrl.<joint>.*` signals", TELE)))
+        ("Work block (W_): after the joint state blocks, then three angle vectors of n joints (`state_size`)",
+         WORK), ("Joint telemetry (T_): the `ctrl.<joint>.*` signals", TELE)))
