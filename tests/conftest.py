@@ -4,6 +4,10 @@ from pathlib import Path
 
 import pytest
 
+# as the `boomsim` command does (cli.console_main): the tests' own compiles skip numba's colouring of failed
+# typing attempts; set before any test module imports numba
+os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
+
 ROOT = Path(__file__).resolve().parent.parent
 SCENARIOS = ROOT / "scenarios"
 

@@ -180,12 +180,15 @@ def test_compare_fails_when_any_controller_fails(tmp_path, capsys):
 
 @pytest.mark.parametrize("blas", [None, "3"])
 def test_the_command_runs_with_the_collector_on_and_one_blas_thread_unless_the_user_set_it(tmp_path, blas):
-    """`boomsim` turns Python's collector off for its imports only, and numpy's BLAS to one thread only
-    where the user has not set OPENBLAS_NUM_THREADS: a controller that checks both, in the run itself."""
+    """`boomsim` turns Python's collector off for its imports only, numpy's BLAS to one thread and numba's
+    message colouring off, each only where the user has not set it (OPENBLAS_NUM_THREADS,
+    NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING): a controller that checks them, in the run itself."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
     env.pop("OPENBLAS_NUM_THREADS", None)
+    env.pop("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", None)
     if blas is not None:
         env["OPENBLAS_NUM_THREADS"] = env["PROBE_BLAS"] = blas
+        env["NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING"] = env["PROBE_HIGHLIGHT"] = "0"
     proc = subprocess.run([sys.executable, "-m", "boomsim.cli", "run", str(SCENARIOS / "paper_boom_50lb.toml"),
                            "--out", str(tmp_path / "out"), "--quiet", "--no-recording", "--set", "run.duration=0.1",
                            "--set", 'control.controller="user_controllers:ProcessProbe"'],

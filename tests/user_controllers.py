@@ -167,8 +167,9 @@ class DuplicateTelemetry(_Base):
 
 
 class ProcessProbe(_Base):
-    """Raises in step() unless Python's collector is on (the command turns it off only for its imports) and
-    OPENBLAS_NUM_THREADS is $PROBE_BLAS (default "1", the command's own default) (tests/test_cli.py)."""
+    """Raises in step() unless Python's collector is on (the command turns it off only for its imports),
+    OPENBLAS_NUM_THREADS is $PROBE_BLAS and NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING is $PROBE_HIGHLIGHT
+    (default "1" each, the command's own defaults) (tests/test_cli.py)."""
 
     name = "process-probe"
 
@@ -181,3 +182,6 @@ class ProcessProbe(_Base):
         want, got = os.environ.get("PROBE_BLAS", "1"), os.environ.get("OPENBLAS_NUM_THREADS")
         if got != want:
             raise RuntimeError(f"OPENBLAS_NUM_THREADS is {got!r}, expected {want!r}")
+        want, got = os.environ.get("PROBE_HIGHLIGHT", "1"), os.environ.get("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING")
+        if got != want:
+            raise RuntimeError(f"NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING is {got!r}, expected {want!r}")

@@ -560,6 +560,10 @@ def console_main() -> None:
     # measured). Before numpy is first imported (this module imports none); a user's own setting stands, and
     # sweep workers inherit it. Here, not at import: importing boomsim.cli changes nothing in a caller's process
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+    # numba colours the messages of the typing attempts that fail, which it builds whether or not they are
+    # ever shown (a compile tries many): plain text cut a cold first run's compile by ~5 % (one process, three
+    # pairs: 34.5 s against 36.3 s, measured). It reads this when it is first imported; a user's setting stands
+    os.environ.setdefault("NUMBA_DISABLE_ERROR_MESSAGE_HIGHLIGHTING", "1")
     if gc.isenabled():
         gc.disable()                  # through the imports (`_imports_done`)
         _GC_HELD = True
