@@ -45,6 +45,7 @@ from controllers import hydraulic_estimator as hest
 from controllers import fault_monitor as fmon
 from controllers.filters import filter2
 from controllers.base import Kernel
+from boomsim.jit_cache import njit_one
 from boomsim.layout import Layout, document
 from controllers.nominal import (CK_A, CK_A1, CK_A2, CK_B, CK_LCLOSED, CK_SIZE, CK_STROKE, CK_U, CK_VD1, CK_VD2,
                                  CV1, CV2, CV3, CV4, CV5, GRAVITY,
@@ -485,7 +486,7 @@ def _reconfigure(fm, mode, p_diff, ps):
 
 
 # one signature: its constant flags' call sites would compile a specialisation each (cold start)
-@njit("void(" + ", ".join(["float64[::1]"] * 4 + ["float64"] * 9) + ", boolean)", cache=True)
+@njit_one("void(" + ", ".join(["float64[::1]"] * 4 + ["float64"] * 9) + ", boolean)")
 def _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving):
     """The fault monitor's sample (controllers.fault_monitor), after the estimator's: it reads its filters.
     The adaptive estimates a stuck cartridge wound up between the residual's crossing and the isolation (the
@@ -519,7 +520,7 @@ def _differential(jp, vp, st, fm, volts, i, p1, p2, ps, pt, v1, v2, a1, a2, xdot
 
 
 # one signature: its constant flags' call sites would compile a specialisation each (cold start)
-@njit("void(float64[::1], float64[::1], boolean)", cache=True)
+@njit_one("void(float64[::1], float64[::1], boolean)")
 def _report_monitor(te, fm, stop):
     te[T_RESIDUAL_HEAD], te[T_RESIDUAL_ROD] = fm[fmon.FM_RH], fm[fmon.FM_RR]
     te[T_FAULT_ALARM], te[T_FAULT_ISOLATED] = fm[fmon.FM_ALARM], fm[fmon.FM_CODE]
@@ -553,7 +554,8 @@ def controller_step(t, sensors, state, params, volts, tele):
     dm_payload, m_lo, m_hi, m_shared_at = 0.0, -np.inf, np.inf, -1
     work = state[n * S_SIZE:]
     edges = work[W_EDGES:W_EDGES + 5]    # a four-way command's edge openings, for the estimator (_four_way)
-    edges[:] = 0.0
+    for c in range(5):
+        edges[c] = 0.0
     qp = work[W_SIZE:W_SIZE + n]
     qm = work[W_SIZE + n:W_SIZE + 2 * n]
     q_on_ref = work[W_SIZE + 2 * n:W_SIZE + 3 * n]
@@ -643,7 +645,8 @@ def controller_step(t, sensors, state, params, volts, tele):
             # the ARC's inverse maps use the identified flow gains (the paper's Q-tilde, eq. 5, made known) and
             # the identified deadband (its shift stays 0 with gains.identification_deadband_variance = 0)
             vp_own = work[W_VALVES:W_VALVES + 5 * IM_SIZE]
-            vp_own[:] = vp
+            for k in range(5 * IM_SIZE):     # element by element: an array assignment compiles numba's
+                vp_own[k] = vp[k]            # shape-mismatch error path (2.4 s of a cold start, measured)
             vp = vp_own
             he = st[S_HE:S_HE + hest.HS_SIZE]
             shift = hest.deadband_shift_hat(he)
@@ -711,8 +714,8 @@ def controller_step(t, sensors, state, params, volts, tele):
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
         qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
         h = 1e-4
-        qp[:] = q
-        qm[:] = q
+        for k in range(n):
+            qp[k], qm[k] = q[k], q[k]
         for k in range(n):          # every joint moves along its estimated velocity (the boom moves the stick's load)
             vk = qdot if k == i else state[k * S_SIZE + S_QDF]
             qp[k] += h * vk
@@ -769,7 +772,8 @@ def controller_step(t, sensors, state, params, volts, tele):
         # = 0). Not F_d itself: its feedback terms answer the transient a switch causes, and near zero load the
         # selector then switches back at the dwell rate (a limit cycle through the mode logic)
         _, r_d = cylinder_length(ck, qd)
-        q_on_ref[:] = q
+        for k in range(n):
+            q_on_ref[k] = q[k]
         q_on_ref[i] = qd
         f_load = force_command(jp, rb, joint, q_on_ref, qd_dot, t, st[S_Q0], st[S_M], st[S_D], ck, qdd_other,
                                st[S_FC])[0]
@@ -1029,7 +1033,7 @@ def _tracking_beta(jp, st, beta, psi, z3, dt):
     st[S_B] = min(max(beta + dt * jp[J_GB] * psi * z3, jp[J_BMIN]), jp[J_BMAX])
 
 
-@njit("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 9) + ", boolean)", cache=True)   # one: see filters.filter2
+@njit_one("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 9) + ", boolean)")   # one: see filters.filter2
 def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
     """beta_e (theta_3) and the cartridges' flow gains from the chamber pressures (hydraulic_estimator).
     `learn` only while the reference moves: at rest the valves work at the edge of their deadband (settling,
@@ -1041,7 +1045,7 @@ def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
 
 
 # after _identify, which it calls (compiled at import); one signature: see _monitor
-@njit("void(" + ", ".join(["float64[::1]"] * 5 + ["float64"] * 10) + ", boolean, boolean)", cache=True)
+@njit_one("void(" + ", ".join(["float64[::1]"] * 5 + ["float64"] * 10) + ", boolean, boolean)")
 def _shut(hp, mp, jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, monitor, moving):
     """Every cartridge of the joint shut (an in-position hold, a controlled stop): the off-side reference
     restarts from the measured pressure when control resumes (bumpless, as at a switch), the estimator's
@@ -1056,7 +1060,7 @@ def _shut(hp, mp, jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, moni
             _monitor(hp, mp, jp, st, p1, p2, ps, pt, v1, v2, a1, a2, t, moving)
 
 
-@njit("void(float64[::1], float64[::1], int64, int64, float64, float64, float64)", cache=True)   # one: see filters.filter2
+@njit_one("void(float64[::1], float64[::1], int64, int64, float64, float64, float64)")   # one: see filters.filter2
 def _update_payload(params, state, n, at, dm, m_lo, m_hi):
     """The shared payload estimate after this sample's adaptation (26) with projection onto the tightest bounds
     of the joints that adapt it; `at` is the first such joint (-1: none adapted)."""
@@ -1117,7 +1121,9 @@ def _arc_kernel(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
                     carray(volts, (nv // 5, 5)), carray(tele, (nt,)))
 
 
-ARC_KERNEL = Kernel(source=_arc_kernel)        # compiled when a run first uses it
+# compiled when a run first uses it; with a cold cache, in a second process while this one compiles the
+# estimator's step meanwhile (2.4 s of the kernel's chain; `boomsim.jit_cache.compile_ahead`)
+ARC_KERNEL = Kernel(source=_arc_kernel, meanwhile=(hest.step,))
 
 
 def layout_doc() -> str:

@@ -101,12 +101,14 @@ class Kernel(types.WrapperAddressProtocol):
 
     `Kernel(cfunc)`, or `Kernel(source=f)`: f, a plain function of that signature, is compiled as
     @cfunc(KERNEL_SIGNATURE, cache=True) the first time the kernel is used, so importing the controllers
-    compiles (or loads) no kernel that a run does not call (a cold pv-arc run compiled the scripted ones)."""
+    compiles (or loads) no kernel that a run does not call (a cold pv-arc run compiled the scripted ones).
+    `meanwhile`: `boomsim.jit_cache.njit_one` functions the kernel calls that the process running the loop
+    compiles itself while a second process compiles the kernel (a cold cache; `jit_cache.compile_ahead`)."""
 
-    def __init__(self, cfunc=None, *, source=None):
+    def __init__(self, cfunc=None, *, source=None, meanwhile=()):
         if (cfunc is None) == (source is None):
             raise TypeError("Kernel takes a compiled cfunc or the source function to compile, one of the two")
-        self._cfunc, self._source = cfunc, source
+        self._cfunc, self._source, self.meanwhile = cfunc, source, tuple(meanwhile)
 
     @property
     def cfunc(self):

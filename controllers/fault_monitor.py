@@ -41,6 +41,7 @@ import math
 
 from numba import njit
 
+from boomsim.jit_cache import njit_one
 from boomsim.layout import Layout
 from controllers import hydraulic_estimator as hest
 
@@ -162,7 +163,7 @@ def isolate(fm):
 
 
 # one signature (filters.filter2)
-@njit("void(float64[::1], float64[::1], " + ", ".join(["float64"] * 5) + ")", cache=True)
+@njit_one("void(float64[::1], float64[::1], " + ", ".join(["float64"] * 5) + ")")
 def watch_encoder(mp, fm, q, qd, ps, pt, psnom):
     """The encoder's plausibility, each sample before `step`: FM_STALE is 1 while its reading has not changed
     by one count as the joint's reference travelled `monitor.stale_angle` (an encoder that holds its last
@@ -185,7 +186,7 @@ def watch_encoder(mp, fm, q, qd, ps, pt, psnom):
 
 
 # one signature: each constant code's call site would compile a specialisation (cold start)
-@njit("void(float64[::1], int64, float64)", cache=True)
+@njit_one("void(float64[::1], int64, float64)")
 def name_fault(fm, code, t):
     """Raise the alarm (if not yet) and latch `code` as the isolated fault (if none yet); a cartridge's fault
     masks it."""
@@ -199,7 +200,7 @@ def name_fault(fm, code, t):
 
 
 # one signature (filters.filter2)
-@njit("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 13) + ")", cache=True)
+@njit_one("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 13) + ")")
 def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
     """One control sample of the monitor on joint state `fm` (STATE) after the estimator's step, pressures
     plausible. `moving`: 1 while any joint's reference moves."""
@@ -261,7 +262,7 @@ def step(mp, fm, he, b0, p1, p2, ps, pt, psnom, v1, v2, a1, a2, dt, t, moving):
 
 
 # one signature: each constant cartridge's call site would compile a specialisation (cold start)
-@njit("boolean(float64[::1], int64)", cache=True)
+@njit_one("boolean(float64[::1], int64)")
 def masked(fm, c):
     """True if cartridge c (0-based) is not to be commanded."""
     return (int(fm[FM_MASK]) >> c) & 1 == 1

@@ -9,8 +9,9 @@ discretisation keeps it stable at any w dt (explicit Euler diverges past w dt ~ 
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 from scipy.linalg import expm
+
+from boomsim.jit_cache import njit_one
 
 
 def coefficients(w: float, zeta: float, dt: float) -> np.ndarray:
@@ -23,7 +24,7 @@ def coefficients(w: float, zeta: float, dt: float) -> np.ndarray:
 
 # one signature: called with constant offsets, numba would compile one specialisation per offset (10 on the
 # paper run, 2.9 s of a cold start, measured with numba's compile events)
-@njit("void(float64[::1], float64[::1], int64, float64)", cache=True)
+@njit_one("void(float64[::1], float64[::1], int64, float64)")
 def filter2(fa, st, at, u):
     """One step of the filter with coefficients fa (`coefficients`) on the state st[at], st[at + 1]
     (value, rate), driven by u."""

@@ -46,6 +46,8 @@ from __future__ import annotations
 
 from numba import njit
 
+from boomsim.jit_cache import njit_one
+
 from controllers.valve_model import VM_LAG, VM_SIZE, model_flow, opening_command_slope_db, opening_lag, shaped_opening
 from controllers.filters import filter2
 
@@ -169,7 +171,7 @@ def _project(hp, st):
 
 
 # one signature: a constant `learn` would compile a second specialisation (2.3 s of a cold start)
-@njit("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 9) + ", boolean)", cache=True)
+@njit_one("void(float64[::1], float64[::1], float64[::1], " + ", ".join(["float64"] * 9) + ", boolean)")
 def step(hp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
     """One control sample: modelled flows from the observer, filters, two RLS updates (head, rod; only with
     `learn`), projection, then the observer advanced over the next period with the commands volts_i just set."""

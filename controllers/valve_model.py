@@ -25,6 +25,8 @@ import math
 
 from numba import njit
 
+from boomsim.jit_cache import njit_one
+
 DP_REG = 1.0e4                   # Pa: below this drop the model's flow is linear in dp
 VM_K, VM_DPREG, VM_UDB, VM_UMAX, VM_LAG = range(5)
 VM_SIZE = 5
@@ -125,7 +127,7 @@ def inverse_row(rows, c):
 
 
 # one signature (`shape` has no default: a call that left it out compiled a second one)
-@njit("float64(float64[::1], float64, float64, float64, float64)", cache=True)
+@njit_one("float64(float64[::1], float64, float64, float64, float64)")
 def flow_to_volts(row, flow, dp, flow_deadzone, shape):
     """Pressure-compensated inverse of the model: flow [m^3/s] at drop dp [Pa] -> command [V].
 

@@ -6,6 +6,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from boomsim import jit_cache
@@ -108,3 +109,78 @@ def test_a_cold_kernel_compiles_in_a_second_process_and_is_loaded_from_the_cache
     assert probe() == [1, 1]            # a child compiled it; this process loaded it
     assert probe() == [0, 1]            # cached: loaded, no child
     assert list((tmp_path / "cache").glob("*/ahead-*.lock"))
+
+
+@jit_cache.njit_one("float64(float64[::1], int64)")
+def _pick_one(a, k):
+    return a[k]
+
+
+def test_a_one_signature_function_compiles_on_first_use_and_only_its_declared_signature():
+    """`njit_one(sig)` compiles nothing when defined; a jitted caller's constant argument (which compiles a
+    Literal specialisation of a plain njit function: see the control) gets the declared signature, and a
+    call from Python uses that one too."""
+    from numba import njit
+
+    @njit
+    def pick_plain(a, k):
+        return a[k]
+
+    @njit
+    def caller(a):
+        return _pick_one(a, 2) + pick_plain(a, 2)
+
+    assert _pick_one.signatures == []
+    assert caller(np.arange(3.0)) == 4.0
+    assert [str(s) for s in _pick_one.signatures] == ["(Array(float64, 1, 'C', False, aligned=True), int64)"]
+    assert "Literal" in str(pick_plain.signatures[0])                       # the control
+    assert _pick_one(np.arange(3.0), 1) == 1.0 and len(_pick_one.signatures) == 1
+
+
+def test_importing_the_controllers_and_the_engine_compiles_none_of_their_helpers():
+    """The kernels' one-signature helpers compile when a kernel that calls them is compiled, not at import:
+    a warm run loads its kernels whole from the cache and never needs them (they cost ~60 ms of its start),
+    and a cold run's parent starts the child that compiles the controller kernel without compiling them
+    first (they were 7 s of it)."""
+    code = ("import boomsim.cosim, controllers\n"
+            "from controllers import arc_kernel, fault_monitor, filters, hydraulic_estimator, valve_model\n"
+            "from boomsim.hydraulics import network\n"
+            "fs = [hydraulic_estimator.step, fault_monitor.step, fault_monitor.watch_encoder, filters.filter2,\n"
+            "      valve_model.flow_to_volts, arc_kernel._shut, arc_kernel._monitor, network._assemble]\n"
+            "print(sum(len(f.signatures) for f in fs), sum(f.declared is not None for f in fs))\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT)
+    assert out.stdout.split() == ["0", "8"]
+
+
+WAITER = """
+import time, numpy as np, sys
+sys.path.insert(0, {tests!r})
+from test_jit_cache import _pick_one
+print("started", flush=True)
+_pick_one(np.arange(3.0), 1)
+print(time.time(), flush=True)
+"""
+
+
+@pytest.mark.skipif(os.name != "posix", reason="flock")
+def test_a_first_use_waits_while_another_process_compiles_the_function_meanwhile(tmp_path):
+    """While a process holds a function's `compile_meanwhile` lock (it compiles it into the shared cache),
+    another process's first use of it waits for the lock, then loads what the first wrote."""
+    import fcntl
+    import time
+
+    env = {k: v for k, v in os.environ.items() if k not in ("BOOMSIM_NUMBA_CACHE_DIR",)}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")
+    folder = subprocess.run([sys.executable, "-c", "import boomsim, os; print(os.environ['NUMBA_CACHE_DIR'])"],
+                            env=env, capture_output=True, text=True, check=True).stdout.strip()
+    lock = Path(folder) / f"meanwhile-{__name__}._pick_one.lock"
+    with open(lock, "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        proc = subprocess.Popen([sys.executable, "-c", WAITER.format(tests=str(Path(__file__).parent))], env=env,
+                                stdout=subprocess.PIPE, text=True)
+        assert proc.stdout.readline().strip() == "started"
+        time.sleep(1.0)
+        released = time.time()
+    done = float(proc.stdout.readline())
+    assert proc.wait(timeout=120) == 0
+    assert done >= released             # it waited for the lock

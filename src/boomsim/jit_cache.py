@@ -13,7 +13,8 @@ KEEP_DIGESTS are removed. A user's own kernel is cached there too; numba itself 
 is defined in, and this digest edits to boomsim's.
 
 With a cold cache, `compile_ahead` compiles a run's controller kernel in a second process while this one
-compiles the loop (below).
+compiles the loop (below). The kernels' helpers declared with one signature (`njit_one`) compile when a
+kernel that calls them does, not at import.
 """
 
 from __future__ import annotations
@@ -111,13 +112,97 @@ def configure() -> Path | None:
     return folder
 
 
+# ------------------------------------------------------------------------------ one signature, compiled on use
+# `@njit(signature)` compiles (or loads) at import, in every process that imports the module: a cold run's
+# parent compiled the controller's helpers at import (7 s) before it could start the child that needs them,
+# and a warm run loaded them although the kernel that calls them comes from the cache whole (60 ms).
+# `njit_one(signature)` is the same declaration compiled when first needed: by the caller's typing, or a call
+# from Python. Either way it compiles exactly that signature and then no other, as @njit(signature) does
+# (a caller's constant argument would otherwise compile a specialisation of its own).
+
+_DEFERRED_CLASS = None
+
+
+def _deferred_class():
+    global _DEFERRED_CLASS
+    if _DEFERRED_CLASS is None:
+        from numba.core import typeinfer
+        from numba.core.registry import CPUDispatcher
+
+        class OneSignatureDispatcher(CPUDispatcher):
+            declared = None                 # the signature (set per instance; None: a plain dispatcher)
+
+            def compile(self, sig):
+                if self.declared is None or not self._can_compile:
+                    return super().compile(sig)
+                wait_shared(self.py_func)   # another process compiling it: load what it writes
+                with typeinfer.register_dispatcher(self):
+                    entry = super().compile(self.declared)
+                self.disable_compile()
+                return entry
+
+        _DEFERRED_CLASS = OneSignatureDispatcher
+    return _DEFERRED_CLASS
+
+
+def njit_one(signature: str):
+    """`@njit(signature, cache=True)`, compiled when first used instead of at import (above)."""
+    def decorate(func):
+        from numba.core import config
+        if config.DISABLE_JIT:
+            return func
+        dispatcher = _deferred_class()(py_func=func, locals={}, targetoptions={"nopython": True})
+        dispatcher.declared = signature
+        dispatcher.enable_caching()
+        return dispatcher
+    return decorate
+
+
+def compile_meanwhile(dispatchers) -> None:
+    """In the process that started a child compiling a kernel (`compile_ahead`): compile these of the
+    kernel's `njit_one` callees now, each under a lock the child's first use waits on, so that the child
+    loads them from the cache instead of compiling them after its own share of the work."""
+    if os.name != "posix":
+        return
+    for d in dispatchers:
+        name = _name(d.py_func)
+        lock = _lock_path(name, "meanwhile")
+        if lock is None or not d._can_compile:
+            continue
+        with open(lock, "a") as f:
+            if _take(f):                    # else another process compiles it: the first use waits for it
+                _HOLDING.add(name)
+                try:
+                    d.compile(d.declared)
+                finally:
+                    _HOLDING.discard(name)
+
+
+_HOLDING: set[str] = set()          # the compile_meanwhile locks this process holds (a flock of its own would wait)
+
+
+def wait_shared(py_func) -> None:
+    """Before compiling `py_func`: wait while another process holds its `compile_meanwhile` lock."""
+    name = _name(py_func)
+    lock = _lock_path(name, "meanwhile")
+    if os.name == "posix" and lock is not None and name not in _HOLDING and lock.exists():
+        import fcntl
+        try:
+            with open(lock, "a") as f:
+                fcntl.flock(f, fcntl.LOCK_SH)
+        except OSError:
+            pass
+
+
 # ------------------------------------------------------------------------------- compiling in a second process
 # A cold first run compiles two large, independent pieces: the co-simulation loop (`cosim._advance`, with the
 # hydraulics) and the controller's kernel (a cfunc the loop calls through a pointer). numba compiles in one
 # thread, so on a machine with a second core the kernel is compiled by a child process into the same cache
-# while this process compiles the loop; `Kernel.cfunc` then waits for the child and loads the kernel from
-# the cache. The child holds an flock on a file beside the cache while it compiles, so that another process
-# (a second test worker, a second sweep worker) waits for it rather than compiling the same kernel again.
+# while this process compiles the loop (first the kernel's `meanwhile` helpers, which the child would
+# otherwise compile before its own share: the estimator's step, 2.4 s); `Kernel.cfunc` then waits for the
+# child's lock and loads the kernel from the cache. The child holds an flock on a file beside the cache while
+# it compiles, so that another process (a second test worker, a second sweep worker) waits for it rather than
+# compiling the same kernel again.
 
 _AHEAD: dict[str, object] = {}          # "module:qualname" -> the child process compiling it (this process's)
 
@@ -135,17 +220,18 @@ def _name(py_func) -> str:
     return f"{py_func.__module__}:{py_func.__qualname__}"
 
 
-def _lock_path(name: str) -> Path | None:
+def _lock_path(name: str, kind: str = "ahead") -> Path | None:
     folder = os.environ.get(_MARK)
-    return Path(folder) / f"ahead-{name.replace(':', '.')}.lock" if folder else None
+    return Path(folder) / f"{kind}-{name.replace(':', '.')}.lock" if folder else None
 
 
-def compile_ahead(kernel_source, busy_with) -> bool:
+def compile_ahead(kernel_source, busy_with, meanwhile=()) -> bool:
     """Start compiling the controller kernel `kernel_source` (the plain function a `controllers.base.Kernel`
     compiles) in a child process, when that helps: neither it nor `busy_with` (the dispatcher this process
     compiles next) is in the cache, the function is boomsim's own (importable by name in the child), the
-    machine has a second core, and no other process is compiling it already. Returns True when a child was
-    started (or one of this process's is running)."""
+    machine has a second core, and no other process is compiling it already. Once started, this process
+    compiles `meanwhile` (`compile_meanwhile`) before it goes on. Returns True when a child was started (or
+    one of this process's is running)."""
     import importlib.util
     import subprocess
 
@@ -166,12 +252,13 @@ def compile_ahead(kernel_source, busy_with) -> bool:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([*sorted(roots), os.environ.get("PYTHONPATH", "")]))
     try:
         proc = subprocess.Popen([sys.executable, "-m", "boomsim.jit_cache", name], env=env,
-                                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
     except OSError:
         return False
     _AHEAD[name] = proc
     import atexit
     atexit.register(_stop, proc)        # this process ended first (an error, a Ctrl-C): the child is not needed
+    compile_meanwhile(meanwhile)
     return True
 
 
@@ -208,7 +295,10 @@ def wait_ahead(kernel_source) -> None:
     name = _name(kernel_source)
     proc = _AHEAD.pop(name, None)
     if proc is not None:
-        proc.wait()
+        # the child says when it holds the lock (or ends without a word): then the lock's release says its
+        # kernel is in the cache, a second before the child has shut its interpreter down (measured)
+        proc.stdout.readline()
+        proc.stdout.close()
     lock = _lock_path(name)
     if os.name == "posix" and lock is not None and lock.exists():
         import fcntl
@@ -225,8 +315,10 @@ def _compile_child(name: str) -> int:
 
     module, qualname = name.split(":")
     with open(_lock_path(name), "a") as f:
-        if not _take(f):
-            return 0                    # another process compiles it already
+        taken = _take(f)
+        print("locked" if taken else "busy", flush=True)        # to the parent (`wait_ahead`)
+        if not taken:
+            return 0                    # another process compiles it already: the parent waits on its lock
         func = importlib.import_module(module)
         for part in qualname.split("."):
             func = getattr(func, part)

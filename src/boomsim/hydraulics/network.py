@@ -46,6 +46,7 @@ from numba import njit
 from boomsim.hydraulics.cylinder import (CP_A1, CP_A2, CP_CEXT, CP_CEXT1, CP_CEXT2, CP_CHOSE1, CP_CINT, CP_LCLOSED,
                                          chamber_volumes,
                                          friction_force, port_valve_flow)
+from boomsim.jit_cache import njit_one
 from boomsim.layout import Layout, document
 from boomsim.hydraulics.fluid import FL_BETA, FL_PCAV, FL_PGUARD, FL_PTANK, compliance
 from boomsim.hydraulics.spool import BLOCK_SPOOL, SPOOL_COMMAND, SS_SIZE, SV_KIND, SV_SIZE, programmable_row, spool_step
@@ -131,9 +132,9 @@ def _cartridge_nodes(c, head, rod, supply):
 
 
 # one signature: the constant want_jac of its three calls would compile two specialisations (2.7 s cold)
-@njit("void(float64[::1], int64, float64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[::1], float64[::1], "
-      "float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64, float64, float64[::1], "
-      "float64[:, ::1], boolean)", cache=True)
+@njit_one("void(float64[::1], int64, float64[:, ::1], float64[:, ::1], float64[:, :, ::1], float64[::1], float64[::1], "
+          "float64[::1], float64[::1], float64[::1], float64[::1], float64[::1], float64, float64, float64[::1], "
+          "float64[:, ::1], boolean)")
 def _assemble(y, n_cyl, xv, cyl, vlv, sup, fl, vol_new, vol_old, p_old, g_old, void_old, dt, p_ls, r, jac, want_jac):
     """Residuals r (m^3/s) of all nodes at pressures y, and their Jacobian when want_jac."""
     pt = fl[FL_PTANK]
