@@ -1122,8 +1122,9 @@ def _arc_kernel(t, sensors, ns, state, nst, params, npar, volts, nv, tele, nt):
 
 
 # compiled when a run first uses it; with a cold cache, in a second process while this one compiles the
-# estimator's step meanwhile (2.4 s of the kernel's chain; `boomsim.jit_cache.compile_ahead`)
-ARC_KERNEL = Kernel(source=_arc_kernel, meanwhile=(hest.step,))
+# estimator's and the monitor's steps meanwhile (4 s of the kernel's chain: the two processes' shares were
+# then about even, measured; `boomsim.jit_cache.compile_ahead`)
+ARC_KERNEL = Kernel(source=_arc_kernel, meanwhile=(hest.step, fmon.step))
 
 
 def layout_doc() -> str:
