@@ -11,6 +11,11 @@ median of the repeats is printed (the machines are shared: never compare a wall-
 Target: <= 2.0 for the open-loop arm. Printed beside it, where the time goes: bare MuJoCo, the plant with
 its valves held shut by a compiled held action (MuJoCo, hydraulics, sensors, recording: the loop without a
 controller's work; a moving arm's Newton iterations cost somewhat more) and the controller (the rest).
+Then, for a controller with a compiled kernel, the kernel alone: called in a compiled loop on the sensor
+readings of the scenario's run (recorded once), from the same start state, so that it computes what it
+computed in the loop. Its share in the loop is larger: that share also holds what the moving plant costs
+beyond the held one (the hydraulics' Newton iterations with valves open) and what running between the
+plant's steps costs the kernel (the caches they leave it).
 --against runs the same scenario with those overrides as well,
 interleaved, and prints the first's cost over the second's: what a feature costs, e.g. pv-arc's fault monitor
 (`--against control.pv-arc.monitor.enabled=0`).
@@ -43,6 +48,60 @@ def bare_cost_per_sim_second(model: mujoco.MjModel, sim_seconds: float) -> float
     cost = (time.perf_counter() - t0) / sim_seconds
     m.opt.timestep = saved
     return cost
+
+
+def kernel_alone_per_sim_second(scenario, repeats: int) -> float | None:
+    """The scenario's controller kernel replayed on its run's sensor readings in a compiled loop, per
+    simulated second (module doc); None for a controller without a compiled kernel."""
+    import numpy as np
+    from numba import njit
+
+    from boomsim.cosim import Simulation
+    from controllers.base import call_kernel
+
+    ctrl = Simulation(scenario).controller
+    if not hasattr(ctrl, "kernel"):
+        return None
+    times, readings, start = [], [], []
+
+    class Recorder:                                  # the same controller, through its Python-level step
+        name, telemetry_names = ctrl.name, ctrl.telemetry_names
+
+        def __getattr__(self, key):
+            if key == "kernel":                      # run it from Python, so that the readings pass here
+                raise AttributeError(key)
+            return getattr(ctrl, key)
+
+        def reset(self, info):
+            ctrl.reset(info)
+            start.append(ctrl.kernel_state.copy())
+
+        def step(self, t, sensors, volts):
+            times.append(t)
+            readings.append(sensors.values.copy())
+            ctrl.step(t, sensors, volts)
+
+        def telemetry(self, out):
+            ctrl.telemetry(out)
+
+    Simulation(scenario, controller=Recorder()).run()
+
+    @njit
+    def replay(kernel, t, sensors, state, params, volts, tele):
+        for k in range(t.size):
+            call_kernel(kernel, t[k], sensors[k], state, params, volts, tele)
+
+    t, sensors = np.array(times), np.array(readings)
+    volts, tele = np.zeros((len(scenario.cylinder_names), 5)), np.zeros(len(ctrl.telemetry_names))
+    best = []
+    for _ in range(repeats + 1):                     # the first compiles the loop
+        state = start[0].copy()
+        t0 = time.perf_counter()
+        replay(ctrl.kernel, t, sensors, state, ctrl.kernel_params, volts, tele)
+        best.append(time.perf_counter() - t0)
+    if not np.array_equal(state, ctrl.kernel_state, equal_nan=True):
+        raise RuntimeError("the replayed kernel did not end where the run's did: the replay is not that run's")
+    return statistics.median(best[1:]) / scenario.run.duration
 
 
 def main() -> int:
@@ -107,6 +166,12 @@ def main() -> int:
         print(f"where the time goes (medians, per simulated second): MuJoCo {1e3 * b:.2f} ms ({b / p:.0%}); "
               f"hydraulics, sensors and recording {1e3 * (a - b):.2f} ms ({(a - b) / p:.0%}; the plant with a held "
               f"action, {a / b:.2f} x bare); the controller {1e3 * (p - a):.2f} ms ({(p - a) / p:.0%})")
+        k = kernel_alone_per_sim_second(scenario, args.repeats)
+        if k is not None:
+            print(f"the controller's kernel alone, replayed on the run's readings (it ends in the run's state): "
+                  f"{1e3 * k:.2f} ms per simulated second (median of {args.repeats}); the controller's share above "
+                  f"is {(p - a) / k:.2f} x that (it also holds the moving plant's extra cost and the caches the "
+                  f"plant's steps leave the kernel)")
     if against:
         # the fastest repeat of each: on a shared machine the least disturbed one (medians of the pairs' ratios
         # swung 0.8-1.4 here)
