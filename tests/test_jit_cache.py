@@ -184,3 +184,33 @@ def test_a_first_use_waits_while_another_process_compiles_the_function_meanwhile
     done = float(proc.stdout.readline())
     assert proc.wait(timeout=120) == 0
     assert done >= released             # it waited for the lock
+
+
+MEANWHILE = """
+import numpy as np, sys
+sys.path.insert(0, {tests!r})
+from boomsim import jit_cache
+from test_jit_cache import _pick_one
+if sys.argv[1] == "compile":
+    jit_cache.compile_meanwhile([_pick_one, np.sum])      # np.sum: not an njit_one function, left alone
+    print(len(_pick_one.signatures), sum(_pick_one.stats.cache_misses.values()))
+else:
+    _pick_one(np.arange(3.0), 1)
+    print(len(_pick_one.signatures), sum(_pick_one.stats.cache_hits.values()))
+"""
+
+
+@pytest.mark.skipif(os.name != "posix", reason="flock")
+def test_compile_meanwhile_compiles_the_declared_signature_into_the_cache_for_the_child(tmp_path):
+    """What the parent compiles meanwhile (`jit_cache.compile_meanwhile`) is its one declared signature, in the
+    shared cache: the child's first use loads it (a cache hit) instead of compiling it."""
+    env = {k: v for k, v in os.environ.items() if k not in ("BOOMSIM_NUMBA_CACHE_DIR",)}
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "cache")
+    code = MEANWHILE.format(tests=str(Path(__file__).parent))
+
+    def run(what: str) -> list[str]:
+        return subprocess.run([sys.executable, "-c", code, what], env=env, capture_output=True, text=True,
+                              check=True).stdout.split()
+
+    assert run("compile") == ["1", "1"]         # compiled here: one signature, one cache miss
+    assert run("use") == ["1", "1"]             # the other process: loaded, one cache hit

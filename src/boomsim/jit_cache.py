@@ -165,6 +165,8 @@ def compile_meanwhile(dispatchers) -> None:
     if os.name != "posix":
         return
     for d in dispatchers:
+        if getattr(d, "declared", None) is None:    # not an njit_one dispatcher (NUMBA_DISABLE_JIT: a function)
+            continue
         name = _name(d.py_func)
         lock = _lock_path(name, "meanwhile")
         if lock is None or not d._can_compile:
