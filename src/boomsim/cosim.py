@@ -553,7 +553,7 @@ class Episode:
             if ctrl.kernel.source is not None and not ctrl.kernel.loaded:
                 # a cold cache: the kernel compiles in a second process while this one compiles the loop
                 compile_ahead(ctrl.kernel.source, _advance_packed if hold else _advance,
-                              meanwhile=getattr(ctrl.kernel, "meanwhile", ()))
+                              meanwhile=ctrl.kernel.meanwhile)
         kernel = ctrl.kernel if compiled else NO_KERNEL
         kstate = ctrl.kernel_state if compiled else np.zeros(0)
         kparams = ctrl.kernel_params if compiled else np.zeros(0)

@@ -202,9 +202,9 @@ def wait_shared(py_func) -> None:
 # thread, so on a machine with a second core the kernel is compiled by a child process into the same cache
 # while this process compiles the loop (first the kernel's `meanwhile` helpers, which the child would
 # otherwise compile before its own share: the estimator's and the monitor's steps, 4 s); `Kernel.cfunc` then
-# waits for the child's lock and loads the kernel from the cache. The child holds an flock on a file beside the cache while
-# it compiles, so that another process (a second test worker, a second sweep worker) waits for it rather than
-# compiling the same kernel again.
+# waits for the child's lock and loads the kernel from the cache. The child holds an flock on a file beside
+# the cache while it compiles, so that another process (a second test worker, a second sweep worker) waits
+# for it rather than compiling the same kernel again.
 
 _AHEAD: dict[str, object] = {}          # "module:qualname" -> the child process compiling it (this process's)
 
