@@ -50,16 +50,15 @@ def bare_cost_per_sim_second(model: mujoco.MjModel, sim_seconds: float) -> float
     return cost
 
 
-def kernel_alone_per_sim_second(scenario, repeats: int) -> float | None:
-    """The scenario's controller kernel replayed on its run's sensor readings in a compiled loop, per
-    simulated second (module doc); None for a controller without a compiled kernel."""
+def kernel_alone_per_sim_second(scenario, ctrl, repeats: int) -> float | None:
+    """The scenario's controller `ctrl` (a run's, reset here) replayed on its run's sensor readings in a
+    compiled loop, per simulated second (module doc); None for a controller without a compiled kernel."""
     import numpy as np
     from numba import njit
 
     from boomsim.cosim import Simulation
     from controllers.base import call_kernel
 
-    ctrl = Simulation(scenario).controller
     if not hasattr(ctrl, "kernel"):
         return None
     times, readings, start = [], [], []
@@ -166,7 +165,7 @@ def main() -> int:
         print(f"where the time goes (medians, per simulated second): MuJoCo {1e3 * b:.2f} ms ({b / p:.0%}); "
               f"hydraulics, sensors and recording {1e3 * (a - b):.2f} ms ({(a - b) / p:.0%}; the plant with a held "
               f"action, {a / b:.2f} x bare); the controller {1e3 * (p - a):.2f} ms ({(p - a) / p:.0%})")
-        k = kernel_alone_per_sim_second(scenario, args.repeats)
+        k = kernel_alone_per_sim_second(scenario, sim.controller, args.repeats)
         if k is not None:
             print(f"the controller's kernel alone, replayed on the run's readings (it ends in the run's state): "
                   f"{1e3 * k:.2f} ms per simulated second (median of {args.repeats}); the controller's share above "

@@ -714,12 +714,10 @@ def controller_step(t, sensors, state, params, volts, tele):
         # 3c. step 2: dF_d/dt along the calculable dynamics (finite difference of F_d itself, not of signals)
         qddot_c = (r * force - (g0 + st[S_M] * GRAVITY * lg) + st[S_D]) / m_tot
         h = 1e-4
-        for k in range(n):
-            qp[k], qm[k] = q[k], q[k]
         for k in range(n):          # every joint moves along its estimated velocity (the boom moves the stick's load)
             vk = qdot if k == i else state[k * S_SIZE + S_QDF]
-            qp[k] += h * vk
-            qm[k] -= h * vk
+            qp[k] = q[k] + h * vk
+            qm[k] = q[k] - h * vk
         fp = force_command(jp, rb, joint, qp, qdot + h * qddot_c, t + h, st[S_Q0], st[S_M], st[S_D], ck,
                            qdd_other, st[S_FC])[0]
         fm = force_command(jp, rb, joint, qm, qdot - h * qddot_c, t - h, st[S_Q0], st[S_M], st[S_D], ck,
@@ -1044,7 +1042,7 @@ def _identify(jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, learn):
     st[S_B] = hest.beta_hat(jp[J_HE:J_HE + hest.HP_SIZE], he)
 
 
-# after _identify, which it calls (compiled at import); one signature: see _monitor
+# one signature: see _monitor
 @njit_one("void(" + ", ".join(["float64[::1]"] * 5 + ["float64"] * 10) + ", boolean, boolean)")
 def _shut(hp, mp, jp, st, volts_i, p1, p2, ps, pt, v1, v2, a1, a2, xdot, t, monitor, moving):
     """Every cartridge of the joint shut (an in-position hold, a controlled stop): the off-side reference

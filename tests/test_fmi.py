@@ -39,6 +39,7 @@ class Plant:
     """The exported plant driven through FMPy's FMU2Slave, as any FMI master drives it."""
 
     SLAVE = FMU2Slave
+    REAL_GET, REAL_SET, INT_SET = "getReal", "setReal", "setInteger"      # the FMI 2.0 names of the value calls
 
     def __init__(self, path: Path, name: str = "plant", start_values: dict | None = None,
                  stop_time: float | None = None):
@@ -58,16 +59,20 @@ class Plant:
     def start(self, start_values=None, stop_time=None):
         self.fmu.setupExperiment(startTime=0.0, stopTime=stop_time)
         self.fmu.enterInitializationMode()
-        for name, value in (start_values or {}).items():
-            (self.fmu.setInteger if name == "run.seed" else self.fmu.setReal)([self.vr[name]], [value])
+        self.set_start(start_values)
         self.fmu.exitInitializationMode()
 
+    def set_start(self, start_values) -> None:
+        for name, value in (start_values or {}).items():
+            setter = self.INT_SET if name == "run.seed" else self.REAL_SET
+            getattr(self.fmu, setter)([self.vr[name]], [value])
+
     def get(self, names) -> np.ndarray:
-        return np.array(self.fmu.getReal([self.vr[n] for n in names]))
+        return np.array(getattr(self.fmu, self.REAL_GET)([self.vr[n] for n in names]))
 
     def step(self, t: float, inputs: dict) -> None:
         if inputs:
-            self.fmu.setReal([self.vr[n] for n in inputs], list(inputs.values()))
+            getattr(self.fmu, self.REAL_SET)([self.vr[n] for n in inputs], list(inputs.values()))
         self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=self.dt)
 
     def close(self):
@@ -79,6 +84,7 @@ class Plant3(Plant):
     """The FMI 3.0 export driven through FMPy's FMU3Slave: the same calls under FMI 3.0's names."""
 
     SLAVE = FMU3Slave
+    REAL_GET, REAL_SET, INT_SET = "getFloat64", "setFloat64", "setInt64"
 
     def instantiate(self):
         self.messages = []
@@ -90,18 +96,9 @@ class Plant3(Plant):
 
     def start(self, start_values=None, stop_time=None):
         self.fmu.enterInitializationMode(startTime=0.0, stopTime=stop_time)
-        for name, value in (start_values or {}).items():
-            (self.fmu.setInt64 if name == "run.seed" else self.fmu.setFloat64)([self.vr[name]], [value])
+        self.set_start(start_values)
         self.fmu.exitInitializationMode()
         self.fmu.enterStepMode()
-
-    def get(self, names) -> np.ndarray:
-        return np.array(self.fmu.getFloat64([self.vr[n] for n in names]))
-
-    def step(self, t: float, inputs: dict) -> None:
-        if inputs:
-            self.fmu.setFloat64([self.vr[n] for n in inputs], list(inputs.values()))
-        self.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=self.dt)
 
 
 @pytest.fixture(scope="module")

@@ -186,14 +186,8 @@ _HOLDING: set[str] = set()          # the compile_meanwhile locks this process h
 def wait_shared(py_func) -> None:
     """Before compiling `py_func`: wait while another process holds its `compile_meanwhile` lock."""
     name = _name(py_func)
-    lock = _lock_path(name, "meanwhile")
-    if os.name == "posix" and lock is not None and name not in _HOLDING and lock.exists():
-        import fcntl
-        try:
-            with open(lock, "a") as f:
-                fcntl.flock(f, fcntl.LOCK_SH)
-        except OSError:
-            pass
+    if name not in _HOLDING:
+        _wait_unlocked(_lock_path(name, "meanwhile"))
 
 
 # ------------------------------------------------------------------------------- compiling in a second process
@@ -301,7 +295,11 @@ def wait_ahead(kernel_source) -> None:
         # kernel is in the cache, a second before the child has shut its interpreter down (measured)
         proc.stdout.readline()
         proc.stdout.close()
-    lock = _lock_path(name)
+    _wait_unlocked(_lock_path(name))
+
+
+def _wait_unlocked(lock: Path | None) -> None:
+    """Block while another process holds the flock on `lock` (nothing to wait for: no such file)."""
     if os.name == "posix" and lock is not None and lock.exists():
         import fcntl
         try:
